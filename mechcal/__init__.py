@@ -1,0 +1,24 @@
+"""mechcal: kinematic calibration of mechanisms.
+
+The Python API mirrors the command line::
+
+    import mechcal
+    mech = mechcal.load_mechanism("trijoint_900h")
+    data = mechcal.read_measurements("calibration.csv", mech)
+    result = mechcal.calibrate(mech, data)
+    result.dataset            # xarray.Dataset
+    mechcal.run_pipeline("pipeline.yaml")
+"""
+
+from __future__ import annotations
+
+__version__ = "0.1.0"
+
+from .hookspecs import hookimpl  # noqa: E402  (plugins import it from here)
+from .api import calibrate, load_mechanism, read_measurements, run_pipeline, simulate  # noqa: E402
+from .errors import DomainError, RankDeficiencyWarning, UserError  # noqa: E402
+
+__all__ = [
+    "__version__", "hookimpl", "load_mechanism", "read_measurements", "calibrate",
+    "run_pipeline", "simulate", "UserError", "DomainError", "RankDeficiencyWarning",
+]

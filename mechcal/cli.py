@@ -1,0 +1,190 @@
+"""The ``mechcal`` command line.
+
+Exit status: 0 success, 2 user error (one line on stderr, nothing written),
+1 internal error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+from importlib import resources
+from pathlib import Path
+
+from .errors import UserError
+
+EXAMPLES = ("trijoint_900h",)
+
+
+def _parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    p = argparse.ArgumentParser(prog="mechcal", description="Kinematic calibration of mechanisms.")
+    p.add_argument("--version", action="version", version=f"mechcal {__version__}")
+    p.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    run = sub.add_parser("run", help="run a calibration pipeline")
+    src = run.add_mutually_exclusive_group(required=True)
+    src.add_argument("pipeline", nargs="?", help="pipeline YAML file")
+    src.add_argument("--example", choices=EXAMPLES, help="run a bundled example")
+    run.add_argument("--output", "-o", help="output directory (overrides output.directory)")
+    run.add_argument("--quiet", "-q", action="store_true", help="print no report")
+
+    val = sub.add_parser("validate", help="check a pipeline, its mechanism and data, without running")
+    val.add_argument("pipeline")
+
+    sub.add_parser("plugins", help="list the registered mechanisms")
+
+    sim = sub.add_parser("simulate", help="write a synthetic dataset and its truth file")
+    sim.add_argument("--mechanism", "-m", required=True)
+    sim.add_argument("--design", help="design YAML (default: the mechanism's own)")
+    sim.add_argument("--targets", choices=("pin_plate", "grid", "random"), default="pin_plate")
+    sim.add_argument("--nx", type=int, default=50, help="grid points along the first output")
+    sim.add_argument("--ny", type=int, default=50, help="grid points along the second output")
+    sim.add_argument("--n", type=int, default=100, help="number of random targets")
+    sim.add_argument("--x", type=float, nargs=2, metavar=("LOW", "HIGH"),
+                     help="range of the first output (mechanism units; default: the pin plate's)")
+    sim.add_argument("--y", type=float, nargs=2, metavar=("LOW", "HIGH"),
+                     help="range of the second output (default: the pin plate's)")
+    sim.add_argument("--noise", default="2um", help="output noise, 1 sigma, with unit (e.g. 2um)")
+    sim.add_argument("--encoder-noise", default="0um", help="input noise, 1 sigma, with unit")
+    sim.add_argument("--machine-seed", type=int, default=1, help="seed of the manufacturing errors")
+    sim.add_argument("--seed", type=int, default=0, help="seed of the measurement noise")
+    sim.add_argument("--output", "-o", required=True, help="CSV file to write (truth: FILE.truth.yaml)")
+    return p
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            status = _dispatch(args)
+        except UserError as exc:
+            _print_warnings(caught)
+            print(f"mechcal: error: {exc}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            print("mechcal: interrupted", file=sys.stderr)
+            return 130
+        except Exception as exc:
+            _print_warnings(caught)
+            if args.debug:
+                raise
+            print(f"mechcal: internal error: {type(exc).__name__}: {exc} (run with --debug for the "
+                  f"traceback, and please report it)", file=sys.stderr)
+            return 1
+    _print_warnings(caught)
+    return status
+
+
+def _print_warnings(caught):
+    seen = set()
+    for w in caught:
+        text = str(w.message)
+        if text not in seen and not issubclass(w.category, (DeprecationWarning, FutureWarning)):
+            seen.add(text)
+            print(f"mechcal: warning: {text}", file=sys.stderr)
+
+
+def _dispatch(args) -> int:
+    if args.command == "run":
+        return _run(args)
+    if args.command == "validate":
+        return _validate(args)
+    if args.command == "plugins":
+        return _plugins()
+    if args.command == "simulate":
+        return _simulate(args)
+    raise AssertionError(args.command)  # argparse allows no other
+
+
+def _run(args) -> int:
+    from .pipeline.run import run_pipeline
+
+    if args.example:
+        ref = resources.files("mechcal") / "examples" / args.example / "pipeline.yaml"
+        with resources.as_file(ref) as path:
+            # The package folder may be read-only: results go below the current folder.
+            output = args.output or Path.cwd() / f"{args.example}-results"
+            run_pipeline(path, output=output, quiet=args.quiet)
+        return 0
+    run_pipeline(args.pipeline, output=args.output, quiet=args.quiet)
+    return 0
+
+
+def _validate(args) -> int:
+    from .pipeline.run import output_directory, prepare
+
+    prep = prepare(args.pipeline)
+    mech, cal, val = prep.mechanism, prep.calibration, prep.validation
+    print(f"{prep.source}: OK: {mech.name} with {len(mech.parameter_names)} parameters; "
+          f"calibration {cal.source} ({cal.n} poses)"
+          + (f"; validation {val.source} ({val.n} poses)" if val is not None else "")
+          + f"; results would go to {output_directory(prep)}")
+    return 0
+
+
+def _plugins() -> int:
+    from .plugins import registry
+
+    reg = registry()
+    print(f"{'name':<20} {'kind':<10} {'distribution':<20} {'version':<10} description")
+    for info in sorted(reg.mechanisms.values(), key=lambda i: i.name):
+        print(f"{info.name:<20} {info.kind:<10} {info.distribution:<20} {info.version:<10} "
+              f"{info.cls.description}")
+    return 0
+
+
+def _simulate(args) -> int:
+    import numpy as np
+    import yaml
+
+    from . import simulation as simmod
+    from .api import load_mechanism
+    from .io.atomic import atomic_write
+    from .io.measurements import write_measurements_csv
+
+    mech = load_mechanism(args.mechanism, args.design)
+    L = mech.length_unit
+    noise = simmod.parse_quantity(args.noise, "length", L, "--noise")
+    enc = simmod.parse_quantity(args.encoder_noise, "length", L, "--encoder-noise")
+    plate = mech.design.extras.get("pin_plate") or {}
+    xr = args.x or plate.get("x")
+    yr = args.y or plate.get("y")
+    if args.targets == "pin_plate":
+        targets = simmod.pin_plate(mech)
+        spec = {"kind": "pin_plate", **{k: plate[k] for k in ("nx", "ny", "x", "y")}}
+    else:
+        if xr is None or yr is None:
+            raise UserError("give --x and --y: the design has no pin plate to take the ranges from")
+        if args.targets == "grid":
+            if args.nx < 1 or args.ny < 1:
+                raise UserError("--nx and --ny must be >= 1")
+            targets = simmod.grid(mech, (args.nx, args.ny), xr, yr)
+            spec = {"kind": "grid", "nx": args.nx, "ny": args.ny, "x": list(xr), "y": list(yr)}
+        else:
+            if args.n < 1:
+                raise UserError("--n must be >= 1")
+            targets = simmod.random_targets(mech, args.n, xr, yr,
+                                            np.random.default_rng([args.seed, 1]))
+            spec = {"kind": "random", "n": args.n, "x": list(xr), "y": list(yr)}
+    sim = simmod.simulate(mech, targets, noise=noise, encoder_noise=enc,
+                          machine_seed=args.machine_seed, seed=args.seed)
+    out = Path(args.output)
+    truth_path = out.with_suffix(".truth.yaml")
+    truth = {**sim.truth, "targets": spec, "data_file": out.name,
+             "design": str(args.design) if args.design else "built-in"}
+    header = (f"mechcal simulated measurements: {mech.name}, machine seed {args.machine_seed}, "
+              f"noise seed {args.seed}, output noise {noise} {L}, input noise {enc} {L}\n"
+              f"truth: {truth_path.name}")
+    write_measurements_csv(out, mech, sim.data, header)
+    atomic_write(truth_path, yaml.safe_dump(truth, sort_keys=False).encode())
+    print(f"Wrote {out} ({len(targets)} poses) and {truth_path}")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""The calibration engine: mechanism-agnostic; imports no plugin."""

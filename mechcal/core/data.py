@@ -1,0 +1,103 @@
+"""Measurements: inputs and outputs of many poses, in the mechanism's units."""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import UserError, describe_rows
+from . import units as _units
+
+
+@dataclass(frozen=True, eq=False)
+class Measurements:
+    """Measured poses of one mechanism.
+
+    Attributes
+    ----------
+    S : ndarray, shape (n, r)
+        Input coordinates, in the mechanism's units.
+    V : ndarray, shape (n, q)
+        Output coordinates, in the mechanism's units.
+    pose : ndarray of int, shape (n,)
+        Pose labels (the ``pose`` column of the file, else 0..n-1).
+    length_unit, angle_unit : str
+        The units of the source data; residuals are reported in them.
+    source : str
+        File the data came from (or ``"<array>"``).
+    sha256 : str
+        Hash of the source file's bytes (or of the arrays).
+    line : ndarray of str, shape (n,), optional
+        Line labels for straightness tests, where the data has a ``line`` column.
+    """
+
+    S: np.ndarray
+    V: np.ndarray
+    pose: np.ndarray
+    length_unit: str = "mm"
+    angle_unit: str = "rad"
+    source: str = "<array>"
+    sha256: str = ""
+    line: np.ndarray | None = field(default=None)
+
+    @property
+    def n(self) -> int:
+        return self.S.shape[0]
+
+    def subset(self, rows) -> "Measurements":
+        rows = np.asarray(rows)
+        return Measurements(self.S[rows], self.V[rows], self.pose[rows], self.length_unit,
+                            self.angle_unit, self.source, self.sha256,
+                            None if self.line is None else self.line[rows])
+
+
+def from_arrays(mechanism, S, V, *, units=None, pose=None, source="<array>") -> Measurements:
+    """Measurements from arrays given in ``units`` (default: the mechanism's own).
+
+    Parameters
+    ----------
+    mechanism : Mechanism
+    S : array_like, shape (n, r)
+    V : array_like, shape (n, q)
+    units : dict, optional
+        ``{"length": ..., "angle": ...}`` of the arrays.
+    """
+    units = dict(units or {})
+    length = units.get("length", mechanism.length_unit)
+    angle = units.get("angle", mechanism.angle_unit)
+    S = np.array(S, dtype=float, ndmin=2)
+    V = np.array(V, dtype=float, ndmin=2)
+    s = mechanism.shape
+    if S.shape[1] != s["r"] or V.shape[1] != s["q"] or S.shape[0] != V.shape[0]:
+        raise UserError(f"expected S of shape (n, {s['r']}) and V of shape (n, {s['q']}), "
+                        f"got {S.shape} and {V.shape}", source)
+    S = S * _channel_factors(mechanism.input_kinds, mechanism, length, angle)
+    V = V * _channel_factors(mechanism.output_kinds, mechanism, length, angle)
+    check_finite(np.hstack([S, V]), mechanism.input_names + mechanism.output_names, source)
+    pose = np.arange(S.shape[0]) if pose is None else np.asarray(pose)
+    h = hashlib.sha256(S.tobytes() + V.tobytes()).hexdigest()
+    return Measurements(S, V, pose, length, angle, source, h)
+
+
+def _channel_factors(kinds, mechanism, length, angle):
+    """Factors from data units to mechanism units, per channel."""
+    to = {"length": _units.factor(length, mechanism.length_unit),
+          "angle": _units.factor(angle, mechanism.angle_unit)}
+    return np.array([to[k] for k in kinds])
+
+
+def report_factors(kinds, mechanism, length, angle):
+    """Factors from mechanism units back to the data's units, per channel."""
+    return 1.0 / _channel_factors(kinds, mechanism, length, angle)
+
+
+def check_finite(values, names, source, first_row=0):
+    """Raise naming the first row and column with NaN or inf."""
+    bad = ~np.isfinite(values)
+    if bad.any():
+        rows, cols = np.nonzero(bad)
+        raise UserError(f"column {names[cols[0]]!r} is {values[rows[0], cols[0]]!r}; "
+                        f"non-finite values in rows {describe_rows(np.unique(rows) + first_row)}",
+                        f"{source}: row {rows[0] + first_row}")

@@ -1,0 +1,249 @@
+"""The mechanism contract: what the engine needs from a mechanism plugin.
+
+A mechanism has ``p`` dimensions ``d``, ``r`` input coordinates ``s`` (drive
+and joint sensors), ``q`` output coordinates ``v`` (the end-effector pose) and
+``m`` constraints per pose ``f(d, s, v) = 0``.  All functions are vectorised
+over ``n`` poses: ``S`` is ``(n, r)``, ``V`` is ``(n, q)``.
+
+Concrete mechanisms implement the private methods (``_f``, ``_f_and_df_dd``,
+``_jacobians`` and, optionally, ``_forward``, ``_inverse``, ``_initial_outputs``,
+``_initial_inputs``, ``_domain_violations``); the public methods check
+arguments and shapes, then call them.  The engine never imports a concrete
+mechanism.
+"""
+
+from __future__ import annotations
+
+import re
+from abc import ABC, abstractmethod
+from typing import ClassVar
+
+import numpy as np
+
+from ..errors import DomainError, UserError, describe_rows
+from .design import Design, load_design
+from .kinematics import solve_per_pose
+
+_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+
+class Mechanism(ABC):
+    """Abstract mechanism.
+
+    Class attributes (metadata, read without instantiating)
+    ---------------------------------------------------------
+    name : str
+        Registry name, e.g. ``"trijoint_900h"``.
+    description : str
+        One line for ``mechcal plugins``.
+    option_names : tuple of str
+        Mechanism-specific keys a design file may have.
+
+    Instance attributes (set by the subclass before ``Mechanism.__init__``)
+    ------------------------------------------------------------------------
+    parameter_names, parameter_kinds : tuple of str
+        Names of ``d`` and the kind (``'length'``/``'angle'``) of each.
+    input_names, input_kinds, output_names, output_kinds : tuple of str
+        Names and kinds of ``s`` and ``v``.
+    constraint_names, constraint_kinds : tuple of str
+        Names and kinds of the ``m`` constraint values ``f``.
+    length_unit, angle_unit : str
+        The units the mechanism computes in (e.g. ``"mm"``, ``"rad"``).
+    """
+
+    name: ClassVar[str] = ""
+    description: ClassVar[str] = ""
+    option_names: ClassVar[tuple[str, ...]] = ()
+    length_unit: ClassVar[str] = "mm"
+    angle_unit: ClassVar[str] = "rad"
+
+    parameter_names: tuple[str, ...]
+    parameter_kinds: tuple[str, ...]
+    input_names: tuple[str, ...]
+    input_kinds: tuple[str, ...]
+    output_names: tuple[str, ...]
+    output_kinds: tuple[str, ...]
+    constraint_names: tuple[str, ...]
+    constraint_kinds: tuple[str, ...]
+
+    def __init__(self, design: Design):
+        self.design = design
+        for group in ("parameter", "input", "output", "constraint"):
+            names = tuple(getattr(self, f"{group}_names"))
+            kinds = tuple(getattr(self, f"{group}_kinds"))
+            if len(names) != len(kinds):
+                raise TypeError(f"{type(self).__name__}: {group}_names and {group}_kinds differ in length")
+            bad = [n for n in names if not _NAME.match(n)]
+            if bad:
+                raise TypeError(f"{type(self).__name__}: invalid {group} name {bad[0]!r}")
+            if len(set(names)) != len(names):
+                raise TypeError(f"{type(self).__name__}: duplicate {group} names")
+        channels = self.input_names + self.output_names
+        if len(set(channels)) != len(channels):
+            raise TypeError(f"{type(self).__name__}: an input and an output share a name")
+        self.nominal = design.values(self.parameter_names, self.parameter_kinds,
+                                     self.units_of(self.parameter_kinds))
+
+    # ------------------------------------------------------------------ metadata
+    @classmethod
+    def default_design(cls) -> Design:
+        """The design used when the user names none."""
+        raise UserError(f"mechanism {cls.name!r} has no default design: give one")
+
+    @classmethod
+    def from_design(cls, design=None) -> "Mechanism":
+        """Build the mechanism from a design file, mapping or :class:`Design` (None: default)."""
+        if design is None:
+            design = cls.default_design()
+        elif not isinstance(design, Design):
+            design = load_design(design, cls.option_names)
+        return cls(design)
+
+    def units_of(self, kinds) -> tuple[str, ...]:
+        """The mechanism's unit for each kind in ``kinds``."""
+        return tuple(self.length_unit if k == "length" else self.angle_unit for k in kinds)
+
+    @property
+    def parameter_units(self) -> tuple[str, ...]:
+        return self.units_of(self.parameter_kinds)
+
+    @property
+    def shape(self) -> dict:
+        """Sizes ``p, r, q, m``."""
+        return {"p": len(self.parameter_names), "r": len(self.input_names),
+                "q": len(self.output_names), "m": len(self.constraint_names)}
+
+    @property
+    def explicit(self) -> bool:
+        """True if ``f = v - g(d, s)`` (measured minus computed outputs)."""
+        return False
+
+    # ------------------------------------------------------------------ checks
+    def _check(self, d, S=None, V=None):
+        p, r, q = len(self.parameter_names), len(self.input_names), len(self.output_names)
+        d = np.asarray(d, dtype=float)
+        if d.shape != (p,):
+            raise ValueError(f"d: expected shape ({p},), got {d.shape}")
+        n = None
+        if S is not None:
+            S = np.asarray(S, dtype=float)
+            if S.ndim != 2 or S.shape[1] != r:
+                raise ValueError(f"S: expected shape (n, {r}), got {S.shape}")
+            n = S.shape[0]
+        if V is not None:
+            V = np.asarray(V, dtype=float)
+            if V.ndim != 2 or V.shape[1] != q or (n is not None and V.shape[0] != n):
+                raise ValueError(f"V: expected shape ({n if n is not None else 'n'}, {q}), got {V.shape}")
+        return d, S, V
+
+    def check_domain(self, d, S, V) -> None:
+        """Raise :class:`DomainError` naming the poses outside the model's domain."""
+        bad = self._domain_violations(d, S, V)
+        if bad is not None and bad.any():
+            rows = np.flatnonzero(bad)
+            raise DomainError(
+                f"{len(rows)} pose(s) outside the domain of {self.name} "
+                f"(unreachable or on another assembly branch): rows {describe_rows(rows)}",
+                rows)
+
+    # ------------------------------------------------------------------ public API
+    def f(self, d, S, V) -> np.ndarray:
+        """Constraint values ``f(d, s_j, v_j)`` for every pose: ``(n, m)``."""
+        d, S, V = self._check(d, S, V)
+        self.check_domain(d, S, V)
+        return self._f(d, S, V)
+
+    def f_and_df_dd(self, d, S, V):
+        """``f`` ``(n, m)`` and ``df/dd`` ``(n, m, p)`` in one call (the solver's hot path)."""
+        d, S, V = self._check(d, S, V)
+        self.check_domain(d, S, V)
+        return self._f_and_df_dd(d, S, V)
+
+    def jacobians(self, d, S, V):
+        """``f, df/dd, df/dv, df/ds`` with shapes ``(n,m), (n,m,p), (n,m,q), (n,m,r)``."""
+        d, S, V = self._check(d, S, V)
+        self.check_domain(d, S, V)
+        return self._jacobians(d, S, V)
+
+    def df_dd(self, d, S, V):
+        """``df/dd``: ``(n, m, p)``."""
+        return self.jacobians(d, S, V)[1]
+
+    def df_dv(self, d, S, V):
+        """``df/dv``: ``(n, m, q)``."""
+        return self.jacobians(d, S, V)[2]
+
+    def df_ds(self, d, S, V):
+        """``df/ds``: ``(n, m, r)``."""
+        return self.jacobians(d, S, V)[3]
+
+    def forward(self, d, S, V0=None) -> np.ndarray:
+        """Outputs ``V`` ``(n, q)`` reached with inputs ``S`` (forward kinematics).
+
+        Uses the mechanism's own solution where it has one; otherwise solves
+        ``f = 0`` for ``v`` pose by pose with Newton's method on ``df/dv``,
+        starting from ``V0`` or the mechanism's initial guess.
+        """
+        d, S, _ = self._check(d, S)
+        V = self._forward(d, S)
+        if V is not None:
+            return V
+        if V0 is None:
+            V0 = self._initial_outputs(d, S)
+        if V0 is None:
+            raise NotImplementedError(f"{self.name}: no forward kinematics and no initial guess; pass V0")
+        return solve_per_pose(lambda V: self._f_and_dv(d, S, V), np.array(V0, dtype=float),
+                              what=f"forward kinematics of {self.name}")
+
+    def inverse(self, d, V, S0=None) -> np.ndarray:
+        """Inputs ``S`` ``(n, r)`` that bring the mechanism to outputs ``V`` (inverse kinematics)."""
+        d, _, V = self._check(d, None, V)
+        S = self._inverse(d, V)
+        if S is not None:
+            return S
+        if S0 is None:
+            S0 = self._initial_inputs(d, V)
+        if S0 is None:
+            raise NotImplementedError(f"{self.name}: no inverse kinematics and no initial guess; pass S0")
+        return solve_per_pose(lambda S: self._f_and_ds(d, S, V), np.array(S0, dtype=float),
+                              what=f"inverse kinematics of {self.name}")
+
+    # ------------------------------------------------------------------ to implement
+    @abstractmethod
+    def _f(self, d, S, V) -> np.ndarray: ...
+
+    @abstractmethod
+    def _f_and_df_dd(self, d, S, V): ...
+
+    @abstractmethod
+    def _jacobians(self, d, S, V): ...
+
+    def _f_and_dv(self, d, S, V):
+        f, _, Jv, _ = self._jacobians(d, S, V)
+        return f, Jv
+
+    def _f_and_ds(self, d, S, V):
+        f, _, _, Js = self._jacobians(d, S, V)
+        return f, Js
+
+    def _domain_violations(self, d, S, V):
+        """Boolean mask ``(n,)`` of poses outside the model's domain, or None."""
+        return None
+
+    def _forward(self, d, S):
+        """Closed-form forward kinematics, or None to let the engine solve ``f = 0``."""
+        return None
+
+    def _inverse(self, d, V):
+        """Closed-form inverse kinematics, or None to let the engine solve ``f = 0``."""
+        return None
+
+    def _initial_outputs(self, d, S):
+        return None
+
+    def _initial_inputs(self, d, V):
+        return None
+
+    def __repr__(self):
+        s = self.shape
+        return f"<{type(self).__name__} {self.name!r}: p={s['p']}, r={s['r']}, q={s['q']}, m={s['m']}>"

@@ -1,0 +1,152 @@
+"""A calibration problem: mechanism + data + free parameters + weights.
+
+The problem linearises ``F(d, S, V)`` over all poses, chunk by chunk, and keeps
+only the triangular factor of the (whitened) Jacobian: ``[J | F] = Q R``.
+``R`` has ``RᵀR = JᵀJ`` and gives the same singular values and right singular
+vectors as ``J``, so memory does not grow with the number of poses.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import DomainError, UserError, describe_rows
+from .data import Measurements, report_factors
+
+
+@dataclass(frozen=True)
+class Linearization:
+    """The linearised problem at one ``d``.
+
+    Attributes
+    ----------
+    R : ndarray, shape (pf, pf)
+        Triangular factor of the whitened Jacobian of the free parameters.
+    qtf : ndarray, shape (pf,)
+        ``Qᵀ F`` (whitened): the least-squares step is ``-R⁻¹ qtf``.
+    rss : float
+        Whitened residual sum of squares ``|F|²``.
+    rms, max_abs : float
+        RMS and max of the raw constraint values, in the data's units.
+    """
+
+    R: np.ndarray
+    qtf: np.ndarray
+    rss: float
+    rms: float
+    max_abs: float
+
+
+class CalibrationProblem:
+    """Everything the solver needs, checked once.
+
+    Parameters
+    ----------
+    mechanism : Mechanism
+    data : Measurements
+    free : array of bool, shape (p,)
+        Parameters to calibrate; the others stay at their start values.
+    sigma : dict of str to float, optional
+        Measurement standard deviation per channel (input or output name), in
+        the mechanism's units.  Outputs default to 1, inputs to 0.  Without
+        ``sigma`` every constraint has unit weight.
+    chunk_size : int
+        Poses per chunk when linearising.
+    """
+
+    def __init__(self, mechanism, data: Measurements, free, sigma=None, chunk_size=50_000):
+        self.mechanism = mechanism
+        self.data = data
+        self.free = np.asarray(free, dtype=bool)
+        self.chunk_size = int(chunk_size)
+        self.n_equations = data.n * mechanism.shape["m"]
+        self._report = report_factors(mechanism.constraint_kinds, mechanism,
+                                      data.length_unit, data.angle_unit)
+        self._setup_weights(sigma)
+
+    def _setup_weights(self, sigma):
+        mech = self.mechanism
+        self.sigma = None if sigma is None else dict(sigma)
+        self._diag_weight = None
+        self._sigma_v = self._sigma_s = None
+        if sigma is None:
+            return
+        sv = np.array([sigma.get(n, 1.0) for n in mech.output_names], dtype=float)
+        ss = np.array([sigma.get(n, 0.0) for n in mech.input_names], dtype=float)
+        if (sv < 0).any() or (ss < 0).any():
+            raise UserError("sigma: standard deviations must be >= 0")
+        if mech.explicit and not ss.any():
+            if (sv <= 0).any():
+                raise UserError("sigma: every measured output needs a positive standard deviation")
+            self._diag_weight = 1.0 / sv             # f = v - g(d, s): cov(f) = diag(sigma_v^2)
+        else:
+            self._sigma_v, self._sigma_s = sv, ss
+
+    # ------------------------------------------------------------------ evaluation
+    def _chunks(self):
+        n = self.data.n
+        for start in range(0, n, self.chunk_size):
+            yield slice(start, min(start + self.chunk_size, n))
+
+    def _whitened(self, d, sl):
+        S, V = self.data.S[sl], self.data.V[sl]
+        mech = self.mechanism
+        if self._sigma_v is None:
+            f, Jd = mech.f_and_df_dd(d, S, V)
+            if self._diag_weight is not None:
+                w = self._diag_weight
+                return f, f * w, Jd * w[None, :, None]
+            return f, f, Jd
+        # Implicit constraints: cov(f_j) = Jv Σv Jvᵀ + Js Σs Jsᵀ, whitened per pose.
+        f, Jd, Jv, Js = mech.jacobians(d, S, V)
+        cov = (Jv * self._sigma_v**2) @ Jv.transpose(0, 2, 1) + (Js * self._sigma_s**2) @ Js.transpose(0, 2, 1)
+        try:
+            L = np.linalg.cholesky(cov)
+        except np.linalg.LinAlgError:
+            raise UserError("sigma: the constraint covariance is singular for some poses; "
+                            "give standard deviations for more channels") from None
+        fw = np.linalg.solve(L, f[..., None])[..., 0]
+        Jw = np.linalg.solve(L, Jd)
+        return f, fw, Jw
+
+    def _in_chunk(self, fn, d, sl):
+        """Call ``fn(d, sl)``; a DomainError is re-raised naming poses by their labels."""
+        try:
+            return fn(d, sl)
+        except DomainError as exc:
+            rows = np.asarray(exc.poses, dtype=int) + sl.start
+            labels = self.data.pose[rows]
+            raise DomainError(f"{len(rows)} pose(s) leave the domain of {self.mechanism.name} "
+                              f"during the calibration (unreachable or on another assembly "
+                              f"branch): poses {describe_rows(labels)}", rows) from None
+
+    def residuals(self, d) -> np.ndarray:
+        """Raw constraint values ``(n, m)`` at ``d``, in the data's units (measured - computed)."""
+        out = np.empty((self.data.n, self.mechanism.shape["m"]))
+        for sl in self._chunks():
+            out[sl] = self._in_chunk(
+                lambda d, sl: self.mechanism.f(d, self.data.S[sl], self.data.V[sl]), d, sl)
+        return out * self._report
+
+    def linearize(self, d) -> Linearization:
+        """Linearise at ``d``: accumulate the triangular factor chunk by chunk."""
+        pf = int(self.free.sum())
+        R = np.zeros((0, pf + 1))
+        sq = 0.0
+        mx = 0.0
+        for sl in self._chunks():
+            f, fw, Jw = self._in_chunk(self._whitened, d, sl)
+            block = np.empty((fw.size, pf + 1))
+            block[:, :pf] = Jw[:, :, self.free].reshape(-1, pf)
+            block[:, pf] = fw.ravel()
+            R = np.linalg.qr(np.vstack([R, block]), mode="r")
+            raw = f * self._report
+            sq += float(np.einsum("ij,ij->", raw, raw))
+            mx = max(mx, float(np.abs(raw).max()))
+        if R.shape[0] < pf + 1:
+            R = np.vstack([R, np.zeros((pf + 1 - R.shape[0], pf + 1))])
+        rss = float(R[:, pf] @ R[:, pf])
+        return Linearization(R[:pf, :pf], R[:pf, pf].copy(), rss,
+                             float(np.sqrt(sq / self.n_equations)), mx)

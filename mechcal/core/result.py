@@ -1,0 +1,180 @@
+"""The result of a calibration: every field documented, the dataset built on demand."""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .solver import Iterate, Status
+from .uncertainty import NullDirection
+
+
+@dataclass(frozen=True)
+class ValidationResult:
+    """Residuals on held-out poses before (nominal ``d``) and after calibration.
+
+    Attributes
+    ----------
+    residual, residual_nominal : ndarray (n_val, m)
+        Measured minus computed, in the validation data's units.
+    pose : ndarray (n_val,)
+    source, sha256 : str
+    """
+
+    residual: np.ndarray
+    residual_nominal: np.ndarray
+    pose: np.ndarray
+    source: str
+    sha256: str
+
+    @staticmethod
+    def _stats(r):
+        return float(np.sqrt(np.mean(r**2))), float(np.abs(r).max())
+
+    @property
+    def before(self):
+        """``(rms, max)`` at the nominal design."""
+        return self._stats(self.residual_nominal)
+
+    @property
+    def after(self):
+        """``(rms, max)`` at the calibrated design."""
+        return self._stats(self.residual)
+
+
+@dataclass(frozen=True, eq=False)
+class Result:
+    """What :func:`mechcal.calibrate` returns.
+
+    Attributes
+    ----------
+    mechanism : str
+        Registry name of the mechanism.
+    parameter_names, parameter_units : tuple of str
+        All ``p`` parameters, free and fixed, and their units.
+    free : ndarray of bool (p,)
+        Which parameters were calibrated.
+    d_nominal, d : ndarray (p,)
+        Start (design) values and the solution.
+    history : list of Iterate
+        ``d``, linearisation and SVD of every iteration; ``history[0]`` is nominal.
+    status : Status
+        Why the iterations stopped; ``message`` says it in words.
+    success : bool
+        True if the iterations converged.
+    nfev : int
+        Linearisations performed (evaluations of ``f`` and ``df/dd`` on all poses).
+    rank : int
+        Numerical rank of the final scaled Jacobian.
+    null_space : tuple of NullDirection
+        Parameter combinations the data do not determine (empty at full rank).
+    std_error : ndarray (p,)
+        Standard errors, from ``s² (JᵀJ)⁻¹`` with ``s²`` the residual variance;
+        0 for fixed parameters, NaN where not identifiable (see ``std_error_note``).
+    std_error_note : tuple of str
+        Why a standard error is missing (``""`` where it is given).
+    covariance, correlation : ndarray (p, p)
+    sigma_hat : float
+        Residual standard deviation (whitened units; with ``sigma`` given, about 1).
+    dof : int
+        Degrees of freedom ``N - rank`` (N equations).
+    calibrability : dict
+        ``cond(JᵀJ)`` at the solution: ``own_units`` (the parameters' units),
+        ``si`` (m and rad) and ``scaled`` (unit-norm columns).
+    residual : ndarray (n, m)
+        Final residuals, measured minus computed, in the data's units.
+    pose : ndarray (n,)
+        Pose labels of the calibration data.
+    constraint_names, constraint_kinds : tuple of str
+        Names and kinds (``length``/``angle``) of the ``m`` residual channels.
+    length_unit, angle_unit : str
+        Units of the data (and of ``residual``).
+    weighted : bool
+        True if the residuals were whitened by measurement standard deviations.
+    validation : ValidationResult or None
+    provenance : dict
+        mechcal version, data hashes and sources (and the pipeline's hash when run from one).
+    """
+
+    mechanism: str
+    parameter_names: tuple
+    parameter_units: tuple
+    free: np.ndarray
+    d_nominal: np.ndarray
+    d: np.ndarray
+    history: list
+    status: Status
+    nfev: int
+    rank: int
+    null_space: tuple
+    std_error: np.ndarray
+    std_error_note: tuple
+    covariance: np.ndarray
+    correlation: np.ndarray
+    sigma_hat: float
+    dof: int
+    calibrability: dict
+    residual: np.ndarray
+    pose: np.ndarray
+    constraint_names: tuple
+    constraint_kinds: tuple
+    length_unit: str
+    angle_unit: str
+    weighted: bool = False
+    validation: ValidationResult | None = None
+    provenance: dict = field(default_factory=dict)
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def message(self) -> str:
+        return self.status.message
+
+    @property
+    def success(self) -> bool:
+        return self.status in (Status.DEVIATIONS_STALLED, Status.SMALL_STEP)
+
+    @property
+    def n_iterations(self) -> int:
+        return len(self.history) - 1
+
+    @property
+    def residual_rms(self) -> np.ndarray:
+        """RMS of the residuals at every iterate (data units)."""
+        return np.array([it.lin.rms for it in self.history])
+
+    @property
+    def residual_max(self) -> np.ndarray:
+        """Max |residual| at every iterate (data units)."""
+        return np.array([it.lin.max_abs for it in self.history])
+
+    @property
+    def singular_values(self) -> np.ndarray:
+        """``(iterations, pf)``: singular values of the scaled ``JᵀJ`` (``sigma**2``)."""
+        return np.array([it.svd.sigma**2 for it in self.history])
+
+    @property
+    def singular_values_raw(self) -> np.ndarray:
+        """``(iterations, pf)``: singular values of ``JᵀJ`` in the parameters' own units."""
+        return np.array([it.svd.sigma_raw**2 for it in self.history])
+
+    @property
+    def d_history(self) -> np.ndarray:
+        return np.array([it.d for it in self.history])
+
+    def parameter_table(self):
+        """Rows ``(name, nominal, identified, change, std_error, unit, note)``."""
+        return [(n, self.d_nominal[j], self.d[j], self.d[j] - self.d_nominal[j], self.std_error[j],
+                 self.parameter_units[j], self.std_error_note[j])
+                for j, n in enumerate(self.parameter_names)]
+
+    @functools.cached_property
+    def dataset(self):
+        """The result as an :class:`xarray.Dataset` (names documented in docs/results.md)."""
+        from ..io.results import to_dataset
+
+        return to_dataset(self)
+
+
+__all__ = ["Result", "ValidationResult", "Iterate", "NullDirection", "Status"]

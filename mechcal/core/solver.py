@@ -1,0 +1,152 @@
+"""Gauss-Newton with the SVD of the column-scaled Jacobian (DESIGN.md 1.2).
+
+In iteration ``i`` the paper solves ``J_iᵀJ_i δd_i = J_iᵀ δr_i`` through
+``J_iᵀJ_i = U_i S_i V_iᵀ``, ``y_i = V_iᵀ δd_i``, ``S_i y_i = U_iᵀ J_iᵀ δr_i``.
+Here ``J_i`` is column-scaled (unit-norm columns) and the SVD is taken of its
+triangular factor ``R_i``: ``R_i = W Σ V_iᵀ`` gives ``S_i = Σ²`` and the same
+``V_i`` without squaring the condition number.  Components whose singular
+value falls below ``rcond · σ_max`` are left at zero: the minimum-norm member
+of the solution family.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+
+from .problem import CalibrationProblem, Linearization
+
+
+class Status(enum.IntEnum):
+    """Why the iterations stopped (``Result.status``)."""
+
+    MAX_ITERATIONS = 0
+    DEVIATIONS_STALLED = 1
+    SMALL_STEP = 2
+    DEVIATIONS_INCREASED = 3
+
+    @property
+    def message(self) -> str:
+        return {
+            0: "iteration limit reached before convergence",
+            1: "converged: the deviations stopped decreasing (relative change below ftol)",
+            2: "converged: the step fell below xtol",
+            3: "stopped: the last step increased the deviations and was rejected",
+        }[int(self)]
+
+
+@dataclass(frozen=True)
+class StepSVD:
+    """The SVD of one iteration's scaled system.
+
+    Attributes
+    ----------
+    scale : ndarray (pf,)
+        Column scaling ``D``: scaled parameter = parameter / D.
+    sigma : ndarray (pf,)
+        Singular values of the scaled ``J`` (descending); ``S_i = sigma**2``.
+    V : ndarray (pf, pf)
+        Right singular vectors (columns), in scaled coordinates.
+    sigma_raw : ndarray (pf,)
+        Singular values of ``J`` in the parameters' own units.
+    rank : int
+        Number of singular values above ``rcond · sigma[0]``.
+    rhs : ndarray (pf,)
+        ``Σ⁻¹ Uᵀ Jᵀ δr`` components: the full step is ``y = rhs`` (first ``rank``).
+    """
+
+    scale: np.ndarray
+    sigma: np.ndarray
+    V: np.ndarray
+    sigma_raw: np.ndarray
+    rank: int
+    rhs: np.ndarray
+
+    def step(self, y=None) -> np.ndarray:
+        """Parameter step ``δd`` (own units) for the components ``y`` (default: least squares)."""
+        if y is None:
+            y = np.where(np.arange(len(self.rhs)) < self.rank, self.rhs, 0.0)
+        return self.scale * (self.V @ y)
+
+    @property
+    def y(self) -> np.ndarray:
+        """Least-squares components ``y_i = V_iᵀ δd_i`` (scaled), null components zero."""
+        return np.where(np.arange(len(self.rhs)) < self.rank, self.rhs, 0.0)
+
+
+def decompose(lin: Linearization, rcond: float, scaling: str = "columns") -> StepSVD:
+    """SVD of the (scaled) linearised system."""
+    R = lin.R
+    pf = R.shape[1]
+    if scaling == "columns":
+        norms = np.linalg.norm(R, axis=0)
+        scale = np.where(norms > 0, 1.0 / np.where(norms > 0, norms, 1.0), 1.0)
+    else:
+        scale = np.ones(pf)
+    W, sigma, Vt = np.linalg.svd(R * scale)
+    sigma_raw = np.linalg.svd(R, compute_uv=False)
+    rank = int(np.sum(sigma > rcond * sigma[0])) if pf and sigma[0] > 0 else 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rhs = np.where(np.arange(pf) < rank, -(W.T @ lin.qtf) / sigma, 0.0)
+    return StepSVD(scale, sigma, Vt.T, sigma_raw, rank, rhs)
+
+
+@dataclass(frozen=True)
+class Iterate:
+    """One point of the iteration history: ``d_i`` and its linearisation and SVD."""
+
+    d: np.ndarray
+    lin: Linearization
+    svd: StepSVD
+
+
+def gauss_newton(problem: CalibrationProblem, d0, *, max_iterations=20, ftol=1e-10, xtol=1e-10,
+                 rcond=1e-10, scaling="columns", steps=None):
+    """Iterate ``d_{i+1} = d_i + δd_i`` from ``d0`` while the deviations decrease.
+
+    Parameters
+    ----------
+    steps : callable, optional
+        ``steps(i, svd) -> y`` overrides the components of step ``i`` (used by the
+        weak-subspace stage); by default the least-squares components.
+
+    Returns
+    -------
+    history : list of Iterate
+        ``history[0]`` is ``d0``; the last entry is the solution.
+    status : Status
+    nfev : int
+        Number of linearisations (each evaluates ``f`` and ``df/dd`` on all poses).
+    """
+    free = problem.free
+    d = np.array(d0, dtype=float)
+    lin = problem.linearize(d)
+    svd = decompose(lin, rcond, scaling)
+    history = [Iterate(d, lin, svd)]
+    nfev = 1
+    status = Status.MAX_ITERATIONS
+    for i in range(max_iterations):
+        y = None if steps is None else steps(i, svd)
+        delta = svd.step(y)
+        d_new = d.copy()
+        d_new[free] += delta
+        lin_new = problem.linearize(d_new)
+        nfev += 1
+        stalled = abs(lin.rss - lin_new.rss) <= ftol * max(lin_new.rss, 1e-300)
+        if steps is None and lin_new.rss > lin.rss:
+            # Keep the better point; an increase within ftol is rounding at the optimum.
+            status = Status.DEVIATIONS_STALLED if stalled else Status.DEVIATIONS_INCREASED
+            break
+        small = np.linalg.norm(delta / svd.scale) <= xtol * (np.linalg.norm(d_new[free] / svd.scale) + xtol)
+        d, lin = d_new, lin_new
+        svd = decompose(lin, rcond, scaling)
+        history.append(Iterate(d, lin, svd))
+        if small:
+            status = Status.SMALL_STEP
+            break
+        if stalled:
+            status = Status.DEVIATIONS_STALLED
+            break
+    return history, status, nfev

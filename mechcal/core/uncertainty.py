@@ -1,0 +1,141 @@
+"""Standard errors, correlations, null spaces and calibrability of a solution."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import units as _units
+from .solver import StepSVD
+
+
+@dataclass(frozen=True)
+class NullDirection:
+    """A parameter combination the data do not determine.
+
+    Attributes
+    ----------
+    coefficients : ndarray (p,)
+        Direction in parameter space (own units), largest coefficient 1;
+        moving ``d`` along it leaves every residual unchanged (to first order).
+    text : str
+        The direction as a named combination, e.g. ``"a - b"``.
+    """
+
+    coefficients: np.ndarray
+    text: str
+
+
+@dataclass(frozen=True)
+class Uncertainty:
+    """Linearised uncertainty of the free parameters (full length p; fixed ones 0)."""
+
+    covariance: np.ndarray
+    std_error: np.ndarray
+    correlation: np.ndarray
+    notes: tuple
+    sigma_hat: float
+    dof: int
+    null_space: tuple
+
+
+def combination_text(coefficients, names, tol=1e-3) -> str:
+    """``[1, -1, 0.5]`` with names ``a, b, c`` -> ``'a - b + 0.5 c'``."""
+    parts = []
+    for c, n in zip(coefficients, names):
+        if abs(c) < tol:
+            continue
+        mag = abs(c)
+        term = n if abs(mag - 1) < 5e-4 else f"{mag:.3g} {n}"
+        sign = "-" if c < 0 else "+"
+        parts.append((sign, term))
+    if not parts:
+        return "0"
+    first = ("-" if parts[0][0] == "-" else "") + parts[0][1]
+    return " ".join([first] + [f"{s} {t}" for s, t in parts[1:]])
+
+
+def _sparse_basis(N):
+    """Rows of ``Nᵀ`` brought to reduced row-echelon form (column pivoting): a sparse basis."""
+    A = N.T.copy()
+    k, p = A.shape
+    pivots = []
+    for row in range(k):
+        sub = np.abs(A[row:, :])
+        sub[:, pivots] = 0
+        i, j = np.unravel_index(np.argmax(sub), sub.shape)
+        i += row
+        A[[row, i]] = A[[i, row]]
+        A[row] /= A[row, j]
+        for other in range(k):
+            if other != row:
+                A[other] -= A[other, j] * A[row]
+        pivots.append(j)
+    return A
+
+
+def analyse(svd: StepSVD, rss: float, n_equations: int, free, names) -> Uncertainty:
+    """Covariance ``s² (JᵀJ)⁺`` with ``s² = rss / (N - rank)``, and what is not identifiable."""
+    p = len(free)
+    pf = int(np.sum(free))
+    rank = svd.rank
+    dof = n_equations - rank
+    s2 = rss / dof if dof > 0 else np.nan
+    Vr = svd.V[:, :rank] / svd.sigma[:rank]
+    cov_s = s2 * (Vr @ Vr.T)
+    cov_f = cov_s * np.outer(svd.scale, svd.scale)
+    idx = np.flatnonzero(free)
+    cov = np.zeros((p, p))
+    cov[np.ix_(idx, idx)] = cov_f
+    std = np.zeros(p)
+    std[idx] = np.sqrt(np.clip(np.diag(cov_f), 0, None))
+    notes = [""] * p
+    for j in range(p):
+        if not free[j]:
+            notes[j] = "fixed"
+    nulls = []
+    if rank < pf:
+        N = svd.V[:, rank:] * svd.scale[:, None]        # own units
+        basis = _sparse_basis(N / np.linalg.norm(N, axis=0))
+        for row in basis:
+            row = row / np.abs(row).max()
+            full = np.zeros(p)
+            full[idx] = row
+            nulls.append(NullDirection(full, combination_text(full, names)))
+        involved = np.abs(svd.V[:, rank:]).max(axis=1) > 1e-8
+        for jf, j in enumerate(idx):
+            if involved[jf]:
+                std[j] = np.nan
+                combo = next(nd.text for nd in nulls if abs(nd.coefficients[j]) > 1e-8)
+                notes[j] = f"not identifiable: moves along the null direction {combo}"
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(std, std)
+    corr[~np.isfinite(corr)] = np.nan
+    for j in range(p):
+        if free[j] and np.isfinite(std[j]):
+            corr[j, j] = 1.0
+    return Uncertainty(cov, std, corr, tuple(notes), float(np.sqrt(s2)) if dof > 0 else np.nan,
+                       int(dof), tuple(nulls))
+
+
+def calibrability(svd: StepSVD, kinds, units_own) -> dict:
+    """``C = cond(JᵀJ)`` three ways: own units, SI units (m, rad), unit-norm columns.
+
+    Parameters
+    ----------
+    kinds, units_own : sequences of str
+        Kind and unit of each free parameter.
+
+    Rank-deficient systems have ``C = inf``.
+    """
+    to_si = np.array([_units.factor(u, _units.SI[k]) for k, u in zip(kinds, units_own)])
+    # Scaled R = W Σ Vᵀ, so R = W Σ Vᵀ / scale, and in SI (d_si = d * to_si) R / to_si;
+    # W is orthogonal and drops out of the singular values.
+    si = np.linalg.svd((svd.sigma[:, None] * svd.V.T) / (svd.scale * to_si)[None, :],
+                       compute_uv=False)
+    return {"own_units": _cond(svd.sigma_raw), "si": _cond(si), "scaled": _cond(svd.sigma)}
+
+
+def _cond(sig) -> float:
+    return float((sig[0] / sig[-1]) ** 2) if len(sig) and sig[-1] > 0 else float("inf")

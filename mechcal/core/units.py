@@ -1,0 +1,44 @@
+"""Units of lengths and angles, and conversion between them.
+
+Every quantity in mechcal has a unit of one of two kinds, ``length`` or
+``angle``.  Mechanisms state the unit of each parameter and channel; data and
+reports state theirs; conversion goes through these tables.
+"""
+
+from __future__ import annotations
+
+import math
+
+from ..errors import UserError
+
+#: Size of each unit in the SI unit of its kind (m, rad).
+LENGTH_UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6}
+ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0, "mrad": 1e-3, "urad": 1e-6}
+KINDS = {"length": LENGTH_UNITS, "angle": ANGLE_UNITS}
+SI = {"length": "m", "angle": "rad"}
+
+
+def kind_of(unit: str) -> str:
+    """Return ``'length'`` or ``'angle'`` for a unit name."""
+    for kind, table in KINDS.items():
+        if unit in table:
+            return kind
+    known = ", ".join(sorted(LENGTH_UNITS) + sorted(ANGLE_UNITS))
+    raise UserError(f"unknown unit {unit!r} (known: {known})")
+
+
+def factor(from_unit: str, to_unit: str) -> float:
+    """Multiply a value in ``from_unit`` by this to get it in ``to_unit``."""
+    k_from, k_to = kind_of(from_unit), kind_of(to_unit)
+    if k_from != k_to:
+        raise UserError(f"cannot convert {from_unit!r} ({k_from}) to {to_unit!r} ({k_to})")
+    table = KINDS[k_from]
+    return table[from_unit] / table[to_unit]
+
+
+def check_unit(unit: str, kind: str, where: str | None = None) -> str:
+    """Check that ``unit`` names a unit of ``kind``; return it."""
+    table = KINDS[kind]
+    if unit not in table:
+        raise UserError(f"{unit!r} is not a {kind} unit (use one of: {', '.join(table)})", where)
+    return unit

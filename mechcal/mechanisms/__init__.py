@@ -1,0 +1,1 @@
+"""Built-in mechanisms and the symbolic helper that generates their code."""

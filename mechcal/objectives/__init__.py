@@ -1,0 +1,1 @@
+"""Error norms for the weak-subspace optimisation (pluggable; see the subspace stage)."""

@@ -1,0 +1,1 @@
+"""Optimisers for the weak-subspace optimisation (pluggable; see the subspace stage)."""

@@ -1,0 +1,1 @@
+"""YAML pipelines: schema, validation and running."""

@@ -1,0 +1,43 @@
+"""Shared fixtures: an isolated code-generation cache and the Trijoint 900H."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+
+@pytest.fixture(scope="session", autouse=True)
+def mechcal_cache_dir(tmp_path_factory):
+    """Generated kinematics go to a fresh directory, never to ~/.cache.
+
+    Session-scoped (the Trijoint's code is generated once per run); every
+    mechanism is built inside a fixture or test, after this has run.
+    """
+    path = tmp_path_factory.mktemp("mechcal_cache")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MECHCAL_CACHE_DIR", str(path))
+        mp.delenv("XDG_CACHE_HOME", raising=False)
+        yield path
+
+
+@pytest.fixture(scope="session")
+def trijoint(mechcal_cache_dir):
+    import mechcal
+
+    return mechcal.load_mechanism("trijoint_900h")
+
+
+@pytest.fixture(scope="session")
+def plate(trijoint):
+    from mechcal.simulation import pin_plate
+
+    targets = pin_plate(trijoint)
+    assert targets.shape == (99, 2)
+    return targets
+
+
+def perturbed_design(mech, seed=0, length=0.5, angle=3e-4):
+    """Nominal design plus manufacturing-error-sized deviations of random sign."""
+    rng = np.random.default_rng(seed)
+    size = np.where(np.array(mech.parameter_kinds) == "length", length, angle)
+    return mech.nominal + size * rng.choice((-1.0, 1.0), size.shape)
