@@ -27,6 +27,7 @@ import gc
 import io
 import os
 import pstats
+import subprocess
 import sys
 import time
 
@@ -37,6 +38,18 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import mechcal  # noqa: E402
 from mechcal.simulation import pin_plate  # noqa: E402
 from scipy.optimize import least_squares  # noqa: E402
+
+
+def git_state(root):
+    """``'<commit> (+ uncommitted changes in mechcal/)'``, or ``'?'`` outside git."""
+    try:
+        head = subprocess.run(["git", "-C", root, "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, timeout=10).stdout.strip() or "no commit"
+        dirty = subprocess.run(["git", "-C", root, "status", "--porcelain", "--", "mechcal"],
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+        return head + (" + uncommitted changes in mechcal/" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        return "?"
 
 
 def make_scipy_solvers(mech, S, V, tol):
@@ -153,6 +166,8 @@ def main(argv=None):
           f"machine_seed {args.machine_seed}, seed {args.seed}")
     print(f"python {sys.version.split()[0]}, numpy {np.__version__}, scipy {__import__('scipy').__version__}, "
           f"repeat {args.repeat} (interleaved, rotating order), warmup {args.warmup}")
+    pkg = os.path.dirname(os.path.abspath(mechcal.__file__))
+    print(f"mechcal from {pkg} at {git_state(os.path.dirname(pkg))}")
     print(f"tolerances: ftol {args.ftol:g}, xtol {args.xtol:g} (both); gtol {args.gtol:g} (scipy); "
           f"scipy method='lm', x_scale='jac'")
     print()
@@ -171,13 +186,21 @@ def main(argv=None):
         print(f"  ({name}: {sols[name][5]})")
     print()
     print(f"Time per calibration [ms] over {args.repeat} repetitions")
-    print(f"  {'method':<14}{'median':>9}{'min':>9}{'p25':>9}{'p75':>9}{'mechcal/this':>14}{'paired median':>15}")
+    print(f"  {'method':<14}{'median':>9}{'min':>9}{'p25':>9}{'p75':>9}"
+          f"{'mechcal/this':>14}{'paired':>9}{'of mins':>9}")
     for name in names:
         v = t[name] * 1e3
         ratio = med["mechcal"] / med[name]
         paired = float(np.median(t["mechcal"] / t[name]))
+        of_mins = float(t["mechcal"].min() / t[name].min())
         print(f"  {name:<14}{np.median(v):>9.3f}{v.min():>9.3f}{np.percentile(v, 25):>9.3f}"
-              f"{np.percentile(v, 75):>9.3f}{ratio:>14.3f}{paired:>15.3f}")
+              f"{np.percentile(v, 75):>9.3f}{ratio:>14.3f}{paired:>9.3f}{of_mins:>9.3f}")
+    print("  (mechcal/this = ratio of medians; paired = median of the per-repetition ratios; "
+          "of mins = ratio of the minima)")
+    spread = max((np.percentile(v, 75) - np.percentile(v, 25)) / np.median(v) for v in t.values())
+    if spread > 0.25:
+        print(f"  WARNING: noisy run (largest interquartile range = {100 * spread:.0f}% of the median); "
+              f"trust the paired ratio and the ratio of minima more, or rerun")
     print()
     print("Evaluation cost at the solution (median of 5 batches of 200 calls)")
     print(f"  m.f_and_df_dd (99 poses): {t_fdd * 1e3:.4f} ms   m.f: {t_f * 1e3:.4f} ms")

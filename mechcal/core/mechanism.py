@@ -138,7 +138,9 @@ class Mechanism(ABC):
 
     def check_domain(self, d, S, V) -> None:
         """Raise :class:`DomainError` naming the poses outside the model's domain."""
-        bad = self._domain_violations(d, S, V)
+        self._raise_domain(self._domain_violations(d, S, V))
+
+    def _raise_domain(self, bad) -> None:
         if bad is not None and bad.any():
             rows = np.flatnonzero(bad)
             raise DomainError(
@@ -156,8 +158,9 @@ class Mechanism(ABC):
     def f_and_df_dd(self, d, S, V):
         """``f`` ``(n, m)`` and ``df/dd`` ``(n, m, p)`` in one call (the solver's hot path)."""
         d, S, V = self._check(d, S, V)
-        self.check_domain(d, S, V)
-        return self._f_and_df_dd(d, S, V)
+        f, J, bad = self._f_and_df_dd_domain(d, S, V)
+        self._raise_domain(bad)
+        return f, J
 
     def jacobians(self, d, S, V):
         """``f, df/dd, df/dv, df/ds`` with shapes ``(n,m), (n,m,p), (n,m,q), (n,m,r)``."""
@@ -217,6 +220,11 @@ class Mechanism(ABC):
 
     @abstractmethod
     def _jacobians(self, d, S, V): ...
+
+    def _f_and_df_dd_domain(self, d, S, V):
+        """``f``, ``df/dd`` and the domain mask in one call (override to share the work)."""
+        f, J = self._f_and_df_dd(d, S, V)
+        return f, J, self._domain_violations(d, S, V)
 
     def _f_and_dv(self, d, S, V):
         f, _, Jv, _ = self._jacobians(d, S, V)

@@ -8,6 +8,7 @@ vectors as ``J``, so memory does not grow with the number of poses.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,6 +61,7 @@ class CalibrationProblem:
         self.mechanism = mechanism
         self.data = data
         self.free = np.asarray(free, dtype=bool)
+        self._all_free = bool(self.free.all())
         self.chunk_size = int(chunk_size)
         self.n_equations = data.n * mechanism.shape["m"]
         self._report = report_factors(mechanism.constraint_kinds, mechanism,
@@ -124,6 +126,9 @@ class CalibrationProblem:
 
     def residuals(self, d) -> np.ndarray:
         """Raw constraint values ``(n, m)`` at ``d``, in the data's units (measured - computed)."""
+        key, cached = getattr(self, "_last_residuals", (None, None))
+        if key == np.asarray(d, dtype=float).tobytes():
+            return cached.copy()       # from the last linearisation at this very d
         out = np.empty((self.data.n, self.mechanism.shape["m"]))
         for sl in self._chunks():
             out[sl] = self._in_chunk(
@@ -133,20 +138,40 @@ class CalibrationProblem:
     def linearize(self, d) -> Linearization:
         """Linearise at ``d``: accumulate the triangular factor chunk by chunk."""
         pf = int(self.free.sum())
-        R = np.zeros((0, pf + 1))
+        R = None
         sq = 0.0
         mx = 0.0
+        raw_all = np.empty((self.data.n, self.mechanism.shape["m"]))
         for sl in self._chunks():
             f, fw, Jw = self._in_chunk(self._whitened, d, sl)
             block = np.empty((fw.size, pf + 1))
-            block[:, :pf] = Jw[:, :, self.free].reshape(-1, pf)
+            block[:, :pf] = (Jw if self._all_free else Jw[:, :, self.free]).reshape(-1, pf)
             block[:, pf] = fw.ravel()
-            R = np.linalg.qr(np.vstack([R, block]), mode="r")
-            raw = f * self._report
-            sq += float(np.einsum("ij,ij->", raw, raw))
-            mx = max(mx, float(np.abs(raw).max()))
+            R = _qr_r(block if R is None else np.vstack([R, block]))
+            raw = raw_all[sl] = f * self._report
+            flat = raw.ravel()
+            sq += float(flat @ flat)
+            mx = max(mx, float(np.abs(flat).max()))
         if R.shape[0] < pf + 1:
             R = np.vstack([R, np.zeros((pf + 1 - R.shape[0], pf + 1))])
         rss = float(R[:, pf] @ R[:, pf])
+        self._last_residuals = (d.tobytes(), raw_all)
         return Linearization(R[:pf, :pf], R[:pf, pf].copy(), rss,
                              float(np.sqrt(sq / self.n_equations)), mx)
+
+
+def _qr_r(A):
+    """The triangular factor ``R`` of ``A = QR`` (LAPACK geqrf; Q is never formed)."""
+    from scipy.linalg.lapack import dgeqrf  # imported on first use: keeps `import mechcal` light
+
+    qr, _, _, info = dgeqrf(A, overwrite_a=True)
+    if info != 0:  # pragma: no cover - LAPACK reports only argument errors here
+        raise RuntimeError(f"geqrf failed with info={info}")
+    k = min(A.shape)
+    return qr[:k] * _upper_mask(k, A.shape[1])
+
+
+@functools.lru_cache(maxsize=64)
+def _upper_mask(k, n):
+    return np.triu(np.ones((k, n)))
+

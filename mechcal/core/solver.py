@@ -12,6 +12,7 @@ of the solution family.
 from __future__ import annotations
 
 import enum
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,48 +50,64 @@ class StepSVD:
         Singular values of the scaled ``J`` (descending); ``S_i = sigma**2``.
     V : ndarray (pf, pf)
         Right singular vectors (columns), in scaled coordinates.
-    sigma_raw : ndarray (pf,)
-        Singular values of ``J`` in the parameters' own units.
+    R : ndarray (pf, pf)
+        Triangular factor of ``J`` (own units); ``sigma_raw`` comes from it.
     rank : int
         Number of singular values above ``rcond · sigma[0]``.
     rhs : ndarray (pf,)
-        ``Σ⁻¹ Uᵀ Jᵀ δr`` components: the full step is ``y = rhs`` (first ``rank``).
+        ``Σ⁻¹ Uᵀ Jᵀ δr`` for the first ``rank`` components, zero for the rest:
+        the least-squares (minimum-norm) step is ``y = rhs``.
     """
 
     scale: np.ndarray
     sigma: np.ndarray
     V: np.ndarray
-    sigma_raw: np.ndarray
+    R: np.ndarray
     rank: int
     rhs: np.ndarray
+
+    @functools.cached_property
+    def sigma_raw(self) -> np.ndarray:
+        """Singular values of ``J`` in the parameters' own units."""
+        from scipy.linalg.lapack import dgesdd
+
+        return dgesdd(self.R, compute_uv=0)[1]
+
+    @property
+    def predicted_decrease(self) -> float:
+        """Decrease of the residual sum of squares that the full step predicts."""
+        return float(np.sum((self.rhs[:self.rank] * self.sigma[:self.rank]) ** 2))
 
     def step(self, y=None) -> np.ndarray:
         """Parameter step ``δd`` (own units) for the components ``y`` (default: least squares)."""
         if y is None:
-            y = np.where(np.arange(len(self.rhs)) < self.rank, self.rhs, 0.0)
+            y = self.rhs
         return self.scale * (self.V @ y)
 
     @property
     def y(self) -> np.ndarray:
         """Least-squares components ``y_i = V_iᵀ δd_i`` (scaled), null components zero."""
-        return np.where(np.arange(len(self.rhs)) < self.rank, self.rhs, 0.0)
+        return self.rhs
 
 
 def decompose(lin: Linearization, rcond: float, scaling: str = "columns") -> StepSVD:
     """SVD of the (scaled) linearised system."""
     R = lin.R
     pf = R.shape[1]
+    scale = np.ones(pf)
     if scaling == "columns":
-        norms = np.linalg.norm(R, axis=0)
-        scale = np.where(norms > 0, 1.0 / np.where(norms > 0, norms, 1.0), 1.0)
-    else:
-        scale = np.ones(pf)
-    W, sigma, Vt = np.linalg.svd(R * scale)
-    sigma_raw = np.linalg.svd(R, compute_uv=False)
-    rank = int(np.sum(sigma > rcond * sigma[0])) if pf and sigma[0] > 0 else 0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rhs = np.where(np.arange(pf) < rank, -(W.T @ lin.qtf) / sigma, 0.0)
-    return StepSVD(scale, sigma, Vt.T, sigma_raw, rank, rhs)
+        norms = np.sqrt(np.einsum("ij,ij->j", R, R))
+        nz = norms > 0
+        scale[nz] = 1.0 / norms[nz]
+    from scipy.linalg.lapack import dgesdd  # imported on first use: keeps `import mechcal` light
+
+    W, sigma, Vt, info = dgesdd(R * scale)
+    if info != 0:
+        W, sigma, Vt = np.linalg.svd(R * scale)   # gesdd did not converge: the robust driver
+    rank = int(np.count_nonzero(sigma > rcond * sigma[0])) if pf and sigma[0] > 0 else 0
+    rhs = np.zeros(pf)
+    rhs[:rank] = -(W[:, :rank].T @ lin.qtf) / sigma[:rank]
+    return StepSVD(scale, sigma, Vt.T, R, rank, rhs)
 
 
 @dataclass(frozen=True)
@@ -128,6 +145,9 @@ def gauss_newton(problem: CalibrationProblem, d0, *, max_iterations=20, ftol=1e-
     nfev = 1
     status = Status.MAX_ITERATIONS
     for i in range(max_iterations):
+        if steps is None and svd.predicted_decrease <= ftol * lin.rss:
+            status = Status.DEVIATIONS_STALLED     # at the optimum: no step would help
+            break
         y = None if steps is None else steps(i, svd)
         delta = svd.step(y)
         d_new = d.copy()

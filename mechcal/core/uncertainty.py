@@ -86,14 +86,14 @@ def analyse(svd: StepSVD, rss: float, n_equations: int, free, names) -> Uncertai
     cov_s = s2 * (Vr @ Vr.T)
     cov_f = cov_s * np.outer(svd.scale, svd.scale)
     idx = np.flatnonzero(free)
-    cov = np.zeros((p, p))
-    cov[np.ix_(idx, idx)] = cov_f
+    if pf == p:
+        cov = cov_f
+    else:
+        cov = np.zeros((p, p))
+        cov[np.ix_(idx, idx)] = cov_f
     std = np.zeros(p)
-    std[idx] = np.sqrt(np.clip(np.diag(cov_f), 0, None))
-    notes = [""] * p
-    for j in range(p):
-        if not free[j]:
-            notes[j] = "fixed"
+    std[idx] = np.sqrt(np.maximum(np.diag(cov_f), 0.0))
+    notes = ["" if f else "fixed" for f in free]
     nulls = []
     if rank < pf:
         N = svd.V[:, rank:] * svd.scale[:, None]        # own units
@@ -112,9 +112,8 @@ def analyse(svd: StepSVD, rss: float, n_equations: int, free, names) -> Uncertai
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(std, std)
     corr[~np.isfinite(corr)] = np.nan
-    for j in range(p):
-        if free[j] and np.isfinite(std[j]):
-            corr[j, j] = 1.0
+    known = np.flatnonzero(free & np.isfinite(std) & (std > 0))
+    corr[known, known] = 1.0
     return Uncertainty(cov, std, corr, tuple(notes), float(np.sqrt(s2)) if dof > 0 else np.nan,
                        int(dof), tuple(nulls))
 

@@ -27,8 +27,14 @@ def kind_of(unit: str) -> str:
     raise UserError(f"unknown unit {unit!r} (known: {known})")
 
 
+_SIZE = {u: (k, size) for k, table in KINDS.items() for u, size in table.items()}
+
+
 def factor(from_unit: str, to_unit: str) -> float:
     """Multiply a value in ``from_unit`` by this to get it in ``to_unit``."""
+    a, b = _SIZE.get(from_unit), _SIZE.get(to_unit)
+    if a is not None and b is not None and a[0] == b[0]:
+        return a[1] / b[1]
     k_from, k_to = kind_of(from_unit), kind_of(to_unit)
     if k_from != k_to:
         raise UserError(f"cannot convert {from_unit!r} ({k_from}) to {to_unit!r} ({k_to})")

@@ -150,17 +150,17 @@ def _read_csv(raw: bytes, where: str, mechanism):
                 try:
                     float(c)
                 except ValueError:
-                    raise UserError(f"column {name!r}: {c!r} is not a number",
+                    raise UserError(f"column {name!r}: {str(c)!r} is not a number",
                                     f"{where}: line {data_lines[i]}") from None
             raise
         bad = ~np.isfinite(values)
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
-            raise UserError(f"column {name!r}: {col[i]!r} is not a finite number",
+            raise UserError(f"column {name!r}: {str(col[i])!r} is not a finite number",
                             f"{where}: line {data_lines[i]}")
         if name == "pose" and (values != np.round(values)).any():
             i = int(np.flatnonzero(values != np.round(values))[0])
-            raise UserError(f"column 'pose': {col[i]!r} is not an integer label", f"{where}: line {data_lines[i]}")
+            raise UserError(f"column 'pose': {str(col[i])!r} is not an integer label", f"{where}: line {data_lines[i]}")
         columns[name] = values
     return columns, file_units, data_lines
 

@@ -28,7 +28,7 @@ import numpy as np
 from ..core.mechanism import Mechanism
 
 #: Bump when the generated code changes shape, to invalidate old caches.
-GENERATOR_VERSION = "1"
+GENERATOR_VERSION = "3"
 
 _loaded: dict[str, types.ModuleType] = {}
 
@@ -92,7 +92,12 @@ class SymbolicMechanism(Mechanism):
         return self._code.f(d, S, V)
 
     def _f_and_df_dd(self, d, S, V):
-        return self._code.f_dd(d, S, V)
+        return self._code.f_dd(d, S, V)[:2]
+
+    def _f_and_df_dd_domain(self, d, S, V):
+        # The domain expressions are intermediate results of f: one generated call.
+        f, J, *dom = self._code.f_dd(d, S, V)
+        return f, J, (self._outside(dom[0]) if dom else None)
 
     def _jacobians(self, d, S, V):
         return self._code.jacobians(d, S, V)
@@ -111,9 +116,11 @@ class SymbolicMechanism(Mechanism):
         check = getattr(self._code, "domain", None)
         if check is None:
             return None
-        values, low, high = check(d, S, V)
-        with np.errstate(invalid="ignore"):
-            ok = (values >= low) & (values <= high)
+        return self._outside(check(d, S, V)[0])
+
+    def _outside(self, values):
+        # NaN compares False (and silently): a NaN value counts as outside.
+        ok = (values >= self._code.DOMAIN_LOW) & (values <= self._code.DOMAIN_HIGH)
         return ~ok.all(axis=1)
 
 
@@ -221,7 +228,10 @@ def generate_source(mech: SymbolicMechanism) -> str:
     ]
     head = _unpack(d, s, v)
     lines += _function("f", head, [("f", ex["f"], (m,))])
-    lines += _function("f_dd", head, [("f", ex["f"], (m,)), ("J", ex["dd"], (m, p))])
+    dd_outputs = [("f", ex["f"], (m,)), ("J", ex["dd"], (m, p))]
+    if "domain" in ex:
+        dd_outputs.append(("dom", sp.Matrix([e for e, _, _ in ex["domain"]]), (len(ex["domain"]),)))
+    lines += _function("f_dd", head, dd_outputs)
     lines += _function("f_dv", head, [("f", ex["f"], (m,)), ("J", ex["dv"], (m, q))])
     lines += _function("f_ds", head, [("f", ex["f"], (m,)), ("J", ex["ds"], (m, r))])
     lines += _function("jacobians", head, [("f", ex["f"], (m,)), ("Jd", ex["dd"], (m, p)),
@@ -279,7 +289,8 @@ def _function(fname, head, outputs, args="d, S, V"):
                 if e != 0:
                     flat.append(e)
                     where.append((k, i, j))
-    replacements, reduced = sp.cse(flat, symbols=sp.numbered_symbols("_c"), order="none")
+    replacements, reduced = sp.cse(flat, symbols=sp.numbered_symbols("_c"), order="none",
+                                   optimizations="basic")
     body = [f"def {fname}({args}):"] + head
     for sym, e in replacements:
         body.append(f"    {sym} = {printer.doprint(e)}")

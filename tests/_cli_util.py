@@ -1,0 +1,117 @@
+"""Helpers for the command-line tests (test_bad_input.py, test_cli.py).
+
+Not a test module (no ``test_`` prefix): the fixtures here are imported by
+name into the modules that use them.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+EXAMPLE = REPO / "examples" / "trijoint_900h"
+EXAMPLE_FILES = ("pipeline.yaml", "calibration.csv", "validation.csv")
+
+
+@pytest.fixture(scope="session")
+def cli_env(tmp_path_factory):
+    """Environment of the CLI subprocesses: generated code in a private cache, never ~/.cache.
+
+    Uses the cache directory that conftest.py may already have set (so the
+    Trijoint's code is generated once per test run); otherwise a fresh one.
+    """
+    env = dict(os.environ)
+    if not env.get("MECHCAL_CACHE_DIR"):
+        env["MECHCAL_CACHE_DIR"] = str(tmp_path_factory.mktemp("mechcal_cli_cache"))
+    env.pop("XDG_CACHE_HOME", None)
+    env["PYTHONIOENCODING"] = "utf-8"
+    env.pop("PYTHONWARNINGS", None)
+    return env
+
+
+@pytest.fixture(scope="session")
+def cli(cli_env):
+    """``cli(*args, cwd=DIR)``: run ``python -m mechcal.cli ARGS`` in DIR; a CompletedProcess."""
+
+    def run(*args, cwd, timeout=300):
+        return subprocess.run([sys.executable, "-m", "mechcal.cli", *map(str, args)], cwd=cwd,
+                              env=cli_env, capture_output=True, text=True, encoding="utf-8",
+                              timeout=timeout)
+
+    return run
+
+
+def copy_example(dst: Path) -> Path:
+    """Copy the example's pipeline and data files into ``dst``; return ``dst``."""
+    dst.mkdir(parents=True, exist_ok=True)
+    for name in EXAMPLE_FILES:
+        shutil.copyfile(EXAMPLE / name, dst / name)
+    return dst
+
+
+def replace_text(path: Path, old: str, new: str, count: int = 1) -> None:
+    """Replace ``old`` by ``new`` in a text file, insisting that ``old`` occurs ``count`` times."""
+    text = path.read_text(encoding="utf-8")
+    assert text.count(old) == count, f"{path.name}: {old!r} occurs {text.count(old)} times"
+    path.write_text(text.replace(old, new), encoding="utf-8", newline="")
+
+
+def csv_layout(path: Path):
+    """``(lines, header_index, header)`` of a measurement CSV (lines without line ends)."""
+    lines = path.read_text(encoding="utf-8").splitlines()
+    h = next(i for i, line in enumerate(lines) if line.strip() and not line.lstrip().startswith("#"))
+    return lines, h, [c.strip() for c in lines[h].split(",")]
+
+
+def set_cell(path: Path, pose: int, column: str, value: str) -> int:
+    """Set ``column`` of the row of pose label ``pose`` to ``value``; return its 1-based line number."""
+    lines, h, header = csv_layout(path)
+    k, kp = header.index(column), header.index("pose")
+    for i in range(h + 1, len(lines)):
+        cells = lines[i].split(",")
+        if cells[kp].strip() == str(pose):
+            cells[k] = value
+            lines[i] = ",".join(cells)
+            path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+            return i + 1
+    raise AssertionError(f"{path.name}: no row with pose {pose}")
+
+
+def keep_rows(path: Path, n: int) -> None:
+    """Keep the comments, the header and the first ``n`` data rows."""
+    lines, h, _ = csv_layout(path)
+    path.write_text("\n".join(lines[: h + 1 + n]) + "\n", encoding="utf-8")
+
+
+def drop_column(path: Path, column: str) -> None:
+    lines, h, header = csv_layout(path)
+    k = header.index(column)
+    out = lines[:h]
+    for line in lines[h:]:
+        cells = line.split(",")
+        del cells[k]
+        out.append(",".join(cells))
+    path.write_text("\n".join(out) + "\n", encoding="utf-8")
+
+
+def drop_units_comment(path: Path) -> None:
+    lines = path.read_text(encoding="utf-8").splitlines()
+    kept = [line for line in lines if not re.match(r"^\s*#\s*units\s*:", line, re.I)]
+    assert len(kept) == len(lines) - 1
+    path.write_text("\n".join(kept) + "\n", encoding="utf-8")
+
+
+def snapshot(folder: Path) -> dict:
+    """Every file and folder below ``folder`` with its size and modification time."""
+    out = {}
+    for p in sorted(folder.rglob("*")):
+        st = p.stat()
+        out[str(p.relative_to(folder))] = (p.is_dir(), st.st_size, st.st_mtime_ns)
+    return out

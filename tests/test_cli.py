@@ -1,0 +1,311 @@
+"""The good paths of the command line and of ``mechcal.run_pipeline``.
+
+``mechcal run`` on a copy of the example (examples/trijoint_900h) runs once
+per module; the tests read its report, results.nc and parameters.csv.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import re
+
+import numpy as np
+import pytest
+import yaml
+
+from _cli_util import EXAMPLE, cli, cli_env, copy_example, snapshot  # noqa: F401
+
+PARAMETERS = ["x1P2", "y1P2", "x1P5", "y1P5", "beta2", "beta5", "l3", "l4", "x4V", "y4V"]
+UNITS = {n: ("rad" if n.startswith("beta") else "mm") for n in PARAMETERS}
+
+
+def sha256(path):
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def open_results(path):
+    import xarray as xr
+
+    with xr.open_dataset(path) as ds:
+        return ds.load()
+
+
+@pytest.fixture(scope="module")
+def example_run(cli, tmp_path_factory):
+    """``mechcal run pipeline.yaml --output out`` in a copy of the example."""
+    d = copy_example(tmp_path_factory.mktemp("example_run"))
+    proc = cli("run", "pipeline.yaml", "--output", "out", cwd=d)
+    assert proc.returncode == 0, proc.stderr
+    return d, proc
+
+
+@pytest.fixture(scope="module")
+def results(example_run):
+    d, _ = example_run
+    return open_results(d / "out" / "results.nc")
+
+
+# --------------------------------------------------------------------------- mechcal run
+def test_run_writes_results(example_run):
+    d, proc = example_run
+    assert "Traceback" not in proc.stdout + proc.stderr
+    assert "error" not in proc.stderr
+    out = d / "out"
+    assert sorted(p.name for p in out.iterdir()) == ["parameters.csv", "results.nc"]
+    # --output wins over output.directory; nothing else appears next to the pipeline.
+    assert not (d / "results").exists()
+    assert sorted(p.name for p in d.iterdir()) == sorted(["out", "pipeline.yaml", "calibration.csv",
+                                                          "validation.csv"])
+
+
+def test_results_contract_names(results):
+    ds = results
+    for name, dims in {"parameter": ("parameter",), "iteration": ("iteration",),
+                       "pose": ("pose",), "output": ("output",), "component": ("component",)}.items():
+        assert name in ds.coords, name
+        assert ds[name].dims == dims
+    variables = {
+        "d_nominal": ("parameter",), "d": ("parameter",), "d_history": ("iteration", "parameter"),
+        "std_error": ("parameter",), "correlation": ("parameter", "parameter_b"),
+        "singular_values": ("iteration", "component"), "residual": ("pose", "output"),
+        "residual_rms": ("iteration",), "residual_max": ("iteration",),
+        "validation_residual": ("validation_pose", "output"),
+    }
+    for name, dims in variables.items():
+        assert name in ds.data_vars, name
+        assert ds[name].dims == dims, (name, ds[name].dims)
+    assert list(ds["parameter"].values) == PARAMETERS
+    assert list(ds["parameter_b"].values) == PARAMETERS
+    assert list(ds["output"].values) == ["xV", "yV"]
+    assert list(ds["pose"].values) == list(range(99))
+    assert ds.sizes["validation_pose"] == 357
+    assert ds.sizes["component"] == 10
+
+
+def test_results_contract_values(results):
+    ds = results
+    n_it = ds.sizes["iteration"]
+    assert n_it >= 2
+    np.testing.assert_array_equal(ds["iteration"].values, np.arange(n_it))  # 0 = nominal
+    np.testing.assert_array_equal(ds["d_history"].values[0], ds["d_nominal"].values)
+    np.testing.assert_array_equal(ds["d_history"].values[-1], ds["d"].values)
+    nominal = yaml.safe_load((EXAMPLE.parents[1] / "mechcal" / "mechanisms" / "designs"
+                              / "trijoint_900h.yaml").read_text())["nominal"]
+    np.testing.assert_array_equal(ds["d_nominal"].values, [nominal[n] for n in PARAMETERS])
+    assert np.all(np.isfinite(ds["std_error"].values)) and np.all(ds["std_error"].values > 0)
+    c = ds["correlation"].values
+    np.testing.assert_allclose(np.diag(c), 1.0, rtol=1e-12)
+    np.testing.assert_allclose(c, c.T, rtol=0, atol=1e-12)
+    sv = ds["singular_values"].values
+    assert np.all(np.diff(sv, axis=1) <= 0), "singular values must be descending"
+    rms = ds["residual_rms"].values
+    assert rms[-1] < rms[0] / 100
+    assert np.all(ds["residual_max"].values >= rms)
+    r = ds["residual"].values
+    np.testing.assert_allclose(rms[-1], np.sqrt(np.mean(r**2)), rtol=1e-9)
+    np.testing.assert_allclose(ds["residual_max"].values[-1], np.abs(r).max(), rtol=1e-9)
+    assert np.sqrt(np.mean(ds["validation_residual"].values ** 2)) < 0.01  # mm; noise is 2 um
+
+
+def test_results_contract_attrs(results, example_run):
+    import mechcal
+
+    d, _ = example_run
+    a = results.attrs
+    assert a["mechanism"] == "trijoint_900h"
+    assert a["mechcal_version"] == mechcal.__version__
+    for key in ("calibrability_own_units", "calibrability_scaled"):
+        assert np.isfinite(float(a[key])) and float(a[key]) >= 1.0, key
+    assert int(a["rank"]) == 10
+    assert isinstance(a["stop_reason"], str) and a["stop_reason"]
+    assert a["pipeline_sha256"] == sha256(d / "pipeline.yaml")
+    assert a["data_sha256"] == sha256(d / "calibration.csv")
+    assert a["validation_sha256"] == sha256(d / "validation.csv")
+
+
+def test_parameters_csv(results, example_run):
+    d, _ = example_run
+    with open(d / "out" / "parameters.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert rows, "parameters.csv is empty"
+    for col in ("name", "nominal", "identified", "change", "std_error", "unit"):
+        assert col in rows[0], col
+    assert [r["name"] for r in rows] == PARAMETERS
+    assert {r["name"]: r["unit"] for r in rows} == UNITS
+    ident = np.array([float(r["identified"]) for r in rows])
+    nom = np.array([float(r["nominal"]) for r in rows])
+    np.testing.assert_array_equal(ident, results["d"].values)  # written with repr: exact
+    np.testing.assert_array_equal(nom, results["d_nominal"].values)
+    np.testing.assert_allclose([float(r["change"]) for r in rows], ident - nom, rtol=1e-12, atol=0)
+    np.testing.assert_array_equal([float(r["std_error"]) for r in rows], results["std_error"].values)
+
+
+def _number(text):
+    return float(text)
+
+
+def test_report(results, example_run):
+    _, proc = example_run
+    out = proc.stdout
+    lines = out.splitlines()
+    ds = results
+    # Per-iteration RMS and max, matching the dataset to the 6 digits printed.
+    head = next(i for i, line in enumerate(lines) if line.startswith("Iterations"))
+    assert "mm" in lines[head]
+    rows = []
+    for line in lines[head + 1:]:
+        m = re.match(r"^\s+(\d+)\s+(\S+)\s+(\S+)\s*$", line)
+        if m:
+            rows.append((int(m[1]), _number(m[2]), _number(m[3])))
+        elif rows:
+            break
+    assert [r[0] for r in rows] == list(range(ds.sizes["iteration"]))
+    np.testing.assert_allclose([r[1] for r in rows], ds["residual_rms"].values, rtol=1e-5)
+    np.testing.assert_allclose([r[2] for r in rows], ds["residual_max"].values, rtol=1e-5)
+    assert re.search(r"^Stop: ", out, re.M)
+    # Singular values at the solution.
+    i = next(i for i, line in enumerate(lines) if line.startswith("Singular values"))
+    sv = [_number(t) for t in lines[i + 1].split()]
+    np.testing.assert_allclose(sv, ds["singular_values"].values[-1], rtol=5e-3)
+    # Calibrability C with its units named.
+    cline = next(line for line in lines if "Calibrability" in line)
+    assert "C" in cline and "mm, rad" in cline, cline
+    assert f"{float(ds.attrs['calibrability_own_units']):.3g}" in cline
+    assert f"{float(ds.attrs['calibrability_scaled']):.3g}" in cline
+    # The parameter table: every parameter with nominal, identified and unit.
+    for name, nom, val in zip(PARAMETERS, ds["d_nominal"].values, ds["d"].values):
+        row = next((line for line in lines if line.split()[:1] == [name]), None)
+        assert row is not None, name
+        cells = row.split()
+        np.testing.assert_allclose(_number(cells[1]), nom, rtol=1e-7)
+        np.testing.assert_allclose(_number(cells[2]), val, rtol=1e-7)
+        assert cells[5] == UNITS[name]
+    # Validation before and after.
+    v = next(i for i, line in enumerate(lines) if line.startswith("Validation"))
+    before = re.search(r"before.*rms (\S+)\s+max (\S+)", lines[v + 1])
+    after = re.search(r"after.*rms (\S+)\s+max (\S+)", lines[v + 2])
+    assert before and after, "\n".join(lines[v:v + 3])
+    vr0 = ds["validation_residual_nominal"].values
+    vr = ds["validation_residual"].values
+    np.testing.assert_allclose(_number(before[1]), np.sqrt(np.mean(vr0**2)), rtol=1e-3)
+    np.testing.assert_allclose(_number(after[1]), np.sqrt(np.mean(vr**2)), rtol=1e-3)
+    np.testing.assert_allclose(_number(after[2]), np.abs(vr).max(), rtol=1e-3)
+    assert _number(after[1]) < _number(before[1]) / 100
+
+
+def test_quiet_prints_no_report(cli, tmp_path, results, example_run):
+    d = copy_example(tmp_path / "work")
+    proc = cli("run", "pipeline.yaml", "--quiet", cwd=d)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout == ""
+    # Without --output, the results go to output.directory, relative to the pipeline.
+    assert (d / "results" / "results.nc").is_file()
+    # The same pipeline and data give the same parameters, bit for bit.
+    again = open_results(d / "results" / "results.nc")
+    assert again["d"].values.tobytes() == results["d"].values.tobytes()
+    assert again["d_history"].values.tobytes() == results["d_history"].values.tobytes()
+    first, _ = example_run
+    assert (d / "results" / "parameters.csv").read_bytes() == \
+        (first / "out" / "parameters.csv").read_bytes()
+
+
+def test_same_pipeline_twice_bitwise(cli, example_run, results):
+    d, _ = example_run
+    proc = cli("run", "pipeline.yaml", "--output", "out2", "--quiet", cwd=d)
+    assert proc.returncode == 0, proc.stderr
+    again = open_results(d / "out2" / "results.nc")
+    assert again["d"].values.tobytes() == results["d"].values.tobytes()
+    assert again["std_error"].values.tobytes() == results["std_error"].values.tobytes()
+    assert (d / "out2" / "parameters.csv").read_bytes() == (d / "out" / "parameters.csv").read_bytes()
+
+
+def test_run_example(cli, tmp_path, results):
+    proc = cli("run", "--example", "trijoint_900h", "--quiet", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    out = tmp_path / "trijoint_900h-results"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["trijoint_900h-results"]
+    assert sorted(p.name for p in out.iterdir()) == ["parameters.csv", "results.nc"]
+    ds = open_results(out / "results.nc")
+    # The bundled example is the same as examples/trijoint_900h: the same answer.
+    assert ds["d"].values.tobytes() == results["d"].values.tobytes()
+    assert ds.attrs["data_sha256"] == results.attrs["data_sha256"]
+
+
+def test_plugins(cli, tmp_path):
+    proc = cli("plugins", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert re.search(r"^trijoint_900h\s", proc.stdout, re.M), proc.stdout
+    assert list(tmp_path.iterdir()) == []
+
+
+# --------------------------------------------------------------------------- mechcal simulate
+SIM_ARGS = ["simulate", "-m", "trijoint_900h", "--targets", "grid", "--nx", "6", "--ny", "5",
+            "--x", "-500", "500", "--y", "-400", "400", "--noise", "2um", "--machine-seed", "3"]
+
+
+def _simulate(cli, folder, seed, machine_seed=3):
+    folder.mkdir()
+    args = list(SIM_ARGS)
+    args[args.index("--machine-seed") + 1] = str(machine_seed)
+    proc = cli(*args, "--seed", seed, "-o", "sim.csv", cwd=folder)
+    assert proc.returncode == 0, proc.stderr
+    assert sorted(p.name for p in folder.iterdir()) == ["sim.csv", "sim.truth.yaml"]
+    return (folder / "sim.csv").read_bytes(), yaml.safe_load((folder / "sim.truth.yaml").read_text())
+
+
+def test_simulate_reproducible(cli, tmp_path):
+    import mechcal
+
+    csv_a, truth_a = _simulate(cli, tmp_path / "a", seed=5)
+    csv_b, truth_b = _simulate(cli, tmp_path / "b", seed=5)
+    assert csv_a == csv_b
+    assert (tmp_path / "a" / "sim.truth.yaml").read_bytes() == (tmp_path / "b" / "sim.truth.yaml").read_bytes()
+    # The truth file holds the simulated machine.
+    d_true = truth_a["d_true"]
+    assert list(d_true) == PARAMETERS
+    mech = mechcal.load_mechanism("trijoint_900h")
+    dev = np.abs(np.array([d_true[n] for n in PARAMETERS]) - mech.nominal)
+    is_angle = np.array([UNITS[n] == "rad" for n in PARAMETERS])
+    assert np.all((dev[~is_angle] >= 0.2 - 1e-9) & (dev[~is_angle] <= 1.0 + 1e-9)), dev
+    assert np.all((dev[is_angle] >= 2e-4 - 1e-12) & (dev[is_angle] <= 5e-4 + 1e-12)), dev
+    # The file reads back: a units comment, 30 poses on the grid.
+    data = mechcal.read_measurements(tmp_path / "a" / "sim.csv", mech)
+    assert data.n == 30 and (data.length_unit, data.angle_unit) == ("mm", "rad")
+
+    # Another noise seed: other measurements of the same machine.
+    csv_c, truth_c = _simulate(cli, tmp_path / "c", seed=6)
+    assert csv_c != csv_a
+    assert truth_c["d_true"] == d_true
+    Va = data.V
+    Vc = mechcal.read_measurements(tmp_path / "c" / "sim.csv", mech).V
+    assert not np.array_equal(Va, Vc)
+    assert np.abs(Va - Vc).max() < 0.05  # mm: the noise is 2 um
+    # Another machine seed: another machine.
+    _, truth_d = _simulate(cli, tmp_path / "d", seed=5, machine_seed=4)
+    assert truth_d["d_true"] != d_true
+
+
+# --------------------------------------------------------------------------- Python API
+def test_api_run_pipeline_dict(tmp_path, monkeypatch, results):
+    import xarray as xr
+
+    import mechcal
+
+    monkeypatch.chdir(tmp_path)  # anything written relative to the cwd would show up here
+    pipe = yaml.safe_load((EXAMPLE / "pipeline.yaml").read_text())
+    pipe["data"]["calibration"] = str(EXAMPLE / "calibration.csv")
+    pipe["data"]["validation"] = str(EXAMPLE / "validation.csv")
+    out = tmp_path / "api-out"
+    result = mechcal.run_pipeline(pipe, output=out)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["api-out"]
+    assert sorted(p.name for p in out.iterdir()) == ["parameters.csv", "results.nc"]
+    written = open_results(out / "results.nc")
+    xr.testing.assert_allclose(written["d"], result.dataset["d"])
+    xr.testing.assert_allclose(written["d_history"], result.dataset["d_history"])
+    xr.testing.assert_allclose(written["residual"], result.dataset["residual"])
+    np.testing.assert_array_equal(result.d, written["d"].values)
+    assert result.success
+    # The same data and settings as the CLI run: the same parameters, bit for bit.
+    assert written["d"].values.tobytes() == results["d"].values.tobytes()
+    assert written.attrs["data_sha256"] == sha256(EXAMPLE / "calibration.csv")
