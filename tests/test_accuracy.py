@@ -105,6 +105,9 @@ def test_monte_carlo_standard_errors(trijoint, plate):
     # Unbiased: the mean estimate is within 4 standard errors of the mean of the truth.
     z = (est.mean(axis=0) - truth) / (empirical / np.sqrt(n_draws))
     assert np.abs(z).max() < 4.0, dict(zip(names, np.round(z, 2)))
-    # The reported correlations (some near +-1: the weak combinations) are real too.
-    emp_corr = np.corrcoef(est.T)
-    assert np.abs(emp_corr - r.correlation).max() < 0.1
+    # The reported correlations (some near +-1: the weak combinations) are real too:
+    # Fisher's z = atanh(rho) of a sample correlation has standard error 1/sqrt(N - 3).
+    off = ~np.eye(len(names), dtype=bool)
+    z_emp = np.arctanh(np.corrcoef(est.T)[off])
+    z_rep = np.arctanh(r.correlation[off])
+    assert np.abs(z_emp - z_rep).max() < 4.0 / np.sqrt(n_draws - 3)

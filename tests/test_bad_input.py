@@ -14,7 +14,7 @@ import re
 
 import pytest
 
-from _cli_util import (cli, cli_env, copy_example, drop_column, drop_units_comment,  # noqa: F401
+from _cli_util import (EXAMPLE, cli, cli_env, copy_example, drop_column, drop_units_comment,  # noqa: F401
                        keep_rows, replace_text, set_cell, snapshot)
 
 PREFIX = "mechcal: error: "
@@ -338,3 +338,26 @@ def test_api_bad_input_raises_user_error(tmp_path, monkeypatch):
     with pytest.raises(mechcal.UserError, match="trijoint_900h"):
         mechcal.load_mechanism("no_such_machine")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_domain_error_during_solve_emits_no_numpy_warning():
+    """Poses outside the domain in the solver's hot path: a DomainError, not a RuntimeWarning.
+
+    (The CLI prints every warning caught during a run, so a numpy 'invalid value
+    encountered in arccos' would add lines to the one-line error.)
+    """
+    import warnings
+
+    import mechcal
+    from mechcal.io.measurements import read_measurements
+
+    mech = mechcal.load_mechanism("trijoint_900h")
+    data = read_measurements(EXAMPLE / "calibration.csv", mech)
+    S = data.S.copy()
+    S[42, 0] = 5000.0  # |O23 - O54| > l3 + l4: arccos of more than 1
+    for method in ("f", "f_and_df_dd", "jacobians"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            with pytest.raises(mechcal.DomainError) as info:
+                getattr(mech, method)(mech.nominal, S, data.V)
+        assert info.value.poses == (42,), method

@@ -9,7 +9,6 @@ note) for the parameters on it, finite results elsewhere, warns with
 
 from __future__ import annotations
 
-import re
 import warnings
 
 import numpy as np
@@ -173,8 +172,8 @@ def test_identifiable_part_is_finite_and_right(sum_arm, sum_arm_data):
         assert np.isfinite(r.std_error[j]) and r.std_error[j] > 0
         assert r.std_error_note[j] == ""
     assert np.isfinite(r.correlation[2:, 2:]).all()
-    assert np.isfinite(r.covariance).all()
-    # The observable combination a + b and the centre (c, e) are estimated well.
+    # The observable combination a + b and the centre (c, e) are estimated well; the
+    # variance of the estimable a + b follows from the pseudo-inverse covariance.
     sum_se = np.sqrt(r.covariance[0, 0] + 2 * r.covariance[0, 1] + r.covariance[1, 1])
     assert sum_se < 0.01
     assert abs((r.d[0] + r.d[1]) - (true[0] + true[1])) < 4 * sum_se

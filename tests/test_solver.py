@@ -11,7 +11,6 @@ import warnings
 
 import numpy as np
 import pytest
-import sympy as sp
 
 import mechcal
 from mechcal.core.data import from_arrays

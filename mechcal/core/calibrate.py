@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 
 from ..errors import RankDeficiencyWarning, UserError
-from .data import Measurements, report_factors
+from .data import Measurements, check_gross_errors, report_factors
 from .problem import CalibrationProblem
 from .result import Result, ValidationResult
 from .solver import gauss_newton
@@ -43,7 +43,8 @@ def resolve_free(mechanism, free=None, fixed=None) -> np.ndarray:
 def calibrate(mechanism, data: Measurements, *, free=None, fixed=None, sigma=None, d0=None,
               max_iterations: int = 20, ftol: float = 1e-10, xtol: float = 1e-10,
               rcond: float = 1e-10, scaling: str = "columns", chunk_size: int = 50_000,
-              validation: Measurements | None = None, provenance=None) -> Result:
+              outlier_factor: float = 100.0, validation: Measurements | None = None,
+              provenance=None) -> Result:
     """Calibrate ``mechanism`` on ``data`` by Gauss-Newton with the SVD.
 
     Parameters
@@ -72,6 +73,10 @@ def calibrate(mechanism, data: Measurements, *, free=None, fixed=None, sigma=Non
         Column scaling of ``J`` for the SVD (unit-norm columns) or none.
     chunk_size : int
         Poses linearised at a time (memory is proportional to it, not to n).
+    outlier_factor : float
+        A pose whose residual at the start values exceeds this many times the
+        median pose residual is a gross error (raised, naming the poses);
+        0 disables the check.
     validation : Measurements, optional
         Held-out poses: residuals before and after are reported.
     provenance : dict, optional
@@ -108,10 +113,15 @@ def calibrate(mechanism, data: Measurements, *, free=None, fixed=None, sigma=Non
         raise UserError(f"d0: expected {mechanism.nominal.size} finite values")
     sigma_mech = _sigma_in_mechanism_units(mechanism, sigma, data)
 
+    if not (isinstance(outlier_factor, (int, float)) and outlier_factor >= 0):
+        raise UserError(f"outlier_factor: must be a number >= 0, got {outlier_factor!r}")
     problem = CalibrationProblem(mechanism, data, mask, sigma_mech, chunk_size)
     try:
+        lin0 = problem.linearize(d_start)
+        check_gross_errors(problem.residuals(d_start), data, outlier_factor, data.length_unit)
         history, status, nfev = gauss_newton(problem, d_start, max_iterations=max_iterations,
-                                             ftol=ftol, xtol=xtol, rcond=rcond, scaling=scaling)
+                                             ftol=ftol, xtol=xtol, rcond=rcond, scaling=scaling,
+                                             lin0=lin0)
     except UserError as exc:
         raise exc.located(data.source) from None
     return make_result(mechanism, problem, history, status, nfev, d_start, validation, provenance)
@@ -128,7 +138,8 @@ def make_result(mechanism, problem, history, status, nfev, d_start, validation=N
         warnings.warn(
             f"rank deficient: rank {last.svd.rank} of {int(mask.sum())} free parameters; "
             f"not determined by the data: {'; '.join(nd.text for nd in unc.null_space)}. "
-            f"The minimum-norm change from the start values is returned.",
+            f"The minimum-norm change from the start values (in the solver's scaled "
+            f"coordinates) is returned.",
             RankDeficiencyWarning, stacklevel=3)
     kinds = [k for k, f in zip(mechanism.parameter_kinds, mask) if f]
     units = [u for u, f in zip(mechanism.parameter_units, mask) if f]

@@ -101,3 +101,25 @@ def check_finite(values, names, source, first_row=0):
         raise UserError(f"column {names[cols[0]]!r} is {values[rows[0], cols[0]]!r}; "
                         f"non-finite values in rows {describe_rows(np.unique(rows) + first_row)}",
                         f"{source}: row {rows[0] + first_row}")
+
+
+def check_gross_errors(residual, data: Measurements, factor: float, unit: str) -> None:
+    """Raise naming the poses whose residual exceeds ``factor`` times the median pose residual.
+
+    Run at the start values: a good row is off by the manufacturing errors,
+    a wrong row (a typo, a swapped column) by far more.  ``factor <= 0`` disables it.
+    """
+    if factor <= 0 or residual.size == 0:
+        return
+    per_pose = np.abs(residual).max(axis=1)
+    typical = float(np.median(per_pose))
+    if typical <= 0:
+        return
+    bad = np.flatnonzero(per_pose > factor * typical)
+    if bad.size:
+        worst = bad[np.argmax(per_pose[bad])]
+        raise UserError(
+            f"gross error: {bad.size} pose(s) have residuals more than {factor:g} times the median "
+            f"({typical:.4g} {unit}) at the design values, up to {per_pose[worst]:.4g} {unit} at "
+            f"pose {data.pose[worst]}: poses {describe_rows(data.pose[bad])} (a wrong row? "
+            f"set solver.outlier_factor: 0 to accept them)", data.source)

@@ -124,6 +124,13 @@ class CalibrationProblem:
                               f"during the calibration (unreachable or on another assembly "
                               f"branch): poses {describe_rows(labels)}", rows) from None
 
+    def _raise_nonfinite(self, fw, Jw, sl):
+        bad = ~(np.isfinite(fw).all(axis=1) & np.isfinite(Jw).all(axis=(1, 2)))
+        rows = np.flatnonzero(bad) + sl.start
+        raise DomainError(f"{self.mechanism.name} gives non-finite constraint values or "
+                          f"derivatives at {len(rows)} pose(s): poses "
+                          f"{describe_rows(self.data.pose[rows])}", rows)
+
     def residuals(self, d) -> np.ndarray:
         """Raw constraint values ``(n, m)`` at ``d``, in the data's units (measured - computed)."""
         key, cached = getattr(self, "_last_residuals", (None, None))
@@ -144,6 +151,8 @@ class CalibrationProblem:
         raw_all = np.empty((self.data.n, self.mechanism.shape["m"]))
         for sl in self._chunks():
             f, fw, Jw = self._in_chunk(self._whitened, d, sl)
+            if not (np.isfinite(fw).all() and np.isfinite(Jw).all()):
+                self._raise_nonfinite(fw, Jw, sl)
             block = np.empty((fw.size, pf + 1))
             block[:, :pf] = (Jw if self._all_free else Jw[:, :, self.free]).reshape(-1, pf)
             block[:, pf] = fw.ravel()

@@ -120,7 +120,7 @@ class Iterate:
 
 
 def gauss_newton(problem: CalibrationProblem, d0, *, max_iterations=20, ftol=1e-10, xtol=1e-10,
-                 rcond=1e-10, scaling="columns", steps=None):
+                 rcond=1e-10, scaling="columns", steps=None, lin0=None):
     """Iterate ``d_{i+1} = d_i + δd_i`` from ``d0`` while the deviations decrease.
 
     Parameters
@@ -128,6 +128,8 @@ def gauss_newton(problem: CalibrationProblem, d0, *, max_iterations=20, ftol=1e-
     steps : callable, optional
         ``steps(i, svd) -> y`` overrides the components of step ``i`` (used by the
         weak-subspace stage); by default the least-squares components.
+    lin0 : Linearization, optional
+        The linearisation at ``d0`` if the caller has it already.
 
     Returns
     -------
@@ -139,7 +141,7 @@ def gauss_newton(problem: CalibrationProblem, d0, *, max_iterations=20, ftol=1e-
     """
     free = problem.free
     d = np.array(d0, dtype=float)
-    lin = problem.linearize(d)
+    lin = problem.linearize(d) if lin0 is None else lin0
     svd = decompose(lin, rcond, scaling)
     history = [Iterate(d, lin, svd)]
     nfev = 1
@@ -150,10 +152,8 @@ def gauss_newton(problem: CalibrationProblem, d0, *, max_iterations=20, ftol=1e-
             break
         y = None if steps is None else steps(i, svd)
         delta = svd.step(y)
-        d_new = d.copy()
-        d_new[free] += delta
-        lin_new = problem.linearize(d_new)
-        nfev += 1
+        d_new, lin_new, tries = _take_step(problem, d, delta, halve=steps is None)
+        nfev += tries
         stalled = abs(lin.rss - lin_new.rss) <= ftol * max(lin_new.rss, 1e-300)
         if steps is None and lin_new.rss > lin.rss:
             # Keep the better point; an increase within ftol is rounding at the optimum.
@@ -170,3 +170,24 @@ def gauss_newton(problem: CalibrationProblem, d0, *, max_iterations=20, ftol=1e-
             status = Status.DEVIATIONS_STALLED
             break
     return history, status, nfev
+
+
+def _take_step(problem, d, delta, halve=True, max_halvings=10):
+    """``d + delta`` and its linearisation; halve the step while poses leave the domain.
+
+    A full Gauss-Newton step from far away can carry some poses out of the
+    model's domain (e.g. an arccos argument past 1) although the solution lies
+    inside it; shorter steps in the same direction are tried before giving up.
+    """
+    from ..errors import DomainError
+
+    for k in range(max_halvings + 1):
+        d_new = d.copy()
+        d_new[problem.free] += delta
+        try:
+            return d_new, problem.linearize(d_new), k + 1
+        except DomainError:
+            if not halve or k == max_halvings:
+                raise
+            delta = delta / 2
+    raise AssertionError("unreachable")  # pragma: no cover

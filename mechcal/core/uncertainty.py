@@ -64,8 +64,9 @@ def _sparse_basis(N):
     for row in range(k):
         sub = np.abs(A[row:, :])
         sub[:, pivots] = 0
-        i, j = np.unravel_index(np.argmax(sub), sub.shape)
-        i += row
+        # Ties (within rounding) go to the first parameter, so the text is deterministic.
+        j = int(np.flatnonzero((sub >= (1 - 1e-9) * sub.max()).any(axis=0))[0])
+        i = row + int(np.argmax(sub[:, j]))
         A[[row, i]] = A[[i, row]]
         A[row] /= A[row, j]
         for other in range(k):
@@ -100,6 +101,7 @@ def analyse(svd: StepSVD, rss: float, n_equations: int, free, names) -> Uncertai
         basis = _sparse_basis(N / np.linalg.norm(N, axis=0))
         for row in basis:
             row = row / np.abs(row).max()
+            row = row * np.sign(row[np.flatnonzero(np.abs(row) > 1e-8)[0]])  # 'a - b', not '-a + b'
             full = np.zeros(p)
             full[idx] = row
             nulls.append(NullDirection(full, combination_text(full, names)))

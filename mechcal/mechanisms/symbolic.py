@@ -28,7 +28,7 @@ import numpy as np
 from ..core.mechanism import Mechanism
 
 #: Bump when the generated code changes shape, to invalidate old caches.
-GENERATOR_VERSION = "3"
+GENERATOR_VERSION = "4"
 
 _loaded: dict[str, types.ModuleType] = {}
 
@@ -291,15 +291,17 @@ def _function(fname, head, outputs, args="d, S, V"):
                     where.append((k, i, j))
     replacements, reduced = sp.cse(flat, symbols=sp.numbered_symbols("_c"), order="none",
                                    optimizations="basic")
-    body = [f"def {fname}({args}):"] + head
+    # Out-of-domain poses give NaN, silently: the caller checks the domain and names them.
+    body = [f"def {fname}({args}):", "  with numpy.errstate(all='ignore'):"]
+    body += ["  " + line for line in head]
     for sym, e in replacements:
-        body.append(f"    {sym} = {printer.doprint(e)}")
+        body.append(f"      {sym} = {printer.doprint(e)}")
     for k, (name, _, shape) in enumerate(outputs):
-        body.append(f"    {name} = numpy.zeros((n,) + {tuple(shape)!r})")
+        body.append(f"      {name} = numpy.zeros((n,) + {tuple(shape)!r})")
     for (k, i, j), e in zip(where, reduced):
         name, _, shape = outputs[k]
         idx = f"[:, {i}]" if len(shape) == 1 else f"[:, {i}, {j}]"
-        body.append(f"    {name}{idx} = {printer.doprint(e)}")
-    body.append(f"    return {', '.join(name for name, _, _ in outputs)}")
+        body.append(f"      {name}{idx} = {printer.doprint(e)}")
+    body.append(f"  return {', '.join(name for name, _, _ in outputs)}")
     body.append("")
     return body

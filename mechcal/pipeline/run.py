@@ -47,6 +47,7 @@ def prepare(path_or_dict) -> Prepared:
     """Parse and check a pipeline and load its mechanism and data; write nothing."""
     from ..api import load_mechanism, read_measurements
     from ..core.calibrate import resolve_free
+    from ..core.data import check_gross_errors
 
     raw, where, base, digest = load_pipeline_file(path_or_dict)
     pipe = parse_pipeline(raw, where)
@@ -94,6 +95,8 @@ def prepare(path_or_dict) -> Prepared:
     for data in (cal, val):
         if data is not None:
             check_domain(mech, mech.nominal, data)
+            residual = mech.f(mech.nominal, data.S, data.V)
+            check_gross_errors(residual, data, pipe.solver.outlier_factor, mech.length_unit)
     return Prepared(pipe, where, base, mech, cal, val, prov)
 
 
@@ -143,7 +146,8 @@ def run_pipeline(path_or_dict, output=None, quiet=True, relative_to=None):
     result = calibrate(prep.mechanism, prep.calibration, free=pipe.parameters.free,
                        fixed=pipe.parameters.fixed, sigma=sigma, max_iterations=s.max_iterations,
                        ftol=s.ftol, xtol=s.xtol, rcond=s.rcond, scaling=s.scaling,
-                       chunk_size=s.chunk_size, validation=prep.validation,
+                       chunk_size=s.chunk_size, outlier_factor=s.outlier_factor,
+                       validation=prep.validation,
                        provenance=prep.provenance)
     out = output_directory(prep, output, relative_to)
     files = write_results(result, out)

@@ -80,6 +80,7 @@ class Solver(_Model):
     rcond: Number = Field(1e-10, ge=0, lt=1)
     scaling: Literal["columns", "none"] = "columns"
     chunk_size: int = Field(50_000, ge=1)
+    outlier_factor: Number = Field(100.0, ge=0)
 
 
 class Output(_Model):
