@@ -122,8 +122,9 @@ def _read_csv(raw: bytes, where: str, mechanism):
     known = set(mechanism.input_names + mechanism.output_names + OPTIONAL_COLUMNS)
     for h in header:
         if h not in known:
-            close = difflib.get_close_matches(h, sorted(known), n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            lower = {k.lower(): k for k in known}   # 'yv' -> 'yV' too
+            close = difflib.get_close_matches(h.lower(), sorted(lower), n=1)
+            hint = f" (did you mean {lower[close[0]]!r}?)" if close else ""
             raise UserError(f"unknown column {h!r}{hint}; expected {', '.join(mechanism.input_names + mechanism.output_names)}",
                             f"{where}: line {line_numbers[0]}")
     if len(set(header)) != len(header):
