@@ -35,9 +35,10 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from scipy.optimize import least_squares  # noqa: E402
+
 import mechcal  # noqa: E402
 from mechcal.simulation import pin_plate  # noqa: E402
-from scipy.optimize import least_squares  # noqa: E402
 
 
 def git_state(root):

@@ -14,9 +14,9 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-from .hookspecs import hookimpl  # noqa: E402  (plugins import it from here)
 from .api import calibrate, load_mechanism, read_measurements, run_pipeline, simulate  # noqa: E402
 from .errors import DomainError, RankDeficiencyWarning, UserError  # noqa: E402
+from .hookspecs import hookimpl  # noqa: E402  (plugins import it from here)
 
 __all__ = [
     "__version__", "hookimpl", "load_mechanism", "read_measurements", "calibrate",

@@ -45,8 +45,8 @@ def format_report(result, correlation_threshold: float = 0.9) -> str:
     out.append(f"Rank {r.rank} of {int(r.free.sum())}"
                + ("" if not r.null_space else
                   "; not determined by the data: " + "; ".join(nd.text for nd in r.null_space)))
-    out.append(f"Residual standard deviation {r.sigma_hat:.4g} "
-               f"({'dimensionless: residuals whitened by sigma' if r.weighted else unit}), {r.dof} degrees of freedom")
+    scale = "dimensionless: residuals whitened by sigma" if r.weighted else unit
+    out.append(f"Residual standard deviation {r.sigma_hat:.4g} ({scale}), {r.dof} degrees of freedom")
     out.append("")
     out.append("Parameters (standard errors from the residual variance and (JᵀJ)⁻¹):")
     out.append(f"  {'name':<10} {'nominal':>14} {'identified':>14} {'change':>12} {'std error':>12}  unit")

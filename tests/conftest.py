@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _cli_util import cli, cli_env  # noqa: F401  (fixtures of the command-line tests)
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -13,9 +13,16 @@ from __future__ import annotations
 import re
 
 import pytest
-
-from _cli_util import (EXAMPLE, cli, cli_env, copy_example, drop_column, drop_units_comment,  # noqa: F401
-                       keep_rows, replace_text, set_cell, snapshot)
+from _cli_util import (
+    EXAMPLE,
+    copy_example,
+    drop_column,
+    drop_units_comment,
+    keep_rows,
+    replace_text,
+    set_cell,
+    snapshot,
+)
 
 PREFIX = "mechcal: error: "
 
@@ -30,7 +37,8 @@ def assert_user_error(proc, folder, before, needles, outdir=None):
     """Exit 2; one stderr line naming what it should; no report, no traceback, nothing written."""
     everything = proc.stdout + proc.stderr
     assert "Traceback" not in everything, everything
-    assert proc.returncode == 2, f"exit status {proc.returncode}\nstdout: {proc.stdout}\nstderr: {proc.stderr}"
+    assert proc.returncode == 2, (
+        f"exit status {proc.returncode}\nstdout: {proc.stdout}\nstderr: {proc.stderr}")
     lines = proc.stderr.splitlines()
     assert len(lines) == 1, f"expected one line on stderr, got {len(lines)}:\n{proc.stderr}"
     msg = lines[0]

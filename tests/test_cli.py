@@ -13,8 +13,7 @@ import re
 import numpy as np
 import pytest
 import yaml
-
-from _cli_util import EXAMPLE, cli, cli_env, copy_example, snapshot  # noqa: F401
+from _cli_util import EXAMPLE, copy_example
 
 PARAMETERS = ["x1P2", "y1P2", "x1P5", "y1P5", "beta2", "beta5", "l3", "l4", "x4V", "y4V"]
 UNITS = {n: ("rad" if n.startswith("beta") else "mm") for n in PARAMETERS}
@@ -260,7 +259,8 @@ def test_simulate_reproducible(cli, tmp_path):
     csv_a, truth_a = _simulate(cli, tmp_path / "a", seed=5)
     csv_b, truth_b = _simulate(cli, tmp_path / "b", seed=5)
     assert csv_a == csv_b
-    assert (tmp_path / "a" / "sim.truth.yaml").read_bytes() == (tmp_path / "b" / "sim.truth.yaml").read_bytes()
+    truth_file = "sim.truth.yaml"
+    assert (tmp_path / "a" / truth_file).read_bytes() == (tmp_path / "b" / truth_file).read_bytes()
     # The truth file holds the simulated machine.
     d_true = truth_a["d_true"]
     assert list(d_true) == PARAMETERS

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from conftest import perturbed_design
 
 REL_TOL = 1e-7

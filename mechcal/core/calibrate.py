@@ -7,12 +7,12 @@ import warnings
 import numpy as np
 
 from ..errors import RankDeficiencyWarning, UserError
+from . import units as _units
 from .data import Measurements, check_gross_errors, report_factors
 from .problem import CalibrationProblem
 from .result import Result, ValidationResult
 from .solver import gauss_newton
 from .uncertainty import analyse, calibrability
-from . import units as _units
 
 SCALINGS = ("columns", "none")
 
@@ -93,15 +93,15 @@ def calibrate(mechanism, data: Measurements, *, free=None, fixed=None, sigma=Non
     """
     if not isinstance(data, Measurements):
         raise TypeError("data: expected Measurements (see mechcal.read_measurements)")
-    if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) or max_iterations < 1:
-        raise UserError(f"max_iterations: must be an integer >= 1, got {max_iterations!r}")
+    _check_int("max_iterations", max_iterations, 1)
     for label, v in (("ftol", ftol), ("xtol", xtol), ("rcond", rcond)):
-        if not (isinstance(v, (int, float)) and 0 <= v < 1):
+        if not (_is_number(v) and 0 <= v < 1):
             raise UserError(f"{label}: must be a number in [0, 1), got {v!r}")
     if scaling not in SCALINGS:
         raise UserError(f"scaling: must be one of {', '.join(SCALINGS)}, got {scaling!r}")
-    if isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1:
-        raise UserError(f"chunk_size: must be an integer >= 1, got {chunk_size!r}")
+    _check_int("chunk_size", chunk_size, 1)
+    if not (_is_number(outlier_factor) and outlier_factor >= 0):
+        raise UserError(f"outlier_factor: must be a number >= 0, got {outlier_factor!r}")
     mask = resolve_free(mechanism, free, fixed)
     pf = int(mask.sum())
     m = mechanism.shape["m"]
@@ -113,8 +113,6 @@ def calibrate(mechanism, data: Measurements, *, free=None, fixed=None, sigma=Non
         raise UserError(f"d0: expected {mechanism.nominal.size} finite values")
     sigma_mech = _sigma_in_mechanism_units(mechanism, sigma, data)
 
-    if not (isinstance(outlier_factor, (int, float)) and outlier_factor >= 0):
-        raise UserError(f"outlier_factor: must be a number >= 0, got {outlier_factor!r}")
     problem = CalibrationProblem(mechanism, data, mask, sigma_mech, chunk_size)
     try:
         lin0 = problem.linearize(d_start)
@@ -169,7 +167,8 @@ def make_result(mechanism, problem, history, status, nfev, d_start, validation=N
         residual=problem.residuals(last.d), pose=data.pose,
         constraint_names=mechanism.constraint_names,
         constraint_kinds=mechanism.constraint_kinds, length_unit=data.length_unit,
-        angle_unit=data.angle_unit, weighted=problem.sigma is not None, validation=val, provenance=prov, extra=dict(extra or {}))
+        angle_unit=data.angle_unit, weighted=problem.sigma is not None, validation=val,
+        provenance=prov, extra=dict(extra or {}))
 
 
 def _sigma_in_mechanism_units(mechanism, sigma, data):
@@ -183,9 +182,18 @@ def _sigma_in_mechanism_units(mechanism, sigma, data):
     for name, value in sigma.items():
         if name not in kinds:
             raise UserError(f"sigma: unknown channel {name!r} (channels: {', '.join(kinds)})")
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
+        if not (_is_number(value) and np.isfinite(value) and value >= 0):
             raise UserError(f"sigma.{name}: must be a finite number >= 0, got {value!r}")
         unit_from = data.length_unit if kinds[name] == "length" else data.angle_unit
         unit_to = mechanism.length_unit if kinds[name] == "length" else mechanism.angle_unit
         out[name] = float(value) * _units.factor(unit_from, unit_to)
     return out
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+
+
+def _check_int(label, v, minimum):
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < minimum:
+        raise UserError(f"{label}: must be an integer >= {minimum}, got {v!r}")

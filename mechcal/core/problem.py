@@ -103,7 +103,8 @@ class CalibrationProblem:
             return f, f, Jd
         # Implicit constraints: cov(f_j) = Jv Σv Jvᵀ + Js Σs Jsᵀ, whitened per pose.
         f, Jd, Jv, Js = mech.jacobians(d, S, V)
-        cov = (Jv * self._sigma_v**2) @ Jv.transpose(0, 2, 1) + (Js * self._sigma_s**2) @ Js.transpose(0, 2, 1)
+        cov = ((Jv * self._sigma_v**2) @ Jv.transpose(0, 2, 1)
+               + (Js * self._sigma_s**2) @ Js.transpose(0, 2, 1))
         try:
             L = np.linalg.cholesky(cov)
         except np.linalg.LinAlgError:

@@ -125,7 +125,8 @@ def _read_csv(raw: bytes, where: str, mechanism):
             lower = {k.lower(): k for k in known}   # 'yv' -> 'yV' too
             close = difflib.get_close_matches(h.lower(), sorted(lower), n=1)
             hint = f" (did you mean {lower[close[0]]!r}?)" if close else ""
-            raise UserError(f"unknown column {h!r}{hint}; expected {', '.join(mechanism.input_names + mechanism.output_names)}",
+            expected = ", ".join(mechanism.input_names + mechanism.output_names)
+            raise UserError(f"unknown column {h!r}{hint}; expected {expected}",
                             f"{where}: line {line_numbers[0]}")
     if len(set(header)) != len(header):
         raise UserError("a column name appears twice in the header", f"{where}: line {line_numbers[0]}")
@@ -161,7 +162,8 @@ def _read_csv(raw: bytes, where: str, mechanism):
                             f"{where}: line {data_lines[i]}")
         if name == "pose" and (values != np.round(values)).any():
             i = int(np.flatnonzero(values != np.round(values))[0])
-            raise UserError(f"column 'pose': {str(col[i])!r} is not an integer label", f"{where}: line {data_lines[i]}")
+            raise UserError(f"column 'pose': {str(col[i])!r} is not an integer label",
+                            f"{where}: line {data_lines[i]}")
         columns[name] = values
     return columns, file_units, data_lines
 
@@ -184,7 +186,8 @@ def _read_netcdf(path: Path, mechanism):
         for n in names:
             var = ds[n]
             if var.dims != ("pose",):
-                raise UserError(f"variable {n!r} must have the single dimension 'pose', has {var.dims}", where)
+                raise UserError(f"variable {n!r} must have the single dimension 'pose', has {var.dims}",
+                                where)
             u = var.attrs.get("units")
             if u is not None:
                 u = _units.check_unit(str(u), kinds[n], f"{where}: {n}.units")
@@ -193,7 +196,8 @@ def _read_netcdf(path: Path, mechanism):
             values = np.asarray(var.values, dtype=float)
             bad = ~np.isfinite(values)
             if bad.any():
-                raise UserError(f"variable {n!r} is not finite at pose index {int(np.flatnonzero(bad)[0])}", where)
+                first = int(np.flatnonzero(bad)[0])
+                raise UserError(f"variable {n!r} is not finite at pose index {first}", where)
             columns[n] = values
         if "pose" in ds.coords:
             columns["pose"] = np.asarray(ds["pose"].values)
@@ -209,7 +213,8 @@ def write_measurements_csv(path, mechanism, data: Measurements, header_comment="
 
     fl = 1.0 / _channel_factors(mechanism.input_kinds, mechanism, data.length_unit, data.angle_unit)
     fo = 1.0 / _channel_factors(mechanism.output_kinds, mechanism, data.length_unit, data.angle_unit)
-    cols = ["pose", *mechanism.input_names, *mechanism.output_names] + (["line"] if data.line is not None else [])
+    cols = ["pose", *mechanism.input_names, *mechanism.output_names]
+    cols += ["line"] if data.line is not None else []
     out = io.StringIO()
     if header_comment:
         for line in header_comment.splitlines():

@@ -282,7 +282,7 @@ def _function(fname, head, outputs, args="d, S, V"):
 
     printer = NumPyPrinter({"fully_qualified_modules": True, "allow_unknown_functions": False})
     flat, where = [], []
-    for k, (_, mat, shape) in enumerate(outputs):
+    for k, (_, mat, _) in enumerate(outputs):
         for i in range(mat.shape[0]):
             for j in range(mat.shape[1]):
                 e = mat[i, j]
@@ -296,7 +296,7 @@ def _function(fname, head, outputs, args="d, S, V"):
     body += ["  " + line for line in head]
     for sym, e in replacements:
         body.append(f"      {sym} = {printer.doprint(e)}")
-    for k, (name, _, shape) in enumerate(outputs):
+    for name, _, shape in outputs:
         body.append(f"      {name} = numpy.zeros((n,) + {tuple(shape)!r})")
     for (k, i, j), e in zip(where, reduced):
         name, _, shape = outputs[k]

@@ -23,9 +23,9 @@ from importlib import resources
 
 import numpy as np
 
-from ..hookspecs import hookimpl
 from ..core.design import load_design
 from ..errors import DomainError, UserError, describe_rows
+from ..hookspecs import hookimpl
 from .symbolic import SymbolicMechanism
 
 PARAMETERS = ("x1P2", "y1P2", "x1P5", "y1P5", "beta2", "beta5", "l3", "l4", "x4V", "y4V")
