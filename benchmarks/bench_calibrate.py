@@ -53,6 +53,12 @@ def git_state(root):
         return "?"
 
 
+def blas_threads():
+    """The thread settings of the environment (BLAS threads matter on a small, shared machine)."""
+    keys = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+    return ", ".join(f"{k}={os.environ[k]}" for k in keys if k in os.environ) or "library default"
+
+
 def make_scipy_solvers(mech, S, V, tol):
     """The two scipy variants as zero-argument callables returning the OptimizeResult."""
     p = mech.nominal.size
@@ -169,6 +175,7 @@ def main(argv=None):
           f"repeat {args.repeat} (interleaved, rotating order), warmup {args.warmup}")
     pkg = os.path.dirname(os.path.abspath(mechcal.__file__))
     print(f"mechcal from {pkg} at {git_state(os.path.dirname(pkg))}")
+    print(f"cpus {os.cpu_count()}, BLAS threads: {blas_threads()}")
     print(f"tolerances: ftol {args.ftol:g}, xtol {args.xtol:g} (both); gtol {args.gtol:g} (scipy); "
           f"scipy method='lm', x_scale='jac'")
     print()

@@ -67,6 +67,12 @@ def git_state(root):
         return "?"
 
 
+def blas_threads():
+    """The thread settings of the environment (BLAS threads matter on a small, shared machine)."""
+    keys = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+    return ", ".join(f"{k}={os.environ[k]}" for k in keys if k in os.environ) or "library default"
+
+
 # --------------------------------------------------------------------------- children
 def _load(args):
     import numpy as np
@@ -233,7 +239,7 @@ def main(argv=None):
           f"noise {args.noise * 1e3:g} um, machine_seed {args.machine_seed}")
     print(f"python {sys.version.split()[0]}, numpy {np.__version__}; each job in a fresh subprocess; "
           f"chunk_size {cal['chunk_size']}")
-    print(f"mechcal at {git_state(ROOT)}")
+    print(f"mechcal at {git_state(ROOT)}; cpus {os.cpu_count()}, BLAS threads: {blas_threads()}")
     print()
     print("Simulation (process 1)")
     print(f"  random_targets           {sim['t_targets']:8.3f} s")

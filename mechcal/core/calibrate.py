@@ -12,7 +12,7 @@ from .data import Measurements, check_gross_errors, report_factors
 from .problem import CalibrationProblem
 from .result import Result, ValidationResult
 from .solver import gauss_newton
-from .uncertainty import analyse, calibrability
+from .uncertainty import analyse
 
 SCALINGS = ("columns", "none")
 
@@ -131,17 +131,14 @@ def make_result(mechanism, problem, history, status, nfev, d_start, validation=N
     data, mask = problem.data, problem.free
     last = history[-1]
     names = mechanism.parameter_names
-    unc = analyse(last.svd, last.lin.rss, problem.n_equations, mask, names)
-    if unc.null_space:
+    if last.svd.rank < int(mask.sum()):
+        unc = analyse(last.svd, last.lin.rss, problem.n_equations, mask, names)
         warnings.warn(
             f"rank deficient: rank {last.svd.rank} of {int(mask.sum())} free parameters; "
             f"not determined by the data: {'; '.join(nd.text for nd in unc.null_space)}. "
             f"The minimum-norm change from the start values (in the solver's scaled "
             f"coordinates) is returned.",
             RankDeficiencyWarning, stacklevel=3)
-    kinds = [k for k, f in zip(mechanism.parameter_kinds, mask) if f]
-    units = [u for u, f in zip(mechanism.parameter_units, mask) if f]
-    cal = calibrability(last.svd, kinds, units)
     val = None
     if validation is not None:
         fac = report_factors(mechanism.constraint_kinds, mechanism,
@@ -160,11 +157,9 @@ def make_result(mechanism, problem, history, status, nfev, d_start, validation=N
     prov.update(provenance or {})
     return Result(
         mechanism=mechanism.name, parameter_names=names, parameter_units=mechanism.parameter_units,
+        parameter_kinds=mechanism.parameter_kinds,
         free=mask, d_nominal=d_start, d=last.d, history=history, status=status, nfev=nfev,
-        rank=last.svd.rank, null_space=unc.null_space, std_error=unc.std_error,
-        std_error_note=unc.notes, covariance=unc.covariance, correlation=unc.correlation,
-        sigma_hat=unc.sigma_hat, dof=unc.dof, calibrability=cal,
-        residual=problem.residuals(last.d), pose=data.pose,
+        rank=last.svd.rank, residual=problem.residuals(last.d), pose=data.pose,
         constraint_names=mechanism.constraint_names,
         constraint_kinds=mechanism.constraint_kinds, length_unit=data.length_unit,
         angle_unit=data.angle_unit, weighted=problem.sigma is not None, validation=val,

@@ -112,7 +112,9 @@ def check_gross_errors(residual, data: Measurements, factor: float, unit: str) -
     if factor <= 0 or residual.size == 0:
         return
     per_pose = np.abs(residual).max(axis=1)
-    typical = float(np.median(per_pose))
+    half = (per_pose.size - 1) // 2
+    ordered = np.partition(per_pose, [half, per_pose.size // 2])   # the median, cheaply
+    typical = 0.5 * float(ordered[half] + ordered[per_pose.size // 2])
     if typical <= 0:
         return
     bad = np.flatnonzero(per_pose > factor * typical)

@@ -62,6 +62,9 @@ class CalibrationProblem:
         self.data = data
         self.free = np.asarray(free, dtype=bool)
         self._all_free = bool(self.free.all())
+        self._n_free = int(self.free.sum())
+        self._free_idx = None if self._all_free else np.flatnonzero(self.free)
+        self._work = None          # the QR work array, reused by every linearisation
         self.chunk_size = int(chunk_size)
         self.n_equations = data.n * mechanism.shape["m"]
         self._report = report_factors(mechanism.constraint_kinds, mechanism,
@@ -86,6 +89,24 @@ class CalibrationProblem:
         else:
             self._sigma_v, self._sigma_s = sv, ss
 
+    @property
+    def rss_floor(self) -> float:
+        """Residual sum of squares that rounding alone produces: an exact fit cannot go lower.
+
+        Each residual is a difference of values of size up to ``max(|S|, |V|)``
+        and carries a rounding error of some ulps of that size; weights scale it.
+        """
+        if getattr(self, "_rss_floor", None) is None:
+            size = max(1.0, float(np.abs(self.data.V).max(initial=0.0)),
+                       float(np.abs(self.data.S).max(initial=0.0)))
+            w = 1.0 if self._diag_weight is None else float(np.max(self._diag_weight))
+            if self._sigma_v is not None:
+                pos = np.concatenate([self._sigma_v, self._sigma_s])
+                pos = pos[pos > 0]
+                w = 1.0 / float(pos.min()) if pos.size else 1.0
+            self._rss_floor = self.n_equations * (64 * np.finfo(float).eps * size * w) ** 2
+        return self._rss_floor
+
     # ------------------------------------------------------------------ evaluation
     def _chunks(self):
         n = self.data.n
@@ -96,7 +117,9 @@ class CalibrationProblem:
         S, V = self.data.S[sl], self.data.V[sl]
         mech = self.mechanism
         if self._sigma_v is None:
-            f, Jd = mech.f_and_df_dd(d, S, V)
+            # Shapes were checked once when the problem was built: call the implementation.
+            f, Jd, bad = mech._f_and_df_dd_domain(d, S, V)
+            mech._raise_domain(bad)
             if self._diag_weight is not None:
                 w = self._diag_weight
                 return f, f * w, Jd * w[None, :, None]
@@ -144,41 +167,58 @@ class CalibrationProblem:
         return out * self._report
 
     def linearize(self, d) -> Linearization:
-        """Linearise at ``d``: accumulate the triangular factor chunk by chunk."""
-        pf = int(self.free.sum())
-        R = None
+        """Linearise at ``d``: accumulate the triangular factor chunk by chunk.
+
+        One Fortran-ordered work array is reused for every chunk: its first
+        ``pf + 1`` rows hold ``R`` so far, the rest the chunk's ``[J | F]``, and
+        LAPACK ``geqrf`` factors it in place (no ``vstack``, no copy to Fortran
+        order, no fresh multi-MB allocation per chunk).
+        """
+        dgeqrf = lapack().dgeqrf
+        pf = self._n_free
+        k = pf + 1
+        m = self.mechanism.shape["m"]
+        if self._work is None:
+            self._work = np.zeros((k + min(self.chunk_size, self.data.n) * m, k), order="F")
+        work = self._work
+        work[:k] = 0.0
+        free_idx = self._free_idx
         sq = 0.0
         mx = 0.0
-        raw_all = np.empty((self.data.n, self.mechanism.shape["m"]))
+        raw_all = np.empty((self.data.n, m))
         for sl in self._chunks():
             f, fw, Jw = self._in_chunk(self._whitened, d, sl)
             if not (np.isfinite(fw).all() and np.isfinite(Jw).all()):
                 self._raise_nonfinite(fw, Jw, sl)
-            block = np.empty((fw.size, pf + 1))
-            block[:, :pf] = (Jw if self._all_free else Jw[:, :, self.free]).reshape(-1, pf)
-            block[:, pf] = fw.ravel()
-            R = _qr_r(block if R is None else np.vstack([R, block]))
+            nr = fw.size
+            J2 = Jw.reshape(nr, -1)
+            work[k:k + nr, :pf] = J2 if free_idx is None else J2[:, free_idx]
+            work[k:k + nr, pf] = fw.ravel()
+            # The last, shorter chunk is a strided view: f2py copies it (once).
+            a = work if k + nr == work.shape[0] else work[:k + nr]
+            qr, _, _, info = dgeqrf(a, overwrite_a=True)
+            if info != 0:  # pragma: no cover - LAPACK reports only argument errors here
+                raise RuntimeError(f"geqrf failed with info={info}")
+            work[:k] = qr[:k] * _upper_mask(k, k)   # leading zero rows change nothing
             raw = raw_all[sl] = f * self._report
             flat = raw.ravel()
-            sq += float(flat @ flat)
+            # einsum, not flat @ flat: a BLAS ddot wakes OpenBLAS's thread pool, whose
+            # spinning threads then slow the next chunk's elementwise numpy code.
+            sq += float(np.einsum("i,i->", flat, flat))
             mx = max(mx, float(np.abs(flat).max()))
-        if R.shape[0] < pf + 1:
-            R = np.vstack([R, np.zeros((pf + 1 - R.shape[0], pf + 1))])
+        R = work[:k].copy()
         rss = float(R[:, pf] @ R[:, pf])
         self._last_residuals = (d.tobytes(), raw_all)
         return Linearization(R[:pf, :pf], R[:pf, pf].copy(), rss,
                              float(np.sqrt(sq / self.n_equations)), mx)
 
 
-def _qr_r(A):
-    """The triangular factor ``R`` of ``A = QR`` (LAPACK geqrf; Q is never formed)."""
-    from scipy.linalg.lapack import dgeqrf  # imported on first use: keeps `import mechcal` light
+@functools.cache
+def lapack():
+    """scipy's LAPACK wrappers, imported on first use (keeps ``import mechcal`` light)."""
+    from scipy.linalg import lapack as _lapack
 
-    qr, _, _, info = dgeqrf(A, overwrite_a=True)
-    if info != 0:  # pragma: no cover - LAPACK reports only argument errors here
-        raise RuntimeError(f"geqrf failed with info={info}")
-    k = min(A.shape)
-    return qr[:k] * _upper_mask(k, A.shape[1])
+    return _lapack
 
 
 @functools.lru_cache(maxsize=64)

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .solver import Iterate, Status
-from .uncertainty import NullDirection
+from .uncertainty import NullDirection, analyse, calibrability
 
 
 @dataclass(frozen=True)
@@ -52,8 +52,8 @@ class Result:
     ----------
     mechanism : str
         Registry name of the mechanism.
-    parameter_names, parameter_units : tuple of str
-        All ``p`` parameters, free and fixed, and their units.
+    parameter_names, parameter_kinds, parameter_units : tuple of str
+        All ``p`` parameters, free and fixed, their kinds and their units.
     free : ndarray of bool (p,)
         Which parameters were calibrated.
     d_nominal, d : ndarray (p,)
@@ -83,6 +83,10 @@ class Result:
     calibrability : dict
         ``cond(JᵀJ)`` at the solution: ``own_units`` (the parameters' units),
         ``si`` (m and rad) and ``scaled`` (unit-norm columns).
+
+    The uncertainty fields (``std_error`` ... ``dof``, ``null_space``) and
+    ``calibrability`` are computed from the final SVD on first access, so
+    that :func:`mechcal.calibrate` costs no more than the solve.
     residual : ndarray (n, m)
         Final residuals, measured minus computed, in the data's units.
     pose : ndarray (n,)
@@ -100,6 +104,7 @@ class Result:
 
     mechanism: str
     parameter_names: tuple
+    parameter_kinds: tuple
     parameter_units: tuple
     free: np.ndarray
     d_nominal: np.ndarray
@@ -108,14 +113,6 @@ class Result:
     status: Status
     nfev: int
     rank: int
-    null_space: tuple
-    std_error: np.ndarray
-    std_error_note: tuple
-    covariance: np.ndarray
-    correlation: np.ndarray
-    sigma_hat: float
-    dof: int
-    calibrability: dict
     residual: np.ndarray
     pose: np.ndarray
     constraint_names: tuple
@@ -126,6 +123,45 @@ class Result:
     validation: ValidationResult | None = None
     provenance: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
+
+    @functools.cached_property
+    def _uncertainty(self):
+        last = self.history[-1]
+        return analyse(last.svd, last.lin.rss, self.residual.size, self.free, self.parameter_names)
+
+    @property
+    def null_space(self) -> tuple:
+        return self._uncertainty.null_space
+
+    @property
+    def std_error(self) -> np.ndarray:
+        return self._uncertainty.std_error
+
+    @property
+    def std_error_note(self) -> tuple:
+        return self._uncertainty.notes
+
+    @property
+    def covariance(self) -> np.ndarray:
+        return self._uncertainty.covariance
+
+    @property
+    def correlation(self) -> np.ndarray:
+        return self._uncertainty.correlation
+
+    @property
+    def sigma_hat(self) -> float:
+        return self._uncertainty.sigma_hat
+
+    @property
+    def dof(self) -> int:
+        return self._uncertainty.dof
+
+    @functools.cached_property
+    def calibrability(self) -> dict:
+        kinds = [k for k, f in zip(self.parameter_kinds, self.free) if f]
+        units = [u for u, f in zip(self.parameter_units, self.free) if f]
+        return calibrability(self.history[-1].svd, kinds, units)
 
     @property
     def message(self) -> str:

@@ -17,7 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .problem import CalibrationProblem, Linearization
+from ..errors import DomainError
+from .problem import CalibrationProblem, Linearization, lapack
 
 
 class Status(enum.IntEnum):
@@ -69,14 +70,13 @@ class StepSVD:
     @functools.cached_property
     def sigma_raw(self) -> np.ndarray:
         """Singular values of ``J`` in the parameters' own units."""
-        from scipy.linalg.lapack import dgesdd
-
-        return dgesdd(self.R, compute_uv=0)[1]
+        return lapack().dgesdd(self.R, compute_uv=0)[1]
 
     @property
     def predicted_decrease(self) -> float:
         """Decrease of the residual sum of squares that the full step predicts."""
-        return float(np.sum((self.rhs[:self.rank] * self.sigma[:self.rank]) ** 2))
+        g = self.rhs[:self.rank] * self.sigma[:self.rank]
+        return float(g @ g)
 
     def step(self, y=None) -> np.ndarray:
         """Parameter step ``δd`` (own units) for the components ``y`` (default: least squares)."""
@@ -94,16 +94,16 @@ def decompose(lin: Linearization, rcond: float, scaling: str = "columns") -> Ste
     """SVD of the (scaled) linearised system."""
     R = lin.R
     pf = R.shape[1]
-    scale = np.ones(pf)
     if scaling == "columns":
         norms = np.sqrt(np.einsum("ij,ij->j", R, R))
-        nz = norms > 0
-        scale[nz] = 1.0 / norms[nz]
-    from scipy.linalg.lapack import dgesdd  # imported on first use: keeps `import mechcal` light
-
-    W, sigma, Vt, info = dgesdd(R * scale)
-    if info != 0:
-        W, sigma, Vt = np.linalg.svd(R * scale)   # gesdd did not converge: the robust driver
+        scale = 1.0 / np.where(norms > 0, norms, 1.0)     # a column of zeros stays unscaled
+    else:
+        scale = np.ones(pf)
+    W, sigma, Vt, info = lapack().dgesdd(R * scale)
+    if info != 0:   # divide and conquer did not converge: the slower, robust QR-iteration driver
+        W, sigma, Vt, info = lapack().dgesvd(R * scale)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"SVD did not converge (LAPACK info {info})")
     rank = int(np.count_nonzero(sigma > rcond * sigma[0])) if pf and sigma[0] > 0 else 0
     rhs = np.zeros(pf)
     rhs[:rank] = -(W[:, :rank].T @ lin.qtf) / sigma[:rank]
@@ -146,20 +146,25 @@ def gauss_newton(problem: CalibrationProblem, d0, *, max_iterations=20, ftol=1e-
     history = [Iterate(d, lin, svd)]
     nfev = 1
     status = Status.MAX_ITERATIONS
+    floor = problem.rss_floor
     for i in range(max_iterations):
-        if steps is None and svd.predicted_decrease <= ftol * lin.rss:
+        if steps is None and (svd.predicted_decrease <= ftol * lin.rss or lin.rss <= floor):
             status = Status.DEVIATIONS_STALLED     # at the optimum: no step would help
             break
         y = None if steps is None else steps(i, svd)
         delta = svd.step(y)
         d_new, lin_new, tries = _take_step(problem, d, delta, halve=steps is None)
         nfev += tries
-        stalled = abs(lin.rss - lin_new.rss) <= ftol * max(lin_new.rss, 1e-300)
+        # Relative change below ftol, or both at the level rounding alone produces (an
+        # exact fit, where the relative change of rounding noise is O(1), not small).
+        stalled = (abs(lin.rss - lin_new.rss) <= ftol * max(lin_new.rss, 1e-300)
+                   or max(lin.rss, lin_new.rss) <= floor)
         if steps is None and lin_new.rss > lin.rss:
             # Keep the better point; an increase within ftol is rounding at the optimum.
             status = Status.DEVIATIONS_STALLED if stalled else Status.DEVIATIONS_INCREASED
             break
-        small = np.linalg.norm(delta / svd.scale) <= xtol * (np.linalg.norm(d_new[free] / svd.scale) + xtol)
+        step_s, d_s = delta / svd.scale, d_new[free] / svd.scale
+        small = np.sqrt(step_s @ step_s) <= xtol * (np.sqrt(d_s @ d_s) + xtol)
         d, lin = d_new, lin_new
         svd = decompose(lin, rcond, scaling)
         history.append(Iterate(d, lin, svd))
@@ -179,8 +184,6 @@ def _take_step(problem, d, delta, halve=True, max_halvings=10):
     model's domain (e.g. an arccos argument past 1) although the solution lies
     inside it; shorter steps in the same direction are tried before giving up.
     """
-    from ..errors import DomainError
-
     for k in range(max_halvings + 1):
         d_new = d.copy()
         d_new[problem.free] += delta
