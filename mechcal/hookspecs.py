@@ -37,3 +37,30 @@ def mechcal_mechanisms():
         sample pose; a mechanism that fails is skipped with a warning that
         names the plugin and the class.
     """
+
+
+@hookspec
+def mechcal_objectives():
+    """Return the objective (error norm) classes this plugin adds.
+
+    Returns
+    -------
+    list of type
+        Subclasses of :class:`mechcal.core.objective.Objective` with a unique
+        ``name``.  An objective maps a population of error sets ``(P, n, q)``
+        to ``(P,)`` values in one vectorised call.
+    """
+
+
+@hookspec
+def mechcal_optimizers():
+    """Return the optimizer classes this plugin adds.
+
+    Returns
+    -------
+    list of type
+        Subclasses of :class:`mechcal.core.optimizer.Optimizer` with a unique
+        ``name``.  An optimizer minimises a
+        :class:`~mechcal.core.optimizer.SearchProblem`, evaluating a whole
+        population per call.
+    """

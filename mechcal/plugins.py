@@ -1,4 +1,4 @@
-"""Plugin discovery and the registry of mechanisms.
+"""Plugin discovery and the registry of mechanisms, objectives and optimizers.
 
 Discovery runs once per process (cached): mechcal's own plugins, then every
 entry point in the group ``mechcal`` unless ``MECHCAL_DISABLE_PLUGIN_AUTOLOAD``
@@ -22,7 +22,11 @@ from . import hookspecs
 from .errors import PluginWarning, UserError
 
 #: mechcal's own plugin modules, registered by entry point when installed.
-BUILTIN_PLUGINS = {"trijoint_900h": "mechcal.mechanisms.trijoint_900h"}
+BUILTIN_PLUGINS = {
+    "trijoint_900h": "mechcal.mechanisms.trijoint_900h",
+    "objectives": "mechcal.objectives.builtin",
+    "optimizers": "mechcal.optimizers.builtin",
+}
 DISABLE_ENV = "MECHCAL_DISABLE_PLUGIN_AUTOLOAD"
 
 
@@ -38,51 +42,70 @@ class PluginInfo:
     version: str
 
 
+#: hook name -> (kind, base class path) of each kind of plugin object.
+KINDS = {
+    "mechanism": ("mechcal_mechanisms", "mechcal.core.mechanism", "Mechanism"),
+    "objective": ("mechcal_objectives", "mechcal.core.objective", "Objective"),
+    "optimizer": ("mechcal_optimizers", "mechcal.core.optimizer", "Optimizer"),
+}
+
+
 class Registry:
-    """Mechanisms registered by the plugins loaded into one plugin manager."""
+    """Mechanisms, objectives and optimizers registered by the loaded plugins."""
 
     def __init__(self, pm: pluggy.PluginManager):
         self.pm = pm
-        self.mechanisms: dict[str, PluginInfo] = {}
+        self.by_kind: dict[str, dict[str, PluginInfo]] = {kind: {} for kind in KINDS}
 
-    def add_mechanisms(self, plugin_name, dist, version):
+    @property
+    def mechanisms(self) -> dict[str, PluginInfo]:
+        return self.by_kind["mechanism"]
+
+    def add(self, plugin_name, dist, version):
+        """Register what the plugin ``plugin_name`` returns from each hook."""
         plugin = self.pm.get_plugin(plugin_name)
-        impl = getattr(plugin, "mechcal_mechanisms", None)
-        if impl is None:
-            return
-        try:
-            classes = list(impl())
-        except Exception as exc:
-            warnings.warn(f"plugin {plugin_name!r} ({dist}): mechcal_mechanisms() raised {exc!r}",
-                          PluginWarning, stacklevel=2)
-            return
-        for cls in classes:
-            where = f"plugin {plugin_name!r} ({dist}), class {getattr(cls, '__qualname__', cls)!r}"
-            try:
-                _check_mechanism_class(cls)
-            except Exception as exc:
-                warnings.warn(f"{where}: not registered: {exc}", PluginWarning, stacklevel=2)
+        for kind, (hook, module, base) in KINDS.items():
+            impl = getattr(plugin, hook, None)
+            if impl is None:
                 continue
-            if cls.name in self.mechanisms:
-                old = self.mechanisms[cls.name]
-                warnings.warn(f"{where}: mechanism name {cls.name!r} already registered by "
-                              f"{old.plugin!r} ({old.distribution}); keeping the first",
+            try:
+                classes = list(impl())
+            except Exception as exc:
+                warnings.warn(f"plugin {plugin_name!r} ({dist}): {hook}() raised {exc!r}",
                               PluginWarning, stacklevel=2)
                 continue
-            self.mechanisms[cls.name] = PluginInfo(cls.name, "mechanism", cls, plugin_name, dist, version)
+            base_cls = getattr(importlib.import_module(module), base)
+            table = self.by_kind[kind]
+            for cls in classes:
+                where = f"plugin {plugin_name!r} ({dist}), class {getattr(cls, '__qualname__', cls)!r}"
+                try:
+                    _check_class(cls, base_cls)
+                except Exception as exc:
+                    warnings.warn(f"{where}: not registered: {exc}", PluginWarning, stacklevel=2)
+                    continue
+                if cls.name in table:
+                    old = table[cls.name]
+                    warnings.warn(f"{where}: {kind} name {cls.name!r} already registered by "
+                                  f"{old.plugin!r} ({old.distribution}); keeping the first",
+                                  PluginWarning, stacklevel=2)
+                    continue
+                table[cls.name] = PluginInfo(cls.name, kind, cls, plugin_name, dist, version)
+
+    def get(self, kind: str, name: str) -> PluginInfo:
+        """The registered ``kind`` called ``name``; an unknown name lists the known ones."""
+        table = self.by_kind[kind]
+        if not isinstance(name, str) or name not in table:
+            known = ", ".join(sorted(table)) or "none"
+            raise UserError(f"unknown {kind} {name!r} (known: {known})")
+        return table[name]
 
     def mechanism(self, name: str) -> PluginInfo:
-        if not isinstance(name, str) or name not in self.mechanisms:
-            known = ", ".join(sorted(self.mechanisms)) or "none"
-            raise UserError(f"unknown mechanism {name!r} (known: {known})")
-        return self.mechanisms[name]
+        return self.get("mechanism", name)
 
 
-def _check_mechanism_class(cls):
-    from .core.mechanism import Mechanism
-
-    if not (isinstance(cls, type) and issubclass(cls, Mechanism)):
-        raise TypeError("not a subclass of mechcal.core.mechanism.Mechanism")
+def _check_class(cls, base):
+    if not (isinstance(cls, type) and issubclass(cls, base)):
+        raise TypeError(f"not a subclass of {base.__module__}.{base.__qualname__}")
     if not isinstance(cls.name, str) or not cls.name.isidentifier():
         raise TypeError(f"name {cls.name!r} is not a valid identifier")
 
@@ -150,7 +173,7 @@ def _register(pm, reg, name, target, dist, version):
     except Exception as exc:
         warnings.warn(f"plugin {name!r} ({dist}) rejected: {exc}", PluginWarning, stacklevel=3)
         return
-    reg.add_mechanisms(name, dist, version)
+    reg.add(name, dist, version)
 
 
 def _dist_name(ep) -> str:
@@ -160,4 +183,14 @@ def _dist_name(ep) -> str:
 
 def mechanism_class(name: str) -> type:
     """The registered mechanism class called ``name``."""
-    return registry().mechanism(name).cls
+    return registry().get("mechanism", name).cls
+
+
+def objective_class(name: str) -> type:
+    """The registered objective (error norm) class called ``name``."""
+    return registry().get("objective", name).cls
+
+
+def optimizer_class(name: str) -> type:
+    """The registered optimizer class called ``name``."""
+    return registry().get("optimizer", name).cls
