@@ -14,11 +14,18 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-from .api import calibrate, load_mechanism, read_measurements, run_pipeline, simulate  # noqa: E402
+from .api import (  # noqa: E402
+    calibrate,
+    load_mechanism,
+    modified_calibration,
+    read_measurements,
+    run_pipeline,
+    simulate,
+)
 from .errors import DomainError, RankDeficiencyWarning, UserError  # noqa: E402
 from .hookspecs import hookimpl  # noqa: E402  (plugins import it from here)
 
 __all__ = [
     "__version__", "hookimpl", "load_mechanism", "read_measurements", "calibrate",
-    "run_pipeline", "simulate", "UserError", "DomainError", "RankDeficiencyWarning",
+    "run_pipeline", "simulate", "modified_calibration", "UserError", "DomainError", "RankDeficiencyWarning",
 ]

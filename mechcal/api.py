@@ -65,3 +65,70 @@ def run_pipeline(path_or_dict, output=None, quiet=True):
     from .pipeline.run import run_pipeline as _run
 
     return _run(path_or_dict, output=output, quiet=quiet)
+
+
+def modified_calibration(mechanism: Mechanism, data, result, *, sigma=None, iterations: int = 3,
+                         free_directions: int = 2, freed: str = "all", bound_factor: float = 3.0,
+                         bounds=None, objectives=(("mean_abs", 1.0), ("max_abs", 1.0)),
+                         optimizer: str = "weighted_sum_ga", population: int = 40,
+                         evaluations: int = 2000, seed: int = 0, select: str = "weights",
+                         selection=None, validation=None, rcond: float = 1e-10,
+                         scaling: str = "columns", progress=None):
+    """The paper's modified calibration: optimise the weak components of the Newton steps.
+
+    Parameters
+    ----------
+    mechanism, data
+        As for :func:`calibrate`.
+    result : Result
+        The plain calibration of ``data`` (its free parameters are used, and its
+        solution is reported beside the variants).
+    sigma : dict, optional
+        The same weights as given to :func:`calibrate`.
+    iterations, free_directions, freed, bound_factor, bounds
+        See :class:`mechcal.core.subspace.SubspaceSpec`.
+    objectives : sequence of (name, weight) or (name, weight, options)
+        Error norms (``mechcal plugins`` lists them) and their weights (>= 0).
+    optimizer : str
+        ``weighted_sum_ga`` (the best weighted sum) or ``nsga2`` (the Pareto set).
+    population, evaluations, seed
+        Optimizer settings; the same seed gives the same result.
+    select : str
+        ``weights``, ``knee`` or ``<set>:<objective>`` with ``<set>`` one of
+        ``calibration``, ``selection``, ``validation``.
+    selection, validation : Measurements, optional
+        The selection set (chooses the variant) and the test set (reported only).
+    progress : callable, optional
+        Called with the number of evaluations after each population.
+
+    Returns
+    -------
+    Result
+        ``d`` is the selected variant; ``result.subspace`` holds the variants.
+    """
+    from .core.calibrate import sigma_in_mechanism_units
+    from .core.modified import ObjectiveTerm, modified_result, optimize_subspace
+    from .core.problem import CalibrationProblem
+    from .core.subspace import SubspaceSpec, WeakSubspace
+    from .errors import UserError
+    from .plugins import objective_class, optimizer_class
+
+    terms = []
+    for entry in objectives:
+        name, weight, *rest = entry
+        options = rest[0] if rest else {}
+        if isinstance(weight, bool) or not isinstance(weight, (int, float)) or not weight >= 0:
+            raise UserError(f"subspace.objectives: weight of {name!r} must be a number >= 0, got {weight!r}")
+        terms.append(ObjectiveTerm(objective_class(name)(**options), float(weight)))
+    if not terms:
+        raise UserError("subspace.objectives: give at least one objective")
+    opt_cls = optimizer_class(optimizer)
+    if not opt_cls.multi_objective and not any(t.weight > 0 for t in terms):
+        raise UserError("subspace.objectives: the weighted sum needs at least one positive weight")
+    opt = opt_cls(population=population, evaluations=evaluations, seed=seed)
+    spec = SubspaceSpec(iterations, free_directions, freed, bound_factor, bounds)
+    problem = CalibrationProblem(mechanism, data, result.free, sigma_in_mechanism_units(mechanism, sigma, data))
+    space = WeakSubspace(problem, result.d_nominal, spec, rcond=rcond, scaling=scaling)
+    outcome = optimize_subspace(space, terms, opt, result.d, rule=select, selection=selection,
+                                validation=validation, progress=progress)
+    return modified_result(result, problem, outcome, validation)

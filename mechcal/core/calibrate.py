@@ -111,7 +111,7 @@ def calibrate(mechanism, data: Measurements, *, free=None, fixed=None, sigma=Non
     d_start = mechanism.nominal.copy() if d0 is None else np.asarray(d0, dtype=float).copy()
     if d_start.shape != mechanism.nominal.shape or not np.isfinite(d_start).all():
         raise UserError(f"d0: expected {mechanism.nominal.size} finite values")
-    sigma_mech = _sigma_in_mechanism_units(mechanism, sigma, data)
+    sigma_mech = sigma_in_mechanism_units(mechanism, sigma, data)
 
     problem = CalibrationProblem(mechanism, data, mask, sigma_mech, chunk_size)
     try:
@@ -166,7 +166,8 @@ def make_result(mechanism, problem, history, status, nfev, d_start, validation=N
         provenance=prov, extra=dict(extra or {}))
 
 
-def _sigma_in_mechanism_units(mechanism, sigma, data):
+def sigma_in_mechanism_units(mechanism, sigma, data):
+    """``sigma`` per channel in the data's units -> the mechanism's units (checked)."""
     if sigma is None:
         return None
     if not isinstance(sigma, dict):

@@ -168,6 +168,28 @@ class Mechanism(ABC):
         self.check_domain(d, S, V)
         return self._jacobians(d, S, V)
 
+    def f_batch(self, D, S, V):
+        """``f (P, n, m)`` for a population of designs ``D (P, p)`` at once, and a mask
+        ``(P,)`` of the designs that put some pose outside the model's domain.
+
+        Such designs are flagged, not raised: the caller decides (the subspace
+        search scores them as infeasible).
+        """
+        D = self._check_batch(D)
+        return self._f_batch(D, np.asarray(S, float), np.asarray(V, float))
+
+    def f_and_df_dd_batch(self, D, S, V):
+        """``f (P, n, m)``, ``df/dd (P, n, m, p)`` and a mask ``(P,)`` of designs that
+        put some pose outside the domain, for a population ``D (P, p)``."""
+        D = self._check_batch(D)
+        return self._f_and_df_dd_batch(D, np.asarray(S, float), np.asarray(V, float))
+
+    def _check_batch(self, D):
+        D = np.asarray(D, dtype=float)
+        if D.ndim != 2 or D.shape[1] != len(self.parameter_names):
+            raise ValueError(f"D: expected shape (P, {len(self.parameter_names)}), got {D.shape}")
+        return D
+
     def df_dd(self, d, S, V):
         """``df/dd``: ``(n, m, p)``."""
         return self.jacobians(d, S, V)[1]
@@ -233,6 +255,16 @@ class Mechanism(ABC):
     def _f_and_ds(self, d, S, V):
         f, _, _, Js = self._jacobians(d, S, V)
         return f, Js
+
+    def _f_batch(self, D, S, V):
+        """Override to evaluate the population in one call (the default loops over designs)."""
+        outside = np.array([bool(np.any(self._domain_violations(d, S, V))) for d in D])
+        return np.stack([self._f(d, S, V) for d in D]), outside
+
+    def _f_and_df_dd_batch(self, D, S, V):
+        out = [self._f_and_df_dd_domain(d, S, V) for d in D]
+        outside = np.array([bad is not None and bool(bad.any()) for _, _, bad in out])
+        return np.stack([o[0] for o in out]), np.stack([o[1] for o in out]), outside
 
     def _domain_violations(self, d, S, V):
         """Boolean mask ``(n,)`` of poses outside the model's domain, or None."""

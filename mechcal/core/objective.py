@@ -73,7 +73,10 @@ class Objective(ABC):
         if self.needs_lines and (lines is None or not np.any(np.asarray(lines) != "")):
             raise UserError(f"objective {self.name!r} needs line labels (a 'line' column) in the data",
                             where)
-        impl = self._prepare(positions, lines)
+        try:
+            impl = self._prepare(positions, lines)
+        except UserError as exc:
+            raise exc.located(where) from None
         n, q = positions.shape
 
         def evaluate(E):
@@ -92,6 +95,8 @@ class Objective(ABC):
         """Values ``(P,)`` for errors ``E`` ``(P, n, q)`` (convenience: prepare and call)."""
         E = np.asarray(E, dtype=float)
         if positions is None:
+            if self.needs_lines:
+                raise UserError(f"objective {self.name!r} needs the measured positions of the poses")
             positions = np.zeros(E.shape[1:])
         return self.prepare(positions, lines)(E)
 

@@ -137,6 +137,16 @@ class CalibrationProblem:
         Jw = np.linalg.solve(L, Jd)
         return f, fw, Jw
 
+    def whiten_batch(self, f, J, D):
+        """Whiten ``f (P, n, m)`` and ``df/dd (P, n, m, p)`` of a population as :meth:`linearize` does."""
+        if self._sigma_v is not None:
+            raise UserError("the subspace stage supports unit weights or per-output sigma of an "
+                            "explicit mechanism, not input sigma or implicit constraints")
+        if self._diag_weight is None:
+            return f, J
+        w = self._diag_weight
+        return f * w, J * w[:, None]
+
     def _in_chunk(self, fn, d, sl):
         """Call ``fn(d, sl)``; a DomainError is re-raised naming poses by their labels."""
         try:

@@ -98,6 +98,11 @@ class Result:
     weighted : bool
         True if the residuals were whitened by measurement standard deviations.
     validation : ValidationResult or None
+    subspace : SubspaceOutcome or None
+        The weak-subspace stage, where it ran: then ``d``, ``residual`` and
+        ``validation`` belong to the selected variant, while ``history`` and the
+        uncertainty fields stay those of the plain Gauss-Newton solution
+        (``subspace.d_gauss_newton``).
     provenance : dict
         mechcal version, data hashes and sources (and the pipeline's hash when run from one).
     """
@@ -121,6 +126,7 @@ class Result:
     angle_unit: str
     weighted: bool = False
     validation: ValidationResult | None = None
+    subspace: object | None = None
     provenance: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
 

@@ -28,7 +28,7 @@ import numpy as np
 from ..core.mechanism import Mechanism
 
 #: Bump when the generated code changes shape, to invalidate old caches.
-GENERATOR_VERSION = "4"
+GENERATOR_VERSION = "5"
 
 _loaded: dict[str, types.ModuleType] = {}
 
@@ -101,6 +101,20 @@ class SymbolicMechanism(Mechanism):
 
     def _jacobians(self, d, S, V):
         return self._code.jacobians(d, S, V)
+
+    def _f_batch(self, D, S, V):
+        d = D.T[:, :, None]            # (p, P, 1): the generated code broadcasts to (P, n, ...)
+        check = getattr(self._code, "domain", None)
+        outside = np.zeros(len(D), bool) if check is None else self._outside_batch(check(d, S, V)[0])
+        return self._code.f(d, S, V), outside
+
+    def _f_and_df_dd_batch(self, D, S, V):
+        f, J, *dom = self._code.f_dd(D.T[:, :, None], S, V)
+        return f, J, (self._outside_batch(dom[0]) if dom else np.zeros(len(D), bool))
+
+    def _outside_batch(self, values):
+        ok = (values >= self._code.DOMAIN_LOW) & (values <= self._code.DOMAIN_HIGH)
+        return ~ok.all(axis=(1, 2))
 
     def _f_and_dv(self, d, S, V):
         return self._code.f_dv(d, S, V)
@@ -271,7 +285,13 @@ def _unpack(d, s, v):
         out.append(f"    {name} = S[:, {j}]")
     for j, name in enumerate(v):
         out.append(f"    {name} = V[:, {j}]")
-    out.append("    n = S.shape[0]")
+    # d may hold one design (p,) or a population (p, P, 1): then every output is (P, n, ...).
+    first = next(iter(d), None)
+    if first is None:
+        out.append("    shape = (S.shape[0],)")
+    else:
+        out.append(f"    shape = (S.shape[0],) if numpy.ndim({first}) == 0 else "
+                   f"numpy.broadcast_shapes(numpy.shape({first}), (S.shape[0],))")
     return out
 
 
@@ -297,10 +317,10 @@ def _function(fname, head, outputs, args="d, S, V"):
     for sym, e in replacements:
         body.append(f"      {sym} = {printer.doprint(e)}")
     for name, _, shape in outputs:
-        body.append(f"      {name} = numpy.zeros((n,) + {tuple(shape)!r})")
+        body.append(f"      {name} = numpy.zeros(shape + {tuple(shape)!r})")
     for (k, i, j), e in zip(where, reduced):
         name, _, shape = outputs[k]
-        idx = f"[:, {i}]" if len(shape) == 1 else f"[:, {i}, {j}]"
+        idx = f"[..., {i}]" if len(shape) == 1 else f"[..., {i}, {j}]"
         body.append(f"      {name}{idx} = {printer.doprint(e)}")
     body.append(f"  return {', '.join(name for name, _, _ in outputs)}")
     body.append("")

@@ -1,0 +1,204 @@
+"""The modified calibration: tune the weak step components against error norms, pick a variant.
+
+Three data sets play three roles (the protocol the method needs to be honest):
+the calibration set is fitted (the optimizer sees only its errors); an
+optional *selection* set (straightness lines, a second grid) chooses among the
+variants; the validation set is only reported.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import UserError
+from .data import Measurements
+from .optimizer import SearchProblem
+from .subspace import INFEASIBLE, WeakSubspace
+
+SETS = ("calibration", "selection", "validation")
+
+
+@dataclass(frozen=True)
+class ObjectiveTerm:
+    """An objective with its weight in the weighted sum."""
+
+    objective: object
+    weight: float
+
+    @property
+    def label(self) -> str:
+        return self.objective.label
+
+
+@dataclass(frozen=True)
+class SubspaceOutcome:
+    """Everything the subspace stage found.
+
+    Attributes
+    ----------
+    labels : tuple of str
+        Names of the free variables (``i<iteration>_c<component>``).
+    lower, upper : ndarray (n_var,)
+        Their bounds (scaled step coordinates).
+    X : ndarray (V, n_var)
+        The variants' free variables.
+    D : ndarray (V, p)
+        The variants' parameters.
+    objective_labels : tuple of str
+    F : dict of str to ndarray (V, n_obj)
+        Objectives of every variant on each data set present (``calibration``,
+        ``selection``, ``validation``), in the data's units.
+    F_gauss_newton : dict of str to ndarray (n_obj,)
+        The same for the plain Gauss-Newton solution.
+    d_gauss_newton : ndarray (p,)
+    best_history : ndarray (E, 2)
+        Evaluations so far and best weighted-sum objective so far.
+    selected : int
+        Index of the chosen variant; -1 where the plain Gauss-Newton solution was kept.
+    rule : str
+        The selection rule, as written.
+    optimizer, message : str
+    """
+
+    labels: tuple
+    lower: np.ndarray
+    upper: np.ndarray
+    X: np.ndarray
+    D: np.ndarray
+    objective_labels: tuple
+    weights: np.ndarray
+    F: dict
+    F_gauss_newton: dict
+    d_gauss_newton: np.ndarray
+    best_history: np.ndarray
+    selected: int
+    rule: str
+    optimizer: str
+    message: str
+
+    @property
+    def d_selected(self) -> np.ndarray:
+        return self.d_gauss_newton if self.selected < 0 else self.D[self.selected]
+
+
+def parse_rule(rule: str, terms, sets_present) -> tuple:
+    """``'weights'``, ``'knee'`` or ``'<set>:<objective>'`` -> a checked tuple."""
+    if rule in ("weights", "knee"):
+        return (rule,)
+    parts = rule.split(":")
+    if len(parts) != 2 or parts[0] not in SETS:
+        raise UserError(f"subspace.select: expected 'weights', 'knee' or '<set>:<objective>' with "
+                        f"<set> one of {', '.join(SETS)}, got {rule!r}")
+    where, name = parts
+    if where not in sets_present:
+        raise UserError(f"subspace.select: {rule!r} needs {where} data (data.{where} is not given)")
+    labels = [t.label for t in terms]
+    names = [t.objective.name for t in terms]
+    if name not in labels and name not in names:
+        raise UserError(f"subspace.select: objective {name!r} is not among the stage's objectives "
+                        f"({', '.join(labels)})")
+    return (where, labels.index(name) if name in labels else names.index(name))
+
+
+def optimize_subspace(space: WeakSubspace, terms, optimizer, d_gauss_newton, *, rule="weights",
+                      selection: Measurements | None = None, validation: Measurements | None = None,
+                      progress=None) -> SubspaceOutcome:
+    """Run the search and choose a variant.
+
+    Parameters
+    ----------
+    space : WeakSubspace
+    terms : list of ObjectiveTerm
+    optimizer : Optimizer
+    d_gauss_newton : ndarray (p,)
+        The plain (converged) Gauss-Newton solution, reported beside the variants
+        and kept where no variant beats it on a set-based selection rule.
+    rule : str
+        ``weights`` (least weighted sum on the calibration set), ``knee`` (the
+        Pareto variant nearest the ideal point in normalised objectives), or
+        ``<set>:<objective>`` (least objective on that set).
+    """
+    data = space.problem.data
+    sets = {"calibration": data, "selection": selection, "validation": validation}
+    sets = {k: v for k, v in sets.items() if v is not None}
+    parsed = parse_rule(rule, terms, sets)
+    weights = np.array([t.weight for t in terms], dtype=float)
+    prepared = {}
+    for name, ds in sets.items():
+        usable = [j for j, t in enumerate(terms)
+                  if not t.objective.needs_lines or (ds.line is not None and np.any(ds.line != ""))]
+        prepared[name] = [(j, terms[j].objective.prepare(ds.V * _to_data_units(space, ds), ds.line,
+                                                         where=ds.source)) for j in usable]
+    for j, t in enumerate(terms):
+        if j not in [u for u, _ in prepared["calibration"]]:
+            raise UserError(f"objective {t.label!r} needs line labels (a 'line' column) in the data",
+                            data.source)
+
+    def objectives_on(name, D):
+        E, bad = space.errors(D, sets[name])
+        F = np.full((len(D), len(terms)), np.nan)
+        for j, fn in prepared[name]:
+            F[:, j] = fn(E)
+        F[bad] = INFEASIBLE
+        return F
+
+    def evaluate(T):
+        D, bad = space.designs(T)
+        F = objectives_on("calibration", D)
+        F[bad] = INFEASIBLE
+        return F
+
+    search = SearchProblem(evaluate, space.lower, space.upper, tuple(t.label for t in terms), weights,
+                           progress)
+    res = optimizer.minimize(search)
+    D, _ = space.designs(res.X)
+    F = {name: objectives_on(name, D) for name in sets}
+    d_gn = np.asarray(d_gauss_newton, float)
+    F_gn = {name: objectives_on(name, d_gn[None, :])[0] for name in sets}
+    selected = _select(parsed, F, F_gn, weights)
+    return SubspaceOutcome(space.labels, space.lower, space.upper, res.X, D,
+                           tuple(t.label for t in terms), weights, F, F_gn, d_gn, res.best_history,
+                           selected, rule, optimizer.name, res.message)
+
+
+def _to_data_units(space, ds):
+    from .data import report_factors
+
+    mech = space.problem.mechanism
+    return report_factors(mech.output_kinds, mech, ds.length_unit, ds.angle_unit)
+
+
+def _select(parsed, F, F_gn, weights) -> int:
+    cal = F["calibration"]
+    if parsed[0] == "weights":
+        return int(np.argmin(cal @ weights))
+    if parsed[0] == "knee":
+        lo, hi = cal.min(axis=0), cal.max(axis=0)
+        span = np.where(hi > lo, hi - lo, 1.0)
+        return int(np.argmin(np.linalg.norm((cal - lo) / span, axis=1)))
+    where, j = parsed
+    values = F[where][:, j]
+    best = int(np.nanargmin(values))
+    # A variant is taken only if it beats the plain solution on the chosen criterion.
+    return best if values[best] < F_gn[where][j] else -1
+
+
+def modified_result(result, problem, outcome: SubspaceOutcome, validation=None):
+    """The calibration result with ``d`` (and residuals) of the selected variant."""
+    from dataclasses import replace
+
+    from .data import report_factors
+    from .result import ValidationResult
+
+    d = outcome.d_selected
+    mech = problem.mechanism
+    val = result.validation
+    if validation is not None:
+        fac = report_factors(mech.constraint_kinds, mech, validation.length_unit, validation.angle_unit)
+        before = (val.residual_nominal if val is not None
+                  else mech.f(result.d_nominal, validation.S, validation.V) * fac)
+        val = ValidationResult(mech.f(d, validation.S, validation.V) * fac, before,
+                               validation.pose, validation.source, validation.sha256)
+    return replace(result, d=d, residual=problem.residuals(d), validation=val, subspace=outcome)

@@ -1,0 +1,211 @@
+"""The weak subspace of the Newton steps (DESIGN.md 1.3), for a whole population at once.
+
+In each of ``m_it`` Newton iterations from the design values, the components
+``y_i`` of the step along the ``k`` lowest singular values become free: they
+are offsets ``t`` from the least-squares (standard) values, the other
+components are computed as usual, and every later iteration is linearised at
+the ``d`` that the earlier modified steps reached.  :meth:`WeakSubspace.designs`
+maps a population of offsets ``T (P, n_var)`` to designs ``D (P, p)`` with one
+batched linearisation per iteration (no loop over individuals or poses).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import UserError
+from .problem import CalibrationProblem
+from .solver import Iterate, decompose
+
+FREED = ("all", "last")
+#: Objective value given to a design that puts some pose outside the model's domain.
+INFEASIBLE = 1e30
+
+
+@dataclass(frozen=True)
+class SubspaceSpec:
+    """Settings of the weak-subspace parametrisation.
+
+    Attributes
+    ----------
+    iterations : int
+        ``m_it``: Newton iterations from the design values (>= 1).
+    free_directions : int
+        ``k``: lowest singular directions freed per iteration (1 .. free parameters).
+    freed : {'all', 'last'}
+        Free the directions of every iteration (the paper) or of the last only.
+    bound_factor : float
+        ``c``: a variable is bounded by ``± c σ / √s_k`` (σ the residual standard
+        deviation, ``s_k`` the singular value of the scaled ``JᵀJ``).
+    bounds : float, optional
+        A fixed bound ``± bounds`` (in the scaled step coordinates) for every variable instead.
+    """
+
+    iterations: int = 3
+    free_directions: int = 2
+    freed: str = "all"
+    bound_factor: float = 3.0
+    bounds: float | None = None
+
+    def check(self, n_free: int) -> None:
+        for label, v, low in (("iterations", self.iterations, 1), ("free_directions", self.free_directions, 1)):
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
+                raise UserError(f"subspace.{label}: must be an integer >= {low}, got {v!r}")
+        if self.free_directions > n_free:
+            raise UserError(f"subspace.free_directions: {self.free_directions} is more than the "
+                            f"{n_free} free parameters")
+        if self.freed not in FREED:
+            raise UserError(f"subspace.freed: must be one of {', '.join(FREED)}, got {self.freed!r}")
+        if not (isinstance(self.bound_factor, (int, float)) and self.bound_factor > 0):
+            raise UserError(f"subspace.bound_factor: must be a number > 0, got {self.bound_factor!r}")
+        if self.bounds is not None and not (isinstance(self.bounds, (int, float)) and self.bounds > 0):
+            raise UserError(f"subspace.bounds: must be a number > 0, got {self.bounds!r}")
+
+
+class WeakSubspace:
+    """Offsets of the weak step components -> calibrated designs, for a population.
+
+    Parameters
+    ----------
+    problem : CalibrationProblem
+    d0 : ndarray (p,)
+        Design (start) values.
+    spec : SubspaceSpec
+    rcond, scaling
+        As for the Gauss-Newton solver.
+
+    Attributes
+    ----------
+    reference : list of Iterate
+        The plain Gauss-Newton iterates ``d_0 .. d_{m_it}`` (all offsets zero).
+    freed_iterations : tuple of int
+    labels : tuple of str
+        One per variable: ``"i<iteration>_c<component>"`` (1-based iteration,
+        0-based component in descending singular value).
+    lower, upper : ndarray (n_var,)
+        Bounds of the variables (scaled step coordinates).
+    sigma : float
+        Residual standard deviation used for the bounds (whitened units).
+    """
+
+    def __init__(self, problem: CalibrationProblem, d0, spec: SubspaceSpec, *, rcond=1e-10,
+                 scaling="columns"):
+        self.problem, self.spec, self.rcond, self.scaling = problem, spec, rcond, scaling
+        pf = int(problem.free.sum())
+        spec.check(pf)
+        self.d0 = np.asarray(d0, dtype=float)
+        self.reference = self._reference_iterates()
+        last = self.reference[-1]
+        rank = last.svd.rank
+        self.sigma = float(np.sqrt(last.lin.rss / max(problem.n_equations - rank, 1)))
+        m_it, k = spec.iterations, spec.free_directions
+        self.freed_iterations = tuple(range(m_it)) if spec.freed == "all" else (m_it - 1,)
+        labels, lower, upper = [], [], []
+        for i in self.freed_iterations:
+            svd = self.reference[i].svd
+            if svd.rank < k:
+                raise UserError(f"subspace.free_directions: iteration {i + 1} has rank {svd.rank}, "
+                                f"fewer than {k} directions to free")
+            for c in range(svd.rank - k, svd.rank):
+                labels.append(f"i{i + 1}_c{c}")
+                b = spec.bounds if spec.bounds is not None else spec.bound_factor * self.sigma / svd.sigma[c]
+                lower.append(-b)
+                upper.append(b)
+        self.labels = tuple(labels)
+        self.lower, self.upper = np.array(lower), np.array(upper)
+
+    @property
+    def n_var(self) -> int:
+        return len(self.labels)
+
+    def _reference_iterates(self):
+        d = self.d0.copy()
+        lin = self.problem.linearize(d)
+        svd = decompose(lin, self.rcond, self.scaling)
+        out = [Iterate(d, lin, svd)]
+        for _ in range(self.spec.iterations):
+            d = d.copy()
+            d[self.problem.free] += svd.step()
+            lin = self.problem.linearize(d)
+            svd = decompose(lin, self.rcond, self.scaling)
+            out.append(Iterate(d, lin, svd))
+        return out
+
+    # ------------------------------------------------------------------ population
+    def designs(self, T):
+        """Designs ``D (P, p)`` reached with offsets ``T (P, n_var)``, and a mask of
+        designs that left the model's domain on the way (``(P,)``)."""
+        T = np.atleast_2d(np.asarray(T, dtype=float))
+        if T.shape[1] != self.n_var:
+            raise ValueError(f"T: expected shape (P, {self.n_var}), got {T.shape}")
+        P = len(T)
+        free = self.problem.free
+        k = self.spec.free_directions
+        D = np.repeat(self.d0[None, :], P, axis=0)
+        outside = np.zeros(P, bool)
+        col = 0
+        for i in range(self.spec.iterations):
+            ref = self.reference[i].svd
+            if i == 0:       # every individual starts at d0: one shared linearisation
+                scale = np.broadcast_to(ref.scale, (P, len(ref.scale)))
+                V = np.broadcast_to(ref.V, (P,) + ref.V.shape)
+                Y = np.repeat(ref.rhs[None, :], P, axis=0)
+            else:
+                scale, V, Y, bad = self._batched_svd(D, ref)
+                outside |= bad
+            if i in self.freed_iterations:
+                Y[:, ref.rank - k:ref.rank] += T[:, col:col + k]
+                col += k
+            D[:, free] += scale * np.einsum("pij,pj->pi", V, Y)
+        return D, outside
+
+    def _batched_svd(self, D, ref):
+        """Least-squares components of the step at every design of the population."""
+        prob = self.problem
+        mech, data = prob.mechanism, prob.data
+        f, J, outside = mech.f_and_df_dd_batch(D, data.S, data.V)
+        f, J = prob.whiten_batch(f, J, D)
+        P = len(D)
+        pf = int(prob.free.sum())
+        A = np.empty((P, f.shape[1] * f.shape[2], pf + 1))
+        A[:, :, :pf] = J[..., prob.free].reshape(P, -1, pf)
+        A[:, :, pf] = f.reshape(P, -1)
+        bad = outside | ~np.isfinite(A).all(axis=(1, 2))
+        A[bad] = np.nan_to_num(A[bad], nan=0.0, posinf=0.0, neginf=0.0)
+        R = np.linalg.qr(A, mode="r")
+        Rj, qtf = R[:, :pf, :pf], R[:, :pf, pf]
+        if self.scaling == "columns":
+            norms = np.sqrt(np.einsum("pij,pij->pj", Rj, Rj))
+            scale = 1.0 / np.where(norms > 0, norms, 1.0)
+        else:
+            scale = np.ones((P, pf))
+        W, sig, Vt = np.linalg.svd(Rj * scale[:, None, :])
+        V = Vt.transpose(0, 2, 1)
+        # Singular vectors have arbitrary signs: align them with the plain iterate's, so
+        # that an offset means the same direction for every individual.
+        sign = np.sign(np.einsum("pij,ij->pj", V, ref.V))
+        sign[sign == 0] = 1.0
+        V = V * sign[:, None, :]
+        W = W * sign[:, None, :]
+        rank = ref.rank
+        Y = np.zeros((P, pf))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            Y[:, :rank] = -np.einsum("pij,pi->pj", W[:, :, :rank], qtf) / sig[:, :rank]
+        Y[~np.isfinite(Y)] = 0.0
+        return scale, V, Y, bad
+
+    def errors(self, D, data=None):
+        """Residuals ``(P, n, m)`` of designs ``D`` on ``data`` (default: the calibration
+        data), measured minus computed, in the data's units, and a mask ``(P,)`` of
+        infeasible designs (some pose outside the domain; their errors are set to 0)."""
+        from .data import report_factors
+
+        data = self.problem.data if data is None else data
+        mech = self.problem.mechanism
+        E, bad = mech.f_batch(D, data.S, data.V)
+        E = E * report_factors(mech.constraint_kinds, mech, data.length_unit, data.angle_unit)
+        bad = bad | ~np.isfinite(E).all(axis=(1, 2))
+        E[bad] = 0.0
+        return E, bad
