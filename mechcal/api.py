@@ -127,7 +127,8 @@ def modified_calibration(mechanism: Mechanism, data, result, *, sigma=None, iter
         raise UserError("subspace.objectives: the weighted sum needs at least one positive weight")
     opt = opt_cls(population=population, evaluations=evaluations, seed=seed)
     spec = SubspaceSpec(iterations, free_directions, freed, bound_factor, bounds)
-    problem = CalibrationProblem(mechanism, data, result.free, sigma_in_mechanism_units(mechanism, sigma, data))
+    weights = sigma_in_mechanism_units(mechanism, sigma, data)
+    problem = CalibrationProblem(mechanism, data, result.free, weights)
     space = WeakSubspace(problem, result.d_nominal, spec, rcond=rcond, scaling=scaling)
     outcome = optimize_subspace(space, terms, opt, result.d, rule=select, selection=selection,
                                 validation=validation, progress=progress)

@@ -47,7 +47,7 @@ class Objective(ABC):
         self.settings = {**self.options, **options}
         self._check_settings()
 
-    def _check_settings(self) -> None:
+    def _check_settings(self) -> None:  # noqa: B027  (a hook with nothing to check by default)
         """Validate ``self.settings`` (raise UserError); override where there are options."""
 
     @property

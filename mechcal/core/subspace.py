@@ -50,7 +50,8 @@ class SubspaceSpec:
     bounds: float | None = None
 
     def check(self, n_free: int) -> None:
-        for label, v, low in (("iterations", self.iterations, 1), ("free_directions", self.free_directions, 1)):
+        for label, v in (("iterations", self.iterations), ("free_directions", self.free_directions)):
+            low = 1
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
                 raise UserError(f"subspace.{label}: must be an integer >= {low}, got {v!r}")
         if self.free_directions > n_free:
