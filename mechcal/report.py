@@ -66,6 +66,9 @@ def format_report(result, correlation_threshold: float = 0.9) -> str:
     if pairs:
         out.append(f"Correlations above {correlation_threshold:g}: "
                    + ", ".join(f"{a}~{b} {c:+.3f}" for _, a, b, c in sorted(pairs, reverse=True)))
+    if r.subspace is not None:
+        out.append("")
+        out.extend(_subspace_report(r.subspace, unit))
     if r.validation is not None:
         v = r.validation
         (rb, mb), (ra, ma) = v.before, v.after
@@ -74,3 +77,33 @@ def format_report(result, correlation_threshold: float = 0.9) -> str:
         out.append(f"  before (design values): rms {rb:.4g}  max {mb:.4g}")
         out.append(f"  after calibration:      rms {ra:.4g}  max {ma:.4g}")
     return "\n".join(out)
+
+
+def _subspace_report(o, unit) -> list:
+    """Variants against the plain Gauss-Newton solution, set by set, with the choice."""
+    lines = [f"Subspace stage: {o.message}; {len(o.labels)} free variables "
+             f"({', '.join(o.labels)}); selection rule {o.rule!r}"]
+    chosen = "the plain Gauss-Newton solution (no variant beats it)" if o.selected < 0 else \
+        f"variant {o.selected} of {len(o.X)}"
+    lines.append(f"  selected: {chosen}")
+    width = max(len(lbl) for lbl in o.objective_labels) + 2
+    for which, F in o.F.items():
+        lines.append(f"  {which} data, {unit}:{'':<4}" + "".join(
+            f"{lbl:>{width + 10}}" for lbl in o.objective_labels))
+        gn = o.F_gauss_newton[which]
+        lines.append(f"    {'Gauss-Newton':<22}" + "".join(f"{v:>{width + 10}.4g}" for v in gn))
+        if o.selected >= 0:
+            sel = F[o.selected]
+            lines.append(f"    {'selected':<22}" + "".join(f"{v:>{width + 10}.4g}" for v in sel))
+            lines.append(f"    {'change':<22}" + "".join(
+                f"{v:>{width + 10}.3g}" for v in sel - gn))
+        if len(F) > 1:
+            lines.append(f"    {'best of the variants':<22}" + "".join(
+                f"{v:>{width + 10}.4g}" for v in np.nanmin(F, axis=0)))
+    if "validation" in o.F and o.selected >= 0:
+        dv = o.F["validation"][o.selected] - o.F_gauss_newton["validation"]
+        verdict = ("better" if np.nanmax(dv) < 0 else "worse" if np.nanmin(dv) > 0 else "mixed")
+        lines.append(f"  On the validation data the selected variant is {verdict} than plain "
+                     f"Gauss-Newton. Tuning fits the calibration set; only errors the model "
+                     f"lacks can be compensated, noise cannot.")
+    return lines

@@ -4,12 +4,17 @@ A true machine is the design plus seeded manufacturing errors (|error| uniform
 in the design's ranges, random sign).  It is commanded to target outputs
 through its own inverse kinematics; the measured outputs are the targets plus
 Gaussian noise, the measured inputs the true inputs plus encoder noise.
+
+Optionally the true machine also has *unmodelled* errors, systematic errors
+that the calibration model does not contain (:class:`UnmodelledErrors`: guide
+straightness, a periodic drive error, joint play).  Their geometry belongs to
+the mechanism plugin (see :func:`simulate`); this module stays generic.
 """
 
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -77,11 +82,98 @@ def grid(mechanism, n, x_range, y_range) -> np.ndarray:
     return np.column_stack([X.ravel(), Y.ravel()])
 
 
+def lines(mechanism, n_horizontal, n_vertical, points_per_line, x_range, y_range):
+    """Targets along straight horizontal and vertical lines, for straightness tests.
+
+    The ``n_horizontal`` lines run along the first output over ``x_range`` at
+    second-output values ``y_lo + (i + 1/2) (y_hi - y_lo) / n_horizontal``
+    (evenly inside the rectangle, the middle line for one); the vertical lines
+    likewise along the second output.  Each line has ``points_per_line``
+    evenly spaced points from one end of its range to the other.
+
+    Returns
+    -------
+    targets : ndarray (n, 2)
+        Horizontal lines first (``h0``, ``h1``, ...), then vertical ones.
+    labels : ndarray of str (n,)
+        ``'h0'``, ..., ``'v0'``, ... per row.
+    """
+    if len(mechanism.output_names) != 2:
+        raise UserError(f"line targets need a planar mechanism; {mechanism.name} has "
+                        f"{len(mechanism.output_names)} outputs")
+    nh, nv, k = int(n_horizontal), int(n_vertical), int(points_per_line)
+    if nh < 0 or nv < 0 or nh + nv < 1:
+        raise UserError(f"need at least one line and no negative counts, got {nh} horizontal "
+                        f"and {nv} vertical")
+    if k < 2:
+        raise UserError(f"a line needs at least 2 points, got {k}")
+    (x0, x1), (y0, y1) = (tuple(map(float, x_range)), tuple(map(float, y_range)))
+    along_x, along_y = np.linspace(x0, x1, k), np.linspace(y0, y1, k)
+    at_y = y0 + (np.arange(nh) + 0.5) * (y1 - y0) / max(nh, 1)
+    at_x = x0 + (np.arange(nv) + 0.5) * (x1 - x0) / max(nv, 1)
+    h = np.column_stack([np.tile(along_x, nh), np.repeat(at_y, k)])
+    v = np.column_stack([np.repeat(at_x, k), np.tile(along_y, nv)])
+    labels = np.array([f"h{i}" for i in range(nh) for _ in range(k)]
+                      + [f"v{i}" for i in range(nv) for _ in range(k)], dtype=str)
+    return np.vstack([h, v]), labels
+
+
 def random_targets(mechanism, n, x_range, y_range, rng) -> np.ndarray:
     """``n`` targets uniform in a rectangle over the first two outputs."""
     if len(mechanism.output_names) != 2:
         raise UserError("random targets need a planar mechanism")
     return np.column_stack([rng.uniform(*x_range, int(n)), rng.uniform(*y_range, int(n))])
+
+
+@dataclass(frozen=True)
+class UnmodelledErrors:
+    """Systematic errors of the true machine that the calibration model lacks.
+
+    All values are in the mechanism's length unit; the amplitudes default to
+    zero (no unmodelled error).  What each one means geometrically is up to
+    the mechanism plugin (``docs/data.md`` describes the Trijoint 900H's):
+
+    guide_bow : float
+        Amplitude of the bow of each linear guide (half a sine over the travel).
+    guide_wave, guide_wave_pitch : float
+        Amplitude and wavelength of the waviness of each guide.
+    drive_error, drive_pitch : float
+        Amplitude and pitch of the periodic error between the true carriage
+        position and its encoder reading.
+    joint_play : float
+        Radius of the disc in which a random per-pose displacement lies.
+    """
+
+    guide_bow: float = 0.0
+    guide_wave: float = 0.0
+    guide_wave_pitch: float = 200.0
+    drive_error: float = 0.0
+    drive_pitch: float = 25.0
+    joint_play: float = 0.0
+
+    #: The amplitudes (the other fields are pitches).
+    AMPLITUDES = ("guide_bow", "guide_wave", "drive_error", "joint_play")
+
+    def __post_init__(self):
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+                raise UserError(f"{f.name}: expected a number, got {value!r}")
+            value = float(value)
+            if f.name in self.AMPLITUDES:
+                if not (np.isfinite(value) and value >= 0):
+                    raise UserError(f"{f.name}: must be >= 0, got {value!r}")
+            elif not (np.isfinite(value) and value > 0):
+                raise UserError(f"{f.name}: must be > 0, got {value!r}")
+            object.__setattr__(self, f.name, value)
+
+    @property
+    def active(self) -> tuple[str, ...]:
+        """Names of the non-zero amplitudes."""
+        return tuple(a for a in self.AMPLITUDES if getattr(self, a) != 0)
+
+    def as_dict(self) -> dict:
+        return {f.name: float(getattr(self, f.name)) for f in fields(self)}
 
 
 @dataclass(frozen=True)
@@ -100,6 +192,12 @@ class Simulation:
         The true inputs that reach the targets.
     truth : dict
         Everything needed to score a calibration (written beside the data).
+    unmodelled : dict or None
+        The drawn unmodelled errors of the machine (as the mechanism's
+        ``draw_unmodelled`` returns them; also in ``truth['unmodelled']``), or
+        None without unmodelled errors.
+    play : ndarray (n, q) or None
+        The per-pose joint-play displacements, or None.
     """
 
     data: Measurements
@@ -107,10 +205,12 @@ class Simulation:
     targets: np.ndarray
     S_true: np.ndarray
     truth: dict
+    unmodelled: dict | None = None
+    play: np.ndarray | None = None
 
 
 def simulate(mechanism, targets, *, noise=0.0, encoder_noise=0.0, machine_seed=0, seed=0,
-             d_true=None) -> Simulation:
+             d_true=None, unmodelled=None, line=None) -> Simulation:
     """Simulate measurements of a true machine.
 
     Parameters
@@ -126,20 +226,70 @@ def simulate(mechanism, targets, *, noise=0.0, encoder_noise=0.0, machine_seed=0
         Seed of the measurement noise.
     d_true : array_like, optional
         Use these true parameters instead of drawing manufacturing errors.
+    unmodelled : UnmodelledErrors, optional
+        Systematic errors the model lacks.  Their signs and phases are drawn
+        from ``machine_seed`` (stream ``[machine_seed, 2]``, so the
+        manufacturing errors stay those of the same seed without them), the
+        joint play per pose from ``seed`` (stream ``[seed, 2]``, so the noise
+        stays the same).  The true inputs that bring the machine with these
+        errors to the targets are found by Newton's method; the measured
+        inputs are the encoder readings (true positions minus the drive
+        error) plus encoder noise.  All zero (or None): exactly the plain
+        simulation.
+    line : array_like of str (n,), optional
+        Line labels of the targets (see :func:`lines`), kept in ``data.line``.
+
+    The mechanism provides the geometry of the unmodelled errors: a class
+    attribute ``unmodelled_supported`` (names of the amplitudes it models) and
+    the methods ``draw_unmodelled(errors, rng) -> dict``,
+    ``forward_unmodelled(d, S, machine, play=None) -> V``,
+    ``encoder_readings(S, machine) -> S`` and, for joint play,
+    ``draw_joint_play(errors, n, rng) -> (n, q)``.
+
+    Raises
+    ------
+    UserError
+        Bad noise levels, an unmodelled error the mechanism does not support,
+        line labels of the wrong length.
+    DomainError
+        A target the true machine cannot reach.
     """
     targets = np.asarray(targets, float)
     for label, v in (("noise", noise), ("encoder_noise", encoder_noise)):
         if not (np.isfinite(v) and v >= 0):
             raise UserError(f"{label}: must be >= 0, got {v!r}")
+    if unmodelled is not None and not isinstance(unmodelled, UnmodelledErrors):
+        raise UserError(f"unmodelled: expected UnmodelledErrors, got {type(unmodelled).__name__}")
+    active = unmodelled.active if unmodelled is not None else ()
+    if active:
+        supported = tuple(getattr(mechanism, "unmodelled_supported", ()))
+        missing = [a for a in active if a not in supported]
+        if missing:
+            raise UserError(f"mechanism {mechanism.name} does not support the unmodelled error "
+                            f"{missing[0]!r} (it supports: {', '.join(supported) or 'none'})")
+    if line is not None:
+        line = np.asarray(line).astype(str)
+        if line.shape != (len(targets),):
+            raise UserError(f"line: expected {len(targets)} labels, got shape {line.shape}")
     if d_true is None:
         d_true = mechanism.nominal + manufacturing_errors(mechanism, np.random.default_rng(machine_seed))
     d_true = np.asarray(d_true, float)
-    S_true = mechanism.inverse(d_true, targets)
+    machine = play = None
+    if active:
+        machine = mechanism.draw_unmodelled(unmodelled, np.random.default_rng([int(machine_seed), 2]))
+        if unmodelled.joint_play:
+            play = mechanism.draw_joint_play(unmodelled, len(targets),
+                                             np.random.default_rng([int(seed), 2]))
+        S_true = solve_true_inputs(mechanism, d_true, targets, machine, play)
+        S_read = mechanism.encoder_readings(S_true, machine)
+    else:
+        S_true = mechanism.inverse(d_true, targets)
+        S_read = S_true
     rng = np.random.default_rng(seed)
     V_meas = targets + rng.normal(0.0, noise, targets.shape) if noise else targets.copy()
-    S_meas = S_true + rng.normal(0.0, encoder_noise, S_true.shape) if encoder_noise else S_true.copy()
+    S_meas = S_read + rng.normal(0.0, encoder_noise, S_true.shape) if encoder_noise else S_read.copy()
     data = Measurements(S_meas, V_meas, np.arange(len(targets)), mechanism.length_unit,
-                        mechanism.angle_unit, "<simulated>", "")
+                        mechanism.angle_unit, "<simulated>", "", line)
     from . import __version__
 
     truth = {
@@ -153,4 +303,54 @@ def simulate(mechanism, targets, *, noise=0.0, encoder_noise=0.0, machine_seed=0
         "d_nominal": {n: float(v) for n, v in zip(mechanism.parameter_names, mechanism.nominal)},
         "n_poses": int(len(targets)),
     }
-    return Simulation(data, d_true, targets, S_true, truth)
+    if active:
+        truth["unmodelled"] = {
+            "units": mechanism.length_unit,
+            **unmodelled.as_dict(),
+            **machine,
+            "machine_stream": "numpy default_rng([machine_seed, 2])",
+            "joint_play_stream": "numpy default_rng([noise_seed, 2])" if play is not None else None,
+        }
+    return Simulation(data, d_true, targets, S_true, truth, machine, play)
+
+
+def solve_true_inputs(mechanism, d, targets, machine, play=None, *, tol=1e-10, max_iter=30):
+    """True inputs that bring the machine with unmodelled errors to ``targets``.
+
+    Newton's method, vectorised over poses: starts from the model's inverse
+    kinematics and corrects ``S`` with the model's Jacobian
+    (``dV/dS = -(df/dv)^-1 df/ds``) until the true outputs
+    ``mechanism.forward_unmodelled(d, S, machine, play)`` are within ``tol``
+    (mechanism length units) of the targets.
+
+    Raises
+    ------
+    DomainError
+        Naming the targets the true machine does not reach.
+    """
+    from .errors import DomainError, describe_rows
+
+    targets = np.asarray(targets, float)
+    S = mechanism.inverse(d, targets)
+    err = np.full(len(targets), np.inf)
+    for _ in range(max_iter):
+        V = mechanism.forward_unmodelled(d, S, machine, play)
+        R = V - targets
+        err = np.abs(R).max(axis=1) if R.size else np.zeros(0)
+        todo = ~(err <= tol)                       # NaN stays to do
+        if not todo.any():
+            return S
+        if not np.isfinite(R[todo]).all():
+            break
+        # The model's Jacobian (the unmodelled part changes it by ~1e-4 relatively).
+        _, _, Jv, Js = mechanism.jacobians(d, S[todo], V[todo])
+        rhs = np.einsum("nij,nj->ni", Jv, R[todo])     # df = Jv dV + Js dS = 0
+        if Js.shape[1] == Js.shape[2]:
+            step = np.linalg.solve(Js, rhs[..., None])[..., 0]
+        else:
+            step = np.einsum("nij,nj->ni", np.linalg.pinv(Js), rhs)
+        S = S.copy()
+        S[todo] += step
+    rows = np.flatnonzero(~(err <= tol))
+    raise DomainError(f"{len(rows)} target(s) not reached by the true machine with its unmodelled "
+                      f"errors (Newton did not converge to {tol:g}): rows {describe_rows(rows)}", rows)

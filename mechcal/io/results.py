@@ -43,7 +43,8 @@ def to_dataset(result):
                       {"long_name": "standard error (NaN: not identifiable, see std_error_note; 0: fixed)"}),
         "std_error_note": (("parameter",), np.array(r.std_error_note, dtype=str)),
         "unit": (("parameter",), np.array(units, dtype=str)),
-        "free": (("parameter",), r.free.astype(np.int8), {"long_name": "1 if calibrated, 0 if fixed"}),
+        "calibrated": (("parameter",), r.free.astype(np.int8),
+                       {"long_name": "1 if free (calibrated), 0 if fixed"}),
         "correlation": (("parameter", "parameter_b"), r.correlation),
         "covariance": (("parameter", "parameter_b"), r.covariance,
                        {"units": "product of the two parameters' units"}),
@@ -93,11 +94,47 @@ def to_dataset(result):
     for k, v in r.provenance.items():
         if k != "mechcal_version":
             attrs[k] = str(v)
+    if r.subspace is not None:
+        _add_subspace(r, coords, data_vars, attrs, res_unit)
     ds = xr.Dataset({k: xr.Variable(*v) for k, v in data_vars.items()},
                     coords={k: v for k, v in coords.items()}, attrs=attrs)
     for name in ("d", "d_nominal", "std_error"):
         ds[name].attrs["units"] = "per parameter: see variable 'unit'"
     return ds
+
+
+def _add_subspace(r, coords, data_vars, attrs, unit):
+    """The subspace stage's variables (docs/results.md, 'Subspace stage')."""
+    o = r.subspace
+    coords["variant"] = ("variant", np.arange(len(o.X)))
+    coords["free"] = ("free", list(o.labels))
+    # xarray forbids a variable named like one of its dimensions, so the variable
+    # `objective` runs along the dimension `objective_name`.
+    coords["objective_name"] = ("objective_name", list(o.objective_labels))
+    coords["evaluation"] = ("evaluation", o.best_history[:, 0].astype(int))
+    data_vars["d_gauss_newton"] = (("parameter",), o.d_gauss_newton,
+                                   {"long_name": "plain Gauss-Newton solution"})
+    data_vars["d_variant"] = (("variant", "parameter"), o.D)
+    data_vars["subspace_variables"] = (("variant", "free"), o.X, {
+        "long_name": "offsets of the freed step components from their least-squares values",
+        "units": "scaled step coordinates (unit-norm columns of J)"})
+    data_vars["subspace_lower"] = (("free",), o.lower)
+    data_vars["subspace_upper"] = (("free",), o.upper)
+    data_vars["objective_weight"] = (("objective_name",), o.weights)
+    names = {"calibration": "objective", "selection": "selection_objective",
+             "validation": "validation_objective"}
+    for which, F in o.F.items():
+        data_vars[names[which]] = (("variant", "objective_name"), F, {
+            "long_name": f"objectives of each variant on the {which} data "
+                         "(NaN: the objective needs line labels this data lacks)", "units": unit})
+        data_vars[f"gauss_newton_{names[which]}"] = (("objective_name",), o.F_gauss_newton[which],
+                                                     {"units": unit})
+    data_vars["best_history"] = (("evaluation",), o.best_history[:, 1], {
+        "long_name": "best weighted-sum objective after this many evaluations", "units": unit})
+    data_vars["selected_variant"] = ((), np.int64(o.selected), {
+        "long_name": "index of the selected variant; -1: the Gauss-Newton solution was kept"})
+    attrs.update(subspace_optimizer=o.optimizer, subspace_select=o.rule,
+                 subspace_message=o.message, selected_variant=int(o.selected))
 
 
 def parameters_csv(result) -> bytes:

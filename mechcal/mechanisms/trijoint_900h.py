@@ -15,6 +15,11 @@ and ``r = |D|``::
 
 Constraints per pose: ``xV_measured - xV``, ``yV_measured - yV`` (mm).
 Units: mm and rad.  Option ``assembly_mode``: ``+1`` or ``-1`` (the sign of gamma).
+
+For simulation the plugin also models errors the calibration model lacks
+(:meth:`Trijoint900H.forward_unmodelled`): straightness of the two guides
+(bow and waviness), a periodic error of the two drives and joint play at the
+spindle; ``docs/data.md`` describes them.
 """
 
 from __future__ import annotations
@@ -135,6 +140,119 @@ class Trijoint900H(SymbolicMechanism):
 
     def _initial_outputs(self, d, S):
         return self._code.forward(d, S)
+
+    # --------------------------------------------------------------- unmodelled errors
+    # Used by mechcal.simulation to build a true machine that the model above
+    # does not describe exactly.  ``machine`` is the dict draw_unmodelled returns
+    # (plain numbers, written to the truth file); per guide/drive values are
+    # keyed by the input name of its carriage: s12 = guide 2 (O23), s15 = guide 5 (O54).
+    unmodelled_supported = ("guide_bow", "guide_wave", "drive_error", "joint_play")
+
+    def guide_travel(self):
+        """Travel range ``{s12: [lo, hi], s15: [lo, hi]}`` of the carriages over the
+        design's pin plate, at the nominal dimensions (fixed for a design)."""
+        from ..simulation import pin_plate
+
+        S = self.inverse(self.nominal, pin_plate(self))
+        return {n: [float(S[:, j].min()), float(S[:, j].max())] for j, n in enumerate(self.input_names)}
+
+    def draw_unmodelled(self, errors, rng) -> dict:
+        """Signs and phases of the unmodelled errors of one machine.
+
+        Always draws, in this order, the bow sign of each guide (+-1), the
+        waviness phase of each guide and the drive-error phase of each drive
+        (uniform in [0, 2 pi)), so that switching one error on or off leaves
+        the others of the same seed unchanged.
+        """
+        sign = rng.choice((-1.0, 1.0), 2)
+        wave_phase = rng.uniform(0.0, 2 * np.pi, 2)
+        drive_phase = rng.uniform(0.0, 2 * np.pi, 2)
+        names = self.input_names
+        return {
+            "guide_bow": float(errors.guide_bow),
+            "guide_wave": float(errors.guide_wave),
+            "guide_wave_pitch": float(errors.guide_wave_pitch),
+            "drive_error": float(errors.drive_error),
+            "drive_pitch": float(errors.drive_pitch),
+            "bow_travel": self.guide_travel() if errors.guide_bow else None,
+            "bow_sign": {n: float(v) for n, v in zip(names, sign)},
+            "wave_phase": {n: float(v) for n, v in zip(names, wave_phase)},
+            "drive_phase": {n: float(v) for n, v in zip(names, drive_phase)},
+        }
+
+    def draw_joint_play(self, errors, n, rng) -> np.ndarray:
+        """Spindle displacements ``(n, 2)``, uniform in a disc of radius ``errors.joint_play``."""
+        radius = errors.joint_play * np.sqrt(rng.uniform(0.0, 1.0, int(n)))
+        angle = rng.uniform(0.0, 2 * np.pi, int(n))
+        return np.column_stack([radius * np.cos(angle), radius * np.sin(angle)])
+
+    def guide_deviation(self, S, machine) -> np.ndarray:
+        """Deviation ``(n, 2)`` of carriages 2 and 5 from their straight guides at travel ``S``.
+
+        Perpendicular to the guide, positive to the left of its direction
+        (``(-sin beta, cos beta)``)::
+
+            bow_sign * guide_bow * sin(pi (s - lo) / (hi - lo))          (bow over travel [lo, hi])
+          + guide_wave * sin(2 pi s / guide_wave_pitch + wave_phase)     (waviness)
+        """
+        S = np.asarray(S, float)
+        names = self.input_names
+        dev = np.zeros_like(S)
+        if machine.get("guide_bow"):
+            lo, hi = (np.array([machine["bow_travel"][n][k] for n in names]) for k in (0, 1))
+            sign = np.array([machine["bow_sign"][n] for n in names])
+            dev += sign * machine["guide_bow"] * np.sin(np.pi * (S - lo) / (hi - lo))
+        if machine.get("guide_wave"):
+            phase = np.array([machine["wave_phase"][n] for n in names])
+            dev += machine["guide_wave"] * np.sin(2 * np.pi * S / machine["guide_wave_pitch"] + phase)
+        return dev
+
+    def drive_deviation(self, S, machine) -> np.ndarray:
+        """True minus encoder position ``(n, 2)`` of each carriage at true travel ``S``:
+        ``drive_error * sin(2 pi s / drive_pitch + drive_phase)``."""
+        S = np.asarray(S, float)
+        if not machine.get("drive_error"):
+            return np.zeros_like(S)
+        phase = np.array([machine["drive_phase"][n] for n in self.input_names])
+        return machine["drive_error"] * np.sin(2 * np.pi * S / machine["drive_pitch"] + phase)
+
+    def encoder_readings(self, S, machine) -> np.ndarray:
+        """Encoder readings of carriages at true travel ``S``: ``S - drive_deviation(S)``."""
+        return np.asarray(S, float) - self.drive_deviation(S, machine)
+
+    def forward_unmodelled(self, d, S, machine, play=None) -> np.ndarray:
+        """Spindle positions ``(n, 2)`` of the true machine at true carriage travel ``S``.
+
+        The carriage points ``O23``, ``O54`` leave their straight guides by
+        :meth:`guide_deviation`; the arms then close the loop exactly as in
+        the model, and ``play`` ``(n, 2)`` (if given) displaces the spindle.
+        NaN where the loop does not close.
+        """
+        d, S, _ = self._check(d, S)
+        x1P2, y1P2, x1P5, y1P5, beta2, beta5, l3, l4, x4V, y4V = d
+        dev = self.guide_deviation(S, machine)
+        o23 = _on_guide((x1P2, y1P2), beta2, S[:, 0], dev[:, 0])
+        o54 = _on_guide((x1P5, y1P5), beta5, S[:, 1], dev[:, 1])
+        D = o23 - o54
+        r = np.hypot(D[:, 0], D[:, 1])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            gamma = self.assembly_mode * np.arccos((l4**2 + r**2 - l3**2) / (2 * l4 * r))
+        theta = np.arctan2(D[:, 1], D[:, 0]) - gamma       # = beta5 + delta - gamma
+        a = l4 - x4V
+        V = np.column_stack([o54[:, 0] + a * np.cos(theta) + y4V * np.sin(theta),
+                             o54[:, 1] + a * np.sin(theta) - y4V * np.cos(theta)])
+        if play is not None:
+            play = np.asarray(play, float)
+            if play.shape != V.shape:
+                raise ValueError(f"play: expected shape {V.shape}, got {play.shape}")
+            V = V + play
+        return V
+
+
+def _on_guide(start, beta, s, deviation):
+    """Points ``start + s e + deviation n`` with ``e = (cos, sin) beta``, ``n = (-sin, cos) beta``."""
+    c, sn = np.cos(beta), np.sin(beta)
+    return np.column_stack([start[0] + s * c - deviation * sn, start[1] + s * sn + deviation * c])
 
 
 def _near_root(w, e, radius):

@@ -23,6 +23,7 @@ class Prepared:
     calibration: object
     validation: object
     provenance: dict
+    selection: object = None
 
 
 def load_pipeline_file(path_or_dict):
@@ -76,6 +77,7 @@ def prepare(path_or_dict) -> Prepared:
         return read_measurements(path, mech, udict)
 
     cal = read(pipe.data.calibration, "calibration")
+    sel = read(pipe.data.selection, "selection")
     val = read(pipe.data.validation, "validation")
     try:
         mask = resolve_free(mech, pipe.parameters.free, pipe.parameters.fixed)
@@ -92,12 +94,49 @@ def prepare(path_or_dict) -> Prepared:
                 raise UserError(f"unknown channel (channels: {', '.join(known)})",
                                 f"{where}: weights.sigma.{name}")
     # Every pose must lie in the model's domain at the start values.
-    for data in (cal, val):
+    for data in (cal, sel, val):
         if data is not None:
             check_domain(mech, mech.nominal, data)
             residual = mech.f(mech.nominal, data.S, data.V)
             check_gross_errors(residual, data, pipe.solver.outlier_factor, mech.length_unit)
-    return Prepared(pipe, where, base, mech, cal, val, prov)
+    if pipe.subspace is not None:
+        check_subspace(pipe.subspace, mech, int(mask.sum()), cal, sel, val, where)
+    for key, data in (("selection", sel), ("validation", val)):
+        if data is not None:
+            prov[f"{key}_source"], prov[f"{key}_sha256"] = data.source, data.sha256
+    return Prepared(pipe, where, base, mech, cal, val, prov, sel)
+
+
+def check_subspace(stage, mech, n_free, cal, sel, val, where):
+    """Everything about the subspace stage that can be checked before calibrating."""
+    from ..core.modified import ObjectiveTerm, parse_rule
+    from ..plugins import objective_class, optimizer_class
+
+    key = f"{where}: subspace"
+    if stage.free_directions > n_free:
+        raise UserError(f"{stage.free_directions} is more than the {n_free} free parameters",
+                        f"{key}.free_directions")
+    terms = []
+    for j, spec in enumerate(stage.objectives):
+        try:
+            objective = objective_class(spec.name)(**spec.options)
+        except UserError as exc:
+            raise exc.located(f"{key}.objectives.{j}") from None
+        if objective.needs_lines and (cal.line is None or not (cal.line != "").any()):
+            raise UserError(f"objective {spec.name!r} needs line labels (a 'line' column) in the "
+                            f"calibration data", f"{cal.source} (from {key}.objectives.{j})")
+        terms.append(ObjectiveTerm(objective, spec.weight))
+    try:
+        opt_cls = optimizer_class(stage.optimizer.name)
+    except UserError as exc:
+        raise exc.located(f"{key}.optimizer.name") from None
+    if not opt_cls.multi_objective and not any(t.weight > 0 for t in terms):
+        raise UserError("the weighted sum needs at least one positive weight", f"{key}.objectives")
+    present = {"calibration": cal, "selection": sel, "validation": val}
+    try:
+        parse_rule(stage.select, terms, {k for k, v in present.items() if v is not None})
+    except UserError as exc:
+        raise UserError(exc.bare_message.removeprefix("subspace.select: "), f"{key}.select") from None
 
 
 def check_domain(mech, d, data):
@@ -149,9 +188,42 @@ def run_pipeline(path_or_dict, output=None, quiet=True, relative_to=None):
                        chunk_size=s.chunk_size, outlier_factor=s.outlier_factor,
                        validation=prep.validation,
                        provenance=prep.provenance)
+    if pipe.subspace is not None:
+        result = _run_subspace(prep, result, sigma, quiet)
     out = output_directory(prep, output, relative_to)
     files = write_results(result, out)
     if not quiet:
         print(format_report(result, correlation_threshold=pipe.report.correlation_threshold))
         print("Wrote " + ", ".join(str(f) for f in files))
     return result
+
+
+def _run_subspace(prep: Prepared, result, sigma, quiet):
+    import sys
+
+    from tqdm import tqdm
+
+    from ..api import modified_calibration
+
+    stage, solver = prep.pipeline.subspace, prep.pipeline.solver
+    opt = stage.optimizer
+    bar = tqdm(total=opt.evaluations, desc=f"subspace ({opt.name})", unit="eval", file=sys.stderr,
+               disable=quiet or not sys.stderr.isatty(), leave=False)
+    done = [0]
+
+    def progress(n):
+        bar.update(min(n, opt.evaluations) - done[0])
+        done[0] = min(n, opt.evaluations)
+
+    try:
+        return modified_calibration(
+            prep.mechanism, prep.calibration, result, sigma=sigma, iterations=stage.iterations,
+            free_directions=stage.free_directions, freed=stage.freed,
+            bound_factor=stage.bound_factor, bounds=stage.bounds,
+            objectives=[(o.name, o.weight, o.options) for o in stage.objectives],
+            optimizer=opt.name, population=opt.population, evaluations=opt.evaluations,
+            seed=opt.seed, select=stage.select, selection=prep.selection,
+            validation=prep.validation, rcond=solver.rcond, scaling=solver.scaling,
+            progress=progress)
+    finally:
+        bar.close()

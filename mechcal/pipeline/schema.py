@@ -54,6 +54,7 @@ FileSpec = Annotated[DataFile, BeforeValidator(_file)]
 
 class Data(_Model):
     calibration: FileSpec
+    selection: FileSpec | None = None
     validation: FileSpec | None = None
     units: Units | None = None
 
@@ -83,6 +84,36 @@ class Solver(_Model):
     outlier_factor: Number = Field(100.0, ge=0)
 
 
+class ObjectiveSpec(_Model):
+    name: str
+    weight: Number = Field(1.0, ge=0)
+    options: dict[str, Any] = Field(default_factory=dict)
+
+
+class OptimizerSpec(_Model):
+    name: str = "weighted_sum_ga"
+    population: int = Field(40, ge=2)
+    evaluations: int = Field(2000, ge=1)
+    seed: int = 0
+
+
+def _default_objectives():
+    return [ObjectiveSpec(name="mean_abs"), ObjectiveSpec(name="max_abs")]
+
+
+class Subspace(_Model):
+    """The weak-subspace stage (docs/subspace.md)."""
+
+    iterations: int = Field(3, ge=1)
+    free_directions: int = Field(2, ge=1)
+    freed: Literal["all", "last"] = "all"
+    bound_factor: Number = Field(3.0, gt=0)
+    bounds: Number | None = Field(None, gt=0)
+    objectives: list[ObjectiveSpec] = Field(default_factory=_default_objectives, min_length=1)
+    optimizer: OptimizerSpec = Field(default_factory=OptimizerSpec)
+    select: str = "weights"
+
+
 class Output(_Model):
     directory: str = "results"
 
@@ -99,6 +130,7 @@ class Pipeline(_Model):
     parameters: Parameters = Field(default_factory=Parameters)
     weights: Weights | None = None
     solver: Solver = Field(default_factory=Solver)
+    subspace: Subspace | None = None
     output: Output = Field(default_factory=Output)
     report: Report = Field(default_factory=Report)
 
@@ -126,7 +158,8 @@ def _one_line(exc: ValidationError, raw, where) -> UserError:
     order = {"extra_forbidden": 0, "missing": 1}
     err = sorted(errors, key=lambda e: order.get(e["type"], 2))[0]
     loc = [str(p) for p in err["loc"] if not str(p).startswith(("function-", "literal["))]
-    loc = [p for p in loc if p not in ("str", "list[str]", "DataFile", "Units", "dict[str,any]")]
+    loc = [p for p in loc if p not in ("str", "list[str]", "DataFile", "Units", "dict[str,any]",
+                                       "float", "int")]
     key = ".".join(loc)
     etype = err["type"]
     value = err.get("input")
@@ -146,6 +179,8 @@ def _one_line(exc: ValidationError, raw, where) -> UserError:
 def _model_at(path):
     model = Pipeline
     for part in path:
+        if part.isdigit():      # an item of a list: the model stays the list's item type
+            continue
         field = model.model_fields.get(part)
         if field is None:
             return None
