@@ -175,6 +175,19 @@ class UnmodelledErrors:
     def as_dict(self) -> dict:
         return {f.name: float(getattr(self, f.name)) for f in fields(self)}
 
+    @classmethod
+    def suggested(cls, length_unit: str = "mm") -> "UnmodelledErrors":
+        """The levels suggested in ``docs/data.md`` (in ``length_unit``).
+
+        Guide bow 8 um, waviness 1.5 um at 200 mm, drive error 1 um at 25 mm,
+        no joint play: on the Trijoint 900H with 2 um probing noise, plain
+        Gauss-Newton on the 99-pin plate then leaves about 8-9 um max error on
+        held-out poses (see ``docs/data.md``).
+        """
+        f = _units.factor("um", length_unit)
+        return cls(guide_bow=8 * f, guide_wave=1.5 * f, guide_wave_pitch=200e3 * f,
+                   drive_error=1 * f, drive_pitch=25e3 * f)
+
 
 @dataclass(frozen=True)
 class Simulation:

@@ -153,6 +153,9 @@ class Trijoint900H(SymbolicMechanism):
         design's pin plate, at the nominal dimensions (fixed for a design)."""
         from ..simulation import pin_plate
 
+        if not isinstance(self.design.extras.get("pin_plate"), dict):
+            raise UserError("guide bow needs the carriages' travel, taken over the design's pin "
+                            "plate, but the design has no 'pin_plate' section", self.design.source)
         S = self.inverse(self.nominal, pin_plate(self))
         return {n: [float(S[:, j].min()), float(S[:, j].max())] for j, n in enumerate(self.input_names)}
 
