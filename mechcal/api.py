@@ -131,5 +131,6 @@ def modified_calibration(mechanism: Mechanism, data, result, *, sigma=None, iter
     problem = CalibrationProblem(mechanism, data, result.free, weights)
     space = WeakSubspace(problem, result.d_nominal, spec, rcond=rcond, scaling=scaling)
     outcome = optimize_subspace(space, terms, opt, result.d, rule=select, selection=selection,
-                                validation=validation, progress=progress)
+                                validation=validation, progress=progress,
+                                make_objective=lambda name: objective_class(name)())
     return modified_result(result, problem, outcome, validation)

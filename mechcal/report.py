@@ -91,19 +91,24 @@ def _subspace_report(o, unit) -> list:
         lines.append(f"  {which} data, {unit}:{'':<4}" + "".join(
             f"{lbl:>{width + 10}}" for lbl in o.objective_labels))
         gn = o.F_gauss_newton[which]
-        lines.append(f"    {'Gauss-Newton':<22}" + "".join(f"{v:>{width + 10}.4g}" for v in gn))
+        lines.append(f"    {'Gauss-Newton':<22}" + "".join(_cell(v, width + 10) for v in gn))
         if o.selected >= 0:
             sel = F[o.selected]
-            lines.append(f"    {'selected':<22}" + "".join(f"{v:>{width + 10}.4g}" for v in sel))
-            lines.append(f"    {'change':<22}" + "".join(
-                f"{v:>{width + 10}.3g}" for v in sel - gn))
+            lines.append(f"    {'selected':<22}" + "".join(_cell(v, width + 10) for v in sel))
+            lines.append(f"    {'change':<22}" + "".join(_cell(v, width + 10) for v in sel - gn))
         if len(F) > 1:
-            lines.append(f"    {'best of the variants':<22}" + "".join(
-                f"{v:>{width + 10}.4g}" for v in np.nanmin(F, axis=0)))
+            best = [np.nan if np.isnan(col).all() else np.nanmin(col) for col in F.T]
+            lines.append(f"    {'best of the variants':<22}" + "".join(_cell(v, width + 10) for v in best))
     if "validation" in o.F and o.selected >= 0:
         dv = o.F["validation"][o.selected] - o.F_gauss_newton["validation"]
-        verdict = ("better" if np.nanmax(dv) < 0 else "worse" if np.nanmin(dv) > 0 else "mixed")
-        lines.append(f"  On the validation data the selected variant is {verdict} than plain "
+        verdict = ("better than" if np.nanmax(dv) < 0 else "worse than" if np.nanmin(dv) > 0
+                   else "mixed (better on some norms, worse on others) against")
+        lines.append(f"  On the validation data the selected variant is {verdict} plain "
                      f"Gauss-Newton. Tuning fits the calibration set; only errors the model "
                      f"lacks can be compensated, noise cannot.")
+    lines.append("  (-: the objective needs line labels that this data set lacks)")
     return lines
+
+
+def _cell(v, width) -> str:
+    return f"{'-':>{width}}" if not np.isfinite(v) else f"{v:>{width}.4g}"

@@ -83,8 +83,13 @@ class SubspaceOutcome:
         return self.d_gauss_newton if self.selected < 0 else self.D[self.selected]
 
 
-def parse_rule(rule: str, terms, sets_present) -> tuple:
-    """``'weights'``, ``'knee'`` or ``'<set>:<objective>'`` -> a checked tuple."""
+def parse_rule(rule: str, terms, sets_present, make_objective=None) -> tuple:
+    """``'weights'``, ``'knee'`` or ``'<set>:<objective>'`` -> ``(rule,)`` or ``(set, objective)``.
+
+    The objective of a set-based rule is one of ``terms`` (by label or name)
+    or, through ``make_objective(name)``, any registered objective: a
+    criterion for choosing need not be one the search minimises.
+    """
     if rule in ("weights", "knee"):
         return (rule,)
     parts = rule.split(":")
@@ -94,23 +99,32 @@ def parse_rule(rule: str, terms, sets_present) -> tuple:
     where, name = parts
     if where not in sets_present:
         raise UserError(f"subspace.select: {rule!r} needs {where} data (data.{where} is not given)")
-    labels = [t.label for t in terms]
-    names = [t.objective.name for t in terms]
-    if name not in labels and name not in names:
+    for t in terms:
+        if name in (t.label, t.objective.name):
+            return (where, t.objective)
+    if make_objective is None:
         raise UserError(f"subspace.select: objective {name!r} is not among the stage's objectives "
-                        f"({', '.join(labels)})")
-    return (where, labels.index(name) if name in labels else names.index(name))
+                        f"({', '.join(t.label for t in terms)})")
+    try:
+        return (where, make_objective(name))
+    except UserError as exc:
+        raise UserError(f"subspace.select: {exc.bare_message}") from None
+
+
+def _has_lines(ds) -> bool:
+    return ds.line is not None and bool(np.any(ds.line != ""))
 
 
 def optimize_subspace(space: WeakSubspace, terms, optimizer, d_gauss_newton, *, rule="weights",
                       selection: Measurements | None = None, validation: Measurements | None = None,
-                      progress=None) -> SubspaceOutcome:
+                      progress=None, make_objective=None) -> SubspaceOutcome:
     """Run the search and choose a variant.
 
     Parameters
     ----------
     space : WeakSubspace
     terms : list of ObjectiveTerm
+        The objectives the search minimises (on the calibration data).
     optimizer : Optimizer
     d_gauss_newton : ndarray (p,)
         The plain (converged) Gauss-Newton solution, reported beside the variants
@@ -119,37 +133,50 @@ def optimize_subspace(space: WeakSubspace, terms, optimizer, d_gauss_newton, *, 
         ``weights`` (least weighted sum on the calibration set), ``knee`` (the
         Pareto variant nearest the ideal point in normalised objectives), or
         ``<set>:<objective>`` (least objective on that set).
+    make_objective : callable, optional
+        ``name -> Objective`` for criteria that are not search objectives: the
+        selection rule's, and ``straightness`` wherever a set has line labels.
     """
     data = space.problem.data
     sets = {"calibration": data, "selection": selection, "validation": validation}
     sets = {k: v for k, v in sets.items() if v is not None}
-    parsed = parse_rule(rule, terms, sets)
-    weights = np.array([t.weight for t in terms], dtype=float)
-    prepared = {}
-    for name, ds in sets.items():
-        usable = [j for j, t in enumerate(terms)
-                  if not t.objective.needs_lines or (ds.line is not None and np.any(ds.line != ""))]
-        prepared[name] = [(j, terms[j].objective.prepare(ds.V * _to_data_units(space, ds), ds.line,
-                                                         where=ds.source)) for j in usable]
-    for j, t in enumerate(terms):
-        if j not in [u for u, _ in prepared["calibration"]]:
+    parsed = parse_rule(rule, terms, sets, make_objective)
+    for t in terms:
+        if t.objective.needs_lines and not _has_lines(data):
             raise UserError(f"objective {t.label!r} needs line labels (a 'line' column) in the data",
                             data.source)
+    # Reported beside the search objectives (weight 0): the selection criterion, and
+    # straightness on data that has lines (the paper's acceptance test).
+    columns = list(terms)
+    extra = [parsed[1]] if len(parsed) == 2 else []
+    if make_objective is not None and any(_has_lines(ds) for ds in sets.values()):
+        extra.append(make_objective("straightness"))
+    for obj in extra:
+        if obj.label not in [c.label for c in columns]:
+            columns.append(ObjectiveTerm(obj, 0.0))
+    n_search = len(terms)
+    prepared = {
+        name: [(j, c.objective.prepare(ds.V * _to_data_units(space, ds), ds.line, where=ds.source))
+               for j, c in enumerate(columns) if not c.objective.needs_lines or _has_lines(ds)]
+        for name, ds in sets.items()}
 
-    def objectives_on(name, D):
+    def objectives_on(name, D, only_search=False):
         E, bad = space.errors(D, sets[name])
-        F = np.full((len(D), len(terms)), np.nan)
+        ncol = n_search if only_search else len(columns)
+        F = np.full((len(D), ncol), np.nan)
         for j, fn in prepared[name]:
-            F[:, j] = fn(E)
+            if j < ncol:
+                F[:, j] = fn(E)
         F[bad] = INFEASIBLE
         return F
 
     def evaluate(T):
         D, bad = space.designs(T)
-        F = objectives_on("calibration", D)
+        F = objectives_on("calibration", D, only_search=True)
         F[bad] = INFEASIBLE
         return F
 
+    weights = np.array([t.weight for t in terms], dtype=float)
     search = SearchProblem(evaluate, space.lower, space.upper, tuple(t.label for t in terms), weights,
                            progress)
     res = optimizer.minimize(search)
@@ -157,10 +184,14 @@ def optimize_subspace(space: WeakSubspace, terms, optimizer, d_gauss_newton, *, 
     F = {name: objectives_on(name, D) for name in sets}
     d_gn = np.asarray(d_gauss_newton, float)
     F_gn = {name: objectives_on(name, d_gn[None, :])[0] for name in sets}
-    selected = _select(parsed, F, F_gn, weights)
-    return SubspaceOutcome(space.labels, space.lower, space.upper, res.X, D,
-                           tuple(t.label for t in terms), weights, F, F_gn, d_gn, res.best_history,
-                           selected, rule, optimizer.name, res.message)
+    labels = tuple(c.label for c in columns)
+    all_weights = np.array([c.weight for c in columns], dtype=float)
+    if len(parsed) == 2:
+        parsed = (parsed[0], labels.index(parsed[1].label))
+    selected = _select(parsed, F, F_gn, all_weights, n_search)
+    return SubspaceOutcome(space.labels, space.lower, space.upper, res.X, D, labels, all_weights,
+                           F, F_gn, d_gn, res.best_history, selected, rule, optimizer.name,
+                           res.message)
 
 
 def _to_data_units(space, ds):
@@ -170,10 +201,10 @@ def _to_data_units(space, ds):
     return report_factors(mech.output_kinds, mech, ds.length_unit, ds.angle_unit)
 
 
-def _select(parsed, F, F_gn, weights) -> int:
-    cal = F["calibration"]
+def _select(parsed, F, F_gn, weights, n_search) -> int:
+    cal = F["calibration"][:, :n_search]
     if parsed[0] == "weights":
-        return int(np.argmin(cal @ weights))
+        return int(np.argmin(cal @ weights[:n_search]))
     if parsed[0] == "knee":
         lo, hi = cal.min(axis=0), cal.max(axis=0)
         span = np.where(hi > lo, hi - lo, 1.0)

@@ -134,7 +134,8 @@ def check_subspace(stage, mech, n_free, cal, sel, val, where):
         raise UserError("the weighted sum needs at least one positive weight", f"{key}.objectives")
     present = {"calibration": cal, "selection": sel, "validation": val}
     try:
-        parse_rule(stage.select, terms, {k for k, v in present.items() if v is not None})
+        parse_rule(stage.select, terms, {k for k, v in present.items() if v is not None},
+                   lambda name: objective_class(name)())
     except UserError as exc:
         raise UserError(exc.bare_message.removeprefix("subspace.select: "), f"{key}.select") from None
 
