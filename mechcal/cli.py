@@ -35,7 +35,7 @@ def _parser() -> argparse.ArgumentParser:
     val = sub.add_parser("validate", help="check a pipeline, its mechanism and data, without running")
     val.add_argument("pipeline")
 
-    sub.add_parser("plugins", help="list the registered mechanisms")
+    sub.add_parser("plugins", help="list the registered mechanisms, objectives and optimizers")
 
     sim = sub.add_parser("simulate", help="write a synthetic dataset and its truth file")
     sim.add_argument("--mechanism", "-m", required=True)
@@ -152,9 +152,10 @@ def _plugins() -> int:
 
     reg = registry()
     print(f"{'name':<20} {'kind':<10} {'distribution':<20} {'version':<10} description")
-    for info in sorted(reg.mechanisms.values(), key=lambda i: i.name):
-        print(f"{info.name:<20} {info.kind:<10} {info.distribution:<20} {info.version:<10} "
-              f"{info.cls.description}")
+    for kind, table in reg.by_kind.items():
+        for info in sorted(table.values(), key=lambda i: i.name):
+            print(f"{info.name:<20} {kind:<10} {info.distribution:<20} {info.version:<10} "
+                  f"{info.cls.description}")
     return 0
 
 

@@ -417,8 +417,7 @@ BAD_API = {
     "no_objectives": ({"objectives": []}, ["subspace.objectives"]),
     "straightness_without_lines": ({"objectives": [("straightness", 1.0)]}, ["straightness", "line"]),
     "select_unknown_set": ({"select": "nowhere:max_abs"}, ["subspace.select", "nowhere"]),
-    "select_unknown_objective": ({"select": "calibration:rms"}, ["subspace.select", "rms",
-                                                                 "mean_abs"]),
+    "select_unknown_objective": ({"select": "calibration:nope"}, ["subspace.select", "nope", "max_abs"]),
     "select_bad_form": ({"select": "best"}, ["subspace.select", "best", "knee"]),
     "select_set_not_given": ({"select": "selection:max_abs"}, ["subspace.select", "selection"]),
     "population_one": ({"population": 1}, ["population"]),
@@ -447,19 +446,46 @@ def test_api_free_directions_counts_only_free_parameters(trijoint, data):
                                                                             (len(out.subspace.D), 3)))
 
 
-def test_api_select_on_a_set_without_the_lines_it_needs(trijoint, data):
-    """``selection:straightness`` where the selection data have no line labels is bad input.
+def test_select_on_a_criterion_that_is_not_searched(trijoint, run, validation):
+    """``validation:rms``: any registered objective may choose; the search stays the same."""
+    base = run(optimizer="nsga2", seed=0, **FULL).subspace
+    r = run(optimizer="nsga2", seed=0, select="validation:rms", **FULL)
+    o = r.subspace
+    np.testing.assert_array_equal(o.X, base.X)
+    assert o.objective_labels == ("mean_abs", "max_abs", "rms")
+    np.testing.assert_array_equal(o.weights, [1.0, 1.0, 0.0])
+    np.testing.assert_array_equal(o.F["calibration"][:, :2], base.F["calibration"])
+    rms = o.F["validation"][:, 2]
+    for j in (0, len(o.D) - 1):      # the values are the RMS of the variant's validation errors
+        e = trijoint.f(o.D[j], validation.S, validation.V)
+        np.testing.assert_allclose(rms[j], np.sqrt(np.mean(e ** 2)), rtol=1e-12)
+    best = int(np.argmin(rms))
+    assert o.selected == (best if rms[best] < o.F_gauss_newton["validation"][2] else -1)
 
-    The objective needs line labels; the calibration data have them, the
-    selection data do not, so every variant's selection value is NaN and no
-    choice is possible: the stage must say so before it runs (UserError),
-    not fail after the search with numpy's "All-NaN slice encountered".
+
+@pytest.mark.parametrize("case", ["selection_set_without_lines", "validation_set_without_lines"])
+def test_api_select_on_a_set_without_the_lines_it_needs(trijoint, data, validation, case):
+    """``<set>:straightness`` where that set has no line labels is bad input.
+
+    Straightness needs line labels.  In the first case the calibration data
+    have them (straightness is a search objective) but the selection data do
+    not; in the second the criterion is not searched and the validation data
+    have no lines.  Either way every variant's value on that set is NaN and no
+    choice is possible: the stage must say so before it runs (UserError naming
+    subspace.select), not fail after the search with numpy's "All-NaN slice
+    encountered" (a ValueError; exit status 1 on the command line).
     """
-    targets, labels = mechcal.simulation.lines(trijoint, 3, 3, 12, (-540, 540), (-440, 440))
-    lined = mechcal.simulate(trijoint, targets, noise=0.002, machine_seed=1, seed=4, line=labels).data
-    r = mechcal.calibrate(trijoint, lined)
+    if case == "selection_set_without_lines":
+        targets, labels = mechcal.simulation.lines(trijoint, 3, 3, 12, (-540, 540), (-440, 440))
+        lined = mechcal.simulate(trijoint, targets, noise=0.002, machine_seed=1, seed=4, line=labels).data
+        r = mechcal.calibrate(trijoint, lined)
+        args = (lined, r)
+        kw = {"objectives": [("max_abs", 1.0), ("straightness", 1.0)], "select": "selection:straightness",
+              "selection": data}
+    else:
+        args = (data, mechcal.calibrate(trijoint, data))
+        kw = {"select": "validation:straightness", "validation": validation}
     with pytest.raises(UserError) as info:
-        mechcal.modified_calibration(trijoint, lined, r, objectives=[("max_abs", 1.0), ("straightness", 1.0)],
-                                     select="selection:straightness", selection=data, **SMALL)
+        mechcal.modified_calibration(trijoint, *args, **kw, **SMALL)
     msg = str(info.value)
     assert "subspace.select" in msg and "straightness" in msg and "line" in msg, msg

@@ -83,7 +83,7 @@ class SubspaceOutcome:
         return self.d_gauss_newton if self.selected < 0 else self.D[self.selected]
 
 
-def parse_rule(rule: str, terms, sets_present, make_objective=None) -> tuple:
+def parse_rule(rule: str, terms, sets_present, make_objective=None, sets_with_lines=None) -> tuple:
     """``'weights'``, ``'knee'`` or ``'<set>:<objective>'`` -> ``(rule,)`` or ``(set, objective)``.
 
     The objective of a set-based rule is one of ``terms`` (by label or name)
@@ -99,16 +99,20 @@ def parse_rule(rule: str, terms, sets_present, make_objective=None) -> tuple:
     where, name = parts
     if where not in sets_present:
         raise UserError(f"subspace.select: {rule!r} needs {where} data (data.{where} is not given)")
-    for t in terms:
-        if name in (t.label, t.objective.name):
-            return (where, t.objective)
-    if make_objective is None:
-        raise UserError(f"subspace.select: objective {name!r} is not among the stage's objectives "
-                        f"({', '.join(t.label for t in terms)})")
-    try:
-        return (where, make_objective(name))
-    except UserError as exc:
-        raise UserError(f"subspace.select: {exc.bare_message}") from None
+    objective = next((t.objective for t in terms if name in (t.label, t.objective.name)), None)
+    if objective is None:
+        if make_objective is None:
+            raise UserError(f"subspace.select: objective {name!r} is not among the stage's objectives "
+                            f"({', '.join(t.label for t in terms)})")
+        try:
+            objective = make_objective(name)
+        except UserError as exc:
+            raise UserError(f"subspace.select: {exc.bare_message}") from None
+    # A criterion that needs lines chooses nothing on a set without them (all NaN).
+    if objective.needs_lines and sets_with_lines is not None and where not in sets_with_lines:
+        raise UserError(f"subspace.select: {rule!r}: objective {name!r} needs line labels (a 'line' "
+                        f"column) in the {where} data, which has none")
+    return (where, objective)
 
 
 def _has_lines(ds) -> bool:
@@ -140,7 +144,8 @@ def optimize_subspace(space: WeakSubspace, terms, optimizer, d_gauss_newton, *, 
     data = space.problem.data
     sets = {"calibration": data, "selection": selection, "validation": validation}
     sets = {k: v for k, v in sets.items() if v is not None}
-    parsed = parse_rule(rule, terms, sets, make_objective)
+    parsed = parse_rule(rule, terms, sets, make_objective,
+                        {k for k, ds in sets.items() if _has_lines(ds)})
     for t in terms:
         if t.objective.needs_lines and not _has_lines(data):
             raise UserError(f"objective {t.label!r} needs line labels (a 'line' column) in the data",

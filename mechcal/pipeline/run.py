@@ -135,7 +135,9 @@ def check_subspace(stage, mech, n_free, cal, sel, val, where):
     present = {"calibration": cal, "selection": sel, "validation": val}
     try:
         parse_rule(stage.select, terms, {k for k, v in present.items() if v is not None},
-                   lambda name: objective_class(name)())
+                   lambda name: objective_class(name)(),
+                   {k for k, v in present.items()
+                    if v is not None and v.line is not None and bool((v.line != "").any())})
     except UserError as exc:
         raise UserError(exc.bare_message.removeprefix("subspace.select: "), f"{key}.select") from None
 
