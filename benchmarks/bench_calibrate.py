@@ -171,7 +171,8 @@ def main(argv=None):
 
     print(f"bench_calibrate: trijoint_900h, {n} pin-plate poses, noise {args.noise * 1e3:g} um, "
           f"machine_seed {args.machine_seed}, seed {args.seed}")
-    print(f"python {sys.version.split()[0]}, numpy {np.__version__}, scipy {__import__('scipy').__version__}, "
+    scipy_version = __import__("scipy").__version__
+    print(f"python {sys.version.split()[0]}, numpy {np.__version__}, scipy {scipy_version}, "
           f"repeat {args.repeat} (interleaved, rotating order), warmup {args.warmup}")
     pkg = os.path.dirname(os.path.abspath(mechcal.__file__))
     print(f"mechcal from {pkg} at {git_state(os.path.dirname(pkg))}")
@@ -217,7 +218,8 @@ def main(argv=None):
           f"({100 * floor / med['mechcal']:.0f}% evaluation, the rest solver + result assembly)")
     best = min(names[1:], key=lambda k: med[k])
     ratio = med["mechcal"] / med[best]
-    verdict = "meets the aim" if ratio <= 0.5 else ("meets the target" if ratio <= 1.0 else "MISSES the target")
+    verdict = ("meets the aim" if ratio <= 0.5
+               else "meets the target" if ratio <= 1.0 else "MISSES the target")
     print()
     print(f"HEADLINE: mechcal / scipy (fastest variant, {best}) = {ratio:.3f}  "
           f"(target <= 1.0, aim 0.5): {verdict}")

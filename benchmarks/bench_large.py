@@ -210,7 +210,8 @@ def main(argv=None):
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--poses", type=int, default=1_000_000, help="number of simulated poses (default 1e6)")
     ap.add_argument("--repeat", type=int, default=3, help="calibrations in the calibrate process (default 3)")
-    ap.add_argument("--chunk-size", type=int, default=None, help="chunk_size of calibrate (default: mechcal's)")
+    ap.add_argument("--chunk-size", type=int, default=None,
+                    help="chunk_size of calibrate (default: mechcal's)")
     ap.add_argument("--noise", type=float, default=0.002, help="probing noise, mm (default 0.002)")
     ap.add_argument("--machine-seed", type=int, default=1)
     ap.add_argument("--seed", type=int, default=2, help="noise seed")

@@ -139,7 +139,7 @@ def main(argv=None):
 
     times = {"python -c pass": [], "python -c 'import numpy'": [], "cold": [], "warm": []}
     dirs = [warm_tmp]
-    for rep in range(args.repeat):
+    for _ in range(args.repeat):
         times["python -c pass"].append(run("pass", base_env)[0])
         times["python -c 'import numpy'"].append(run("import numpy", base_env)[0])
         cache = tempfile.mkdtemp(prefix="mechcal_startup_")
@@ -173,10 +173,10 @@ def main(argv=None):
     print(f"  {'command':<34}{'median [s]':>11}{'min':>8}{'max':>8}{'/ numpy':>9}")
     for name, v in times.items():
         med, lo, hi = stats(v)
-        label = {"cold": "mechcal cold (empty cache dir)", "warm": "mechcal warm (same dir again)"}.get(name, name)
+        labels = {"cold": "mechcal cold (empty cache dir)", "warm": "mechcal warm (same dir again)"}
+        label = labels.get(name, name)
         print(f"  {label:<34}{med:>11.3f}{lo:>8.3f}{hi:>8.3f}{med / numpy_med:>9.2f}")
     warm = stats(times["warm"])[0]
-    py = stats(times["python -c pass"])[0]
     print()
     print(f"warm - numpy = {warm - numpy_med:.3f} s (mechcal's own share on top of numpy); "
           f"cold - warm = {stats(times['cold'])[0] - warm:.3f} s (derivation + code generation)")
@@ -189,10 +189,10 @@ def main(argv=None):
     print()
     print("-X importtime of one warm start (cumulative = including everything it imports first)")
     print(f"  {'mechcal module':<40}{'cumulative [ms]':>16}{'self [ms]':>11}")
-    for name, depth, self_us, cum_us, imp in own:
+    for name, _depth, self_us, cum_us, _imp in own:
         print(f"  {name:<40}{cum_us / 1e3:>16.1f}{self_us / 1e3:>11.1f}")
     print(f"  {'other package, first imported by':<40}{'cumulative [ms]':>16}")
-    for name, depth, self_us, cum_us, imp in roots:
+    for name, _depth, _self_us, cum_us, imp in roots:
         print(f"  {(name + ' <- ' + imp):<40}{cum_us / 1e3:>16.1f}")
     print()
     verdict = "yes" if warm <= 0.3 else "NO"
