@@ -9,34 +9,47 @@ from .simulation import simulate
 __all__ = ["load_mechanism", "read_measurements", "calibrate", "run_pipeline", "simulate"]
 
 
-def load_mechanism(name: str, design=None, **options) -> Mechanism:
-    """A registered mechanism with a design.
+def load_mechanism(name: str | None = None, design=None, *, symbolic=None, **options) -> Mechanism:
+    """A registered mechanism, or one written in YAML, with a design.
 
     Parameters
     ----------
-    name : str
+    name : str, optional
         Registry name (``mechcal plugins`` lists them), e.g. ``"trijoint_900h"``.
     design : str, Path, dict or Design, optional
-        Design file or mapping; default the mechanism's own design.
+        Design file or mapping; default the mechanism's own design (for a
+        mechanism file: the file's nominal values, pin plate, ...).
+    symbolic : str or Path, optional
+        A mechanism file (docs/mechanisms.md, "Mechanisms written in YAML")
+        instead of ``name``; give exactly one of the two.
     **options
         Mechanism options overriding the design's (e.g. ``assembly_mode=-1``).
 
     Raises
     ------
     UserError
-        Unknown name (the message lists the known ones) or a bad design.
+        Unknown name (the message lists the known ones), a bad mechanism file
+        (naming the file, the key and the line) or a bad design.
     """
     from dataclasses import replace
 
+    from .errors import UserError
     from .plugins import check_shapes, mechanism_class
 
-    cls = mechanism_class(name)
+    if (name is None) == (symbolic is None):
+        raise UserError("give a registered mechanism name or symbolic=<mechanism file>, "
+                        + ("not both" if name is not None else "neither is given"))
+    if symbolic is not None:
+        from .mechanisms.yaml_mechanism import symbolic_mechanism_class
+
+        cls = symbolic_mechanism_class(symbolic)
+        name = cls.name
+    else:
+        cls = mechanism_class(name)
     mech = cls.from_design(design)
     if options:
         unknown = [k for k in options if k not in cls.option_names]
         if unknown:
-            from .errors import UserError
-
             raise UserError(f"unknown option {unknown[0]!r} for {name} "
                             f"(options: {', '.join(cls.option_names) or 'none'})")
         mech = cls(replace(mech.design, options={**mech.design.options, **options}))

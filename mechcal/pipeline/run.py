@@ -53,15 +53,24 @@ def prepare(path_or_dict) -> Prepared:
     raw, where, base, digest = load_pipeline_file(path_or_dict)
     pipe = parse_pipeline(raw, where)
     spec = pipe.mechanism
-    design = None
+    design = symbolic = None
     prov = {"pipeline_source": where, "pipeline_sha256": digest}
+    if (spec.name is None) == (spec.symbolic is None):
+        raise UserError("give either 'name' (a registered mechanism) or 'symbolic' (a mechanism "
+                        "file), " + ("not both" if spec.name is not None else "none is given"),
+                        f"{where}: mechanism")
+    if spec.symbolic is not None:
+        symbolic = base / spec.symbolic
+        if not symbolic.is_file():
+            raise UserError(f"mechanism file not found: {symbolic}", f"{where}: mechanism.symbolic")
+        prov["mechanism_file_sha256"] = hashlib.sha256(symbolic.read_bytes()).hexdigest()
     if spec.design is not None:
         design = base / spec.design
         if not design.is_file():
             raise UserError(f"design file not found: {design}", f"{where}: mechanism.design")
         prov["design_sha256"] = hashlib.sha256(design.read_bytes()).hexdigest()
     try:
-        mech = load_mechanism(spec.name, design, **spec.options)
+        mech = load_mechanism(spec.name, design, symbolic=symbolic, **spec.options)
     except UserError as exc:
         raise exc.located(f"{where}: mechanism") from None
     default_units = pipe.data.units

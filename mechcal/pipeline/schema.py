@@ -60,7 +60,10 @@ class Data(_Model):
 
 
 class MechanismSpec(_Model):
-    name: str
+    """The mechanism: a registered ``name`` or a ``symbolic`` mechanism file (exactly one)."""
+
+    name: str | None = None
+    symbolic: str | None = None
     design: str | None = None
     options: dict[str, Any] = Field(default_factory=dict)
 
