@@ -30,22 +30,25 @@ def load_mechanism(name: str | None = None, design=None, *, symbolic=None, **opt
     UserError
         Unknown name (the message lists the known ones), a bad mechanism file
         (naming the file, the key and the line) or a bad design.
+    mechcal.plugins.PluginError
+        The mechanism's plugin broke the contract (a UserError naming the
+        plugin, its distribution and the class).
     """
     from dataclasses import replace
 
     from .errors import UserError
-    from .plugins import check_shapes, mechanism_class
+    from .plugins import build_mechanism, check_shapes
 
     if (name is None) == (symbolic is None):
         raise UserError("give a registered mechanism name or symbolic=<mechanism file>, "
                         + ("not both" if name is not None else "neither is given"))
-    if symbolic is not None:
-        from .mechanisms.yaml_mechanism import symbolic_mechanism_class
+    if symbolic is None:
+        # Built and checked by the registry: a plugin's fault is named as such.
+        return build_mechanism(name, design, options)
+    from .mechanisms.yaml_mechanism import symbolic_mechanism_class
 
-        cls = symbolic_mechanism_class(symbolic)
-        name = cls.name
-    else:
-        cls = mechanism_class(name)
+    cls = symbolic_mechanism_class(symbolic)
+    name = cls.name
     mech = cls.from_design(design)
     if options:
         unknown = [k for k in options if k not in cls.option_names]

@@ -27,6 +27,9 @@ def format_report(result, correlation_threshold: float = 0.9) -> str:
     out.append(f"mechcal {r.provenance.get('mechcal_version', '')}: {r.mechanism}, "
                f"{r.provenance.get('data_source', '')} ({n} poses, {r.residual.size} equations), "
                f"{int(r.free.sum())} of {len(r.free)} parameters free")
+    if r.identifiability is not None:
+        out.append("")
+        out.append(r.identifiability.text())
     out.append("")
     out.append(f"Iterations (residual = measured - computed, {unit}):")
     out.append(f"  {'iteration':>9} {'rms':>12} {'max':>12}")

@@ -53,8 +53,11 @@ def calibrate(mechanism, data: Measurements, *, free=None, fixed=None, sigma=Non
         The mechanism, with its nominal design (the start values unless ``d0``).
     data : Measurements
         Calibration measurements (see :func:`mechcal.read_measurements`).
-    free : 'all' or list of str, optional
-        Parameters to calibrate (default all).
+    free : 'all', 'identifiable' or list of str, optional
+        Parameters to calibrate (default all).  ``'identifiable'``: a maximal
+        identifiable subset of all parameters (less ``fixed``), chosen by QR
+        with column pivoting on the scaled Jacobian at the start values; the
+        others are fixed and ``Result.identifiability`` says why.
     fixed : list of str, optional
         Parameters to keep at their start values.
     sigma : dict, optional
@@ -102,15 +105,26 @@ def calibrate(mechanism, data: Measurements, *, free=None, fixed=None, sigma=Non
     _check_int("chunk_size", chunk_size, 1)
     if not (_is_number(outlier_factor) and outlier_factor >= 0):
         raise UserError(f"outlier_factor: must be a number >= 0, got {outlier_factor!r}")
-    mask = resolve_free(mechanism, free, fixed)
+    d_start = mechanism.nominal.copy() if d0 is None else np.asarray(d0, dtype=float).copy()
+    if d_start.shape != mechanism.nominal.shape or not np.isfinite(d_start).all():
+        raise UserError(f"d0: expected {mechanism.nominal.size} finite values")
+    identifiability = None
+    if isinstance(free, str) and free == "identifiable":
+        from .identifiability import identifiable_subset
+
+        try:
+            identifiability = identifiable_subset(mechanism, data, None, fixed=fixed, d=d_start,
+                                                  rcond=rcond, sigma=sigma, chunk_size=chunk_size)
+        except UserError as exc:
+            raise exc.located(data.source) from None
+        mask = identifiability.kept
+    else:
+        mask = resolve_free(mechanism, free, fixed)
     pf = int(mask.sum())
     m = mechanism.shape["m"]
     if data.n * m <= pf:
         raise UserError(f"{data.n} poses give {data.n * m} equations, but {pf} parameters are free: "
                         f"need more than {pf} equations", data.source)
-    d_start = mechanism.nominal.copy() if d0 is None else np.asarray(d0, dtype=float).copy()
-    if d_start.shape != mechanism.nominal.shape or not np.isfinite(d_start).all():
-        raise UserError(f"d0: expected {mechanism.nominal.size} finite values")
     sigma_mech = sigma_in_mechanism_units(mechanism, sigma, data)
 
     problem = CalibrationProblem(mechanism, data, mask, sigma_mech, chunk_size)
@@ -122,11 +136,12 @@ def calibrate(mechanism, data: Measurements, *, free=None, fixed=None, sigma=Non
                                              lin0=lin0)
     except UserError as exc:
         raise exc.located(data.source) from None
-    return make_result(mechanism, problem, history, status, nfev, d_start, validation, provenance)
+    return make_result(mechanism, problem, history, status, nfev, d_start, validation, provenance,
+                       identifiability=identifiability)
 
 
 def make_result(mechanism, problem, history, status, nfev, d_start, validation=None,
-                provenance=None, extra=None) -> Result:
+                provenance=None, extra=None, identifiability=None) -> Result:
     """Assemble a :class:`Result` from a finished iteration history."""
     data, mask = problem.data, problem.free
     last = history[-1]
@@ -162,7 +177,8 @@ def make_result(mechanism, problem, history, status, nfev, d_start, validation=N
         rank=last.svd.rank, residual=problem.residuals(last.d), pose=data.pose,
         constraint_names=mechanism.constraint_names,
         constraint_kinds=mechanism.constraint_kinds, length_unit=data.length_unit,
-        angle_unit=data.angle_unit, weighted=problem.sigma is not None, validation=val,
+        angle_unit=data.angle_unit, weighted=problem.sigma is not None,
+        identifiability=identifiability, validation=val,
         provenance=prov, extra=dict(extra or {}))
 
 

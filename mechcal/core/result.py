@@ -97,6 +97,9 @@ class Result:
         Units of the data (and of ``residual``).
     weighted : bool
         True if the residuals were whitened by measurement standard deviations.
+    identifiability : IdentifiabilityReport or None
+        With ``free='identifiable'``: the rank, the kept and fixed parameters
+        and the combination each fixed one belongs to.
     validation : ValidationResult or None
     subspace : SubspaceOutcome or None
         The weak-subspace stage, where it ran: then ``d``, ``residual`` and
@@ -125,6 +128,7 @@ class Result:
     length_unit: str
     angle_unit: str
     weighted: bool = False
+    identifiability: object | None = None
     validation: ValidationResult | None = None
     subspace: object | None = None
     provenance: dict = field(default_factory=dict)
@@ -207,8 +211,10 @@ class Result:
 
     def parameter_table(self):
         """Rows ``(name, nominal, identified, change, std_error, unit, note)``."""
+        why = {} if self.identifiability is None else {
+            f.name: f"fixed: not identifiable, {f.acts_as}" for f in self.identifiability.details}
         return [(n, self.d_nominal[j], self.d[j], self.d[j] - self.d_nominal[j], self.std_error[j],
-                 self.parameter_units[j], self.std_error_note[j])
+                 self.parameter_units[j], why.get(n, self.std_error_note[j]))
                 for j, n in enumerate(self.parameter_names)]
 
     @functools.cached_property

@@ -91,6 +91,11 @@ def to_dataset(result):
         "angle_unit": au,
         "parameter_units": json.dumps(dict(zip(names, units))),
     }
+    if r.identifiability is not None:
+        ident = r.identifiability
+        attrs["identifiable_rank"] = int(ident.rank)
+        attrs["identifiability_fixed"] = "; ".join(
+            f"{f.name}: {f.acts_as} (null direction {f.null_direction})" for f in ident.details)
     for k, v in r.provenance.items():
         if k != "mechcal_version":
             attrs[k] = str(v)

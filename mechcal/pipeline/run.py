@@ -88,12 +88,14 @@ def prepare(path_or_dict) -> Prepared:
     cal = read(pipe.data.calibration, "calibration")
     sel = read(pipe.data.selection, "selection")
     val = read(pipe.data.validation, "validation")
+    free = pipe.parameters.free
     try:
-        mask = resolve_free(mech, pipe.parameters.free, pipe.parameters.fixed)
+        # 'identifiable' is resolved on the data by calibrate(); check the names only.
+        mask = resolve_free(mech, None if free == "identifiable" else free, pipe.parameters.fixed)
     except UserError as exc:
         raise exc.located(f"{where}: parameters") from None
     m = mech.shape["m"]
-    if cal.n * m <= mask.sum():
+    if free != "identifiable" and cal.n * m <= mask.sum():   # the subset is checked by calibrate
         raise UserError(f"{cal.n} poses give {cal.n * m} equations, but {int(mask.sum())} parameters "
                         f"are free: need more than {int(mask.sum())} equations", cal.source)
     if pipe.weights is not None:

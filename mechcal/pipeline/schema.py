@@ -69,7 +69,7 @@ class MechanismSpec(_Model):
 
 
 class Parameters(_Model):
-    free: Union[Literal["all"], list[str]] = "all"
+    free: Union[Literal["all", "identifiable"], list[str]] = "all"
     fixed: list[str] = Field(default_factory=list)
 
 

@@ -1,0 +1,281 @@
+"""``mechcal plugins --check NAME``: a registered plugin checked in full.
+
+Shapes on sample poses, the Jacobians against Richardson-extrapolated central
+differences, and the agreement of the single and population evaluations; for
+objectives and optimizers, a small evaluation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import UserError
+from .plugins import KINDS, _describe, _shapes, build_mechanism, registry
+
+FD_TOLERANCE = 1e-6
+FD_STEP = 1e-4
+
+
+
+@dataclass
+class CheckReport:
+    """What :func:`check_plugin` found for one registered name.
+
+    ``rows`` are ``(what, result, ok)`` with ``ok`` True, False or None (information).
+    """
+
+    name: str
+    kind: str
+    where: str
+    rows: list = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return all(ok is not False for _, _, ok in self.rows)
+
+    @property
+    def failed(self) -> list[str]:
+        return [what for what, _, ok in self.rows if ok is False]
+
+    def add(self, what, result, ok=None):
+        self.rows.append((what, result, None if ok is None else bool(ok)))
+
+
+def check_plugin(name: str, n_poses: int = 5) -> list[CheckReport]:
+    """Check everything registered as ``name`` (a mechanism, objective or optimizer).
+
+    For a mechanism: the first-use checks, then at ``n_poses`` sample poses of
+    the default design (the pin plate by inverse kinematics where the design
+    has one, else inputs near zero by forward kinematics): the constraints at
+    the poses, the forward kinematics back, ``df/dd``, ``df/dv`` and ``df/ds``
+    against Richardson-extrapolated central differences (relative steps
+    ``FD_STEP``; the max error per column relative to the column's size must
+    stay below ``FD_TOLERANCE``), and the agreement of ``f``, ``f_and_df_dd``,
+    ``jacobians`` and the population functions.
+
+    Raises
+    ------
+    UserError
+        ``name`` is registered as nothing (the message lists what is).
+    """
+    reg = registry()
+    found = [kind for kind in KINDS if name in reg.by_kind[kind] or name in reg.rejected[kind]]
+    if not found:
+        known = ", ".join(sorted({n for t in reg.by_kind.values() for n in t})) or "none"
+        raise UserError(f"no plugin registers {name!r} (registered: {known})")
+    reports = []
+    for kind in found:
+        if name not in reg.by_kind[kind]:
+            info, reason = reg.rejected[kind][name]
+            report = CheckReport(name, kind, info.where if info else "")
+            report.add("registration", reason, False)
+            reports.append(report)
+            continue
+        info = reg.by_kind[kind][name]
+        report = CheckReport(name, kind, info.where)
+        {"mechanism": _check_mechanism, "objective": _check_objective,
+         "optimizer": _check_optimizer}[kind](reg, info, report, n_poses)
+        reports.append(report)
+    return reports
+
+
+def _check_mechanism(reg, info, report, n_poses):
+    report.add("registration", "class, name, names and kinds", True)
+    try:
+        reg.mechanism(info.name)
+        mech = build_mechanism(info.name)
+    except Exception as exc:
+        report.add("build and shapes", _describe(exc), False)
+        return
+    s = mech.shape
+    report.add("design", mech.design.source)
+    report.add("sizes", f"p={s['p']} parameters, r={s['r']} inputs, q={s['q']} outputs, "
+                        f"m={s['m']} constraints")
+    report.add("shapes", "f, df/dd, df/dv, df/ds on a sample pose", True)
+    S, V, how, real = sample_poses(mech, n_poses)
+    report.add("sample poses", f"{len(S)}, {how}")
+    d = mech.nominal
+    L = mech.length_unit
+    try:
+        f, Jd, Jv, Js = (np.asarray(a, float) for a in mech._jacobians(d, S, V))
+        _shapes(mech, S, V)
+    except Exception as exc:
+        report.add("evaluation", _describe(exc), False)
+        return
+    if not all(np.isfinite(a).all() for a in (f, Jd, Jv, Js)):
+        hint = "" if real else ": give the design a pin_plate or the mechanism its kinematics"
+        report.add("finite values", f"f or a Jacobian is not finite at the sample poses{hint}", False)
+        return
+    scale = 1.0 + max(np.abs(V).max(initial=0.0), np.abs(S).max(initial=0.0))
+    fmax = float(np.abs(f).max(initial=0.0))
+    if real:
+        report.add("f at the poses", f"max |f| {fmax:.1e} (mechanism units): the kinematics satisfy "
+                                     f"the constraints", fmax <= 1e-8 * scale)
+    try:
+        # From the mechanism's own start (closed form, or Newton from _initial_outputs).
+        back = np.asarray(mech.forward(d, S), float)
+        err = float(np.abs(back - V).max(initial=0.0))
+        if real:
+            report.add("forward kinematics", f"max |V - forward(S)| {err:.1e} {L}", err <= 1e-7 * scale)
+    except NotImplementedError as exc:
+        report.add("forward kinematics", f"none: {exc}")
+    except Exception as exc:
+        report.add("forward kinematics", _describe(exc), False)
+    fun = {"df/dd": (lambda x: mech._f(x, S, V), d[None], mech.parameter_names, Jd),
+           "df/dv": (lambda x: mech._f(d, S, x), V, mech.output_names, Jv),
+           "df/ds": (lambda x: mech._f(d, x, V), S, mech.input_names, Js)}
+    for label, (g, x0, names, J) in fun.items():
+        try:
+            err, worst = _fd_error(g, x0, names, J, per_pose=label != "df/dd")
+        except Exception as exc:
+            report.add(label, f"finite differences failed: {_describe(exc)}", False)
+            continue
+        text = f"max relative error {err:.1e} vs central differences"
+        if worst and err > FD_TOLERANCE:
+            text += f" (worst: {worst})"
+        report.add(label, text, bool(err <= FD_TOLERANCE))
+    report.add(*_consistency(mech, S, V, f, Jd))
+
+
+def _fd_error(g, x0, names, J, per_pose):
+    """Max over columns of |J - J_fd| / max|column|; and the worst column's name.
+
+    ``g(x)`` evaluates ``f (n, m)``; ``x0`` is ``(1, k)`` (the design, shared by
+    all poses) or ``(n, k)`` (per pose).
+    """
+    k = x0.shape[1]
+    cols = []
+    for j in range(k):
+        h = FD_STEP * max(1.0, float(np.abs(x0[:, j]).max()))
+
+        def central(step, j=j):
+            xp, xm = x0.copy(), x0.copy()
+            xp[:, j] += step
+            xm[:, j] -= step
+            return (g(xp if per_pose else xp[0]) - g(xm if per_pose else xm[0])) / (2 * step)
+
+        cols.append((4.0 * central(h / 2) - central(h)) / 3.0)
+    numeric = np.stack(cols, axis=-1)
+    diff = np.abs(J - numeric).max(axis=(0, 1))
+    size = np.maximum(np.abs(J).max(axis=(0, 1)), np.abs(numeric).max(axis=(0, 1)))
+    floor = 1e-12 * max(float(size.max(initial=0.0)), 1e-300)
+    rel = diff / np.maximum(size, floor)
+    if rel.size == 0:
+        return 0.0, ""
+    worst = int(np.argmax(rel))
+    return float(rel[worst]), names[worst]
+
+
+def _consistency(mech, S, V, f, Jd):
+    d = mech.nominal
+    try:
+        f1 = np.asarray(mech._f(d, S, V))
+        f2, J2 = (np.asarray(a) for a in mech._f_and_df_dd(d, S, V))
+        step = FD_STEP * np.maximum(1.0, np.abs(d))
+        D = np.stack([d, d + step])
+        fb, outside = mech._f_batch(D, S, V)
+        fb2, Jb2, _ = mech._f_and_df_dd_batch(D, S, V)
+        f_other, Jd_other = (np.asarray(a, float) for a in mech._jacobians(D[1], S, V)[:2])
+        diffs = [np.abs(f1 - f), np.abs(f2 - f), np.abs(J2 - Jd), np.abs(fb[0] - f),
+                 np.abs(fb[1] - f_other), np.abs(fb2[0] - f), np.abs(Jb2[1] - Jd_other)]
+        if np.shape(outside) != (2,):
+            raise TypeError(f"_f_batch returned a domain mask of shape {np.shape(outside)}, expected (2,)")
+    except Exception as exc:
+        return ("consistency", f"f, f_and_df_dd, jacobians and the population functions: "
+                               f"{_describe(exc)}", False)
+    scale = 1.0 + max(float(np.abs(f).max(initial=0.0)), float(np.abs(Jd).max(initial=0.0)))
+    err = max(float(x.max(initial=0.0)) for x in diffs) / scale
+    return ("consistency", f"f, f_and_df_dd, jacobians, f_batch agree to {err:.1e}", err <= 1e-9)
+
+
+def sample_poses(mech, n=5):
+    """``(S, V, how, real)``: ``n`` sample poses of ``mech`` at its nominal design, for checks.
+
+    Real poses (``real`` True) from the design's pin plate (centre and inner
+    corners) by inverse kinematics where the design has one and the mechanism
+    is planar, else from inputs near zero by forward kinematics; failing both,
+    arbitrary points near zero (``real`` False: the constraints need not vanish
+    there, but derivatives can still be compared where ``f`` is finite).
+    """
+    d = mech.nominal
+    r, q = mech.shape["r"], mech.shape["q"]
+    plate = mech.design.extras.get("pin_plate")
+    why = []
+    fractions = [(0.5, 0.5), (0.25, 0.25), (0.75, 0.25), (0.25, 0.75), (0.75, 0.75), (0.5, 0.2),
+                 (0.2, 0.5), (0.8, 0.5), (0.5, 0.8)]
+    if isinstance(plate, dict) and q == 2:
+        try:
+            (x0, x1), (y0, y1) = plate["x"], plate["y"]
+            V = np.array([(x0 + a * (x1 - x0), y0 + b * (y1 - y0)) for a, b in fractions[:n]], float)
+            S = np.asarray(mech.inverse(d, V), float)
+            if S.shape == (len(V), r) and np.isfinite(S).all():
+                return S, V, "inside the design's pin plate, by inverse kinematics", True
+            why.append(f"inverse kinematics gave shape {S.shape} or non-finite values")
+        except Exception as exc:
+            why.append(f"inverse kinematics on the pin plate: {_describe(exc)}")
+    rng = np.random.default_rng(0)
+    S = rng.uniform(-1.0, 1.0, (n, r)) * _unit_sizes(mech, mech.input_kinds)
+    try:
+        V = np.asarray(mech.forward(d, S), float)
+        if V.shape == (n, q) and np.isfinite(V).all():
+            return S, V, "inputs near zero, by forward kinematics", True
+        why.append("forward kinematics gave non-finite values near zero inputs")
+    except Exception as exc:
+        why.append(f"forward kinematics near zero inputs: {_describe(exc)}")
+    V = rng.uniform(-1.0, 1.0, (n, q)) * _unit_sizes(mech, mech.output_kinds)
+    return S, V, "arbitrary points near zero: no real pose found (" + "; ".join(why) + ")", False
+
+
+def _unit_sizes(mech, kinds):
+    """1 mm per length and 0.01 rad per angle, in the mechanism's units."""
+    from .core.units import factor
+
+    length, angle = factor("mm", mech.length_unit), 0.01 * factor("rad", mech.angle_unit)
+    return np.array([length if k == "length" else angle for k in kinds])
+
+
+def _check_objective(reg, info, report, n_poses):
+    rng = np.random.default_rng(0)
+    try:
+        obj = info.cls()
+    except Exception as exc:
+        report.add("construct with default options", _describe(exc), False)
+        return
+    report.add("construct with default options", "no error", True)
+    n, P = 10, 3
+    half = n // 2
+    positions = np.column_stack([np.linspace(-1, 1, n), np.r_[np.zeros(half), np.linspace(-1, 1, n - half)]])
+    lines = np.array(["h0"] * half + ["v0"] * (n - half))
+    try:
+        values = np.asarray(obj.prepare(positions, lines)(rng.normal(0, 1e-3, (P, n, 2))))
+        ok = values.shape == (P,) and np.isfinite(values).all()
+        report.add(f"evaluate errors ({P}, {n}, 2)", f"values of shape {values.shape}"
+                   + ("" if ok else ", expected finite values of shape (3,)"), ok)
+    except Exception as exc:
+        report.add(f"evaluate errors ({P}, {n}, 2)", _describe(exc), False)
+
+
+def _check_optimizer(reg, info, report, n_poses):
+    from .core.optimizer import SearchProblem
+
+    try:
+        opt = info.cls(population=8, evaluations=40, seed=0)
+    except Exception as exc:
+        report.add("construct (population 8, 40 evaluations)", _describe(exc), False)
+        return
+    n_obj = 2 if getattr(info.cls, "multi_objective", False) else 1
+
+    def evaluate(X):
+        X = np.asarray(X, float)
+        return np.column_stack([((X - 0.3 * k) ** 2).sum(axis=1) for k in range(n_obj)])
+
+    problem = SearchProblem(evaluate, -np.ones(2), np.ones(2), tuple(f"f{k}" for k in range(n_obj)),
+                            np.ones(n_obj))
+    try:
+        res = opt.minimize(problem)
+        report.add(f"minimise a {n_obj}-objective quadratic", f"{len(res.X)} variant(s), "
+                   f"{res.n_evaluations} evaluations", True)
+    except Exception as exc:
+        report.add(f"minimise a {n_obj}-objective quadratic", _describe(exc), False)
