@@ -60,7 +60,6 @@ from __future__ import annotations
 import functools
 import inspect
 import re
-import types
 from importlib import resources
 
 import numpy as np
@@ -69,7 +68,7 @@ from ..core.design import load_design
 from ..core.mechanism import Mechanism
 from ..errors import DomainError, UserError, describe_rows
 from ..hookspecs import hookimpl
-from .symbolic import SymbolicMechanism, _load, _loaded, _write_atomic, cache_dir, cache_key
+from .symbolic import SymbolicMechanism, compiled_module
 
 MEASURES = ("position", "pose")
 _JOINT_WORDS = {"r": "R", "revolute": "R", "p": "P", "prismatic": "P"}
@@ -157,7 +156,7 @@ class SerialMDH(SymbolicMechanism):
         self.constraint_names = outs
         self.constraint_kinds = self.output_kinds
         Mechanism.__init__(self, design)
-        self._code = compiled_serial_module(self)
+        self._code = compiled_module(self, generate_serial_source)
 
     @classmethod
     def default_design(cls):
@@ -477,30 +476,6 @@ _HELPERS = (_rod_a, _rod_b, _rod_da, _rod_db, _factorial, _rotation_vector)
 
 
 # =========================================================================== code generation
-def compiled_serial_module(mech: SerialMDH) -> types.ModuleType:
-    """The generated module of ``mech``: from memory, the disk cache, or generated anew
-    (the cache of :mod:`mechcal.mechanisms.symbolic`, keyed the same way)."""
-    key = cache_key(mech)
-    if key in _loaded:
-        return _loaded[key]
-    path = cache_dir() / f"{mech.name}_{key}.py"
-    module = None
-    if path.is_file():
-        try:
-            module = _load(path, key)
-        except Exception:  # a corrupt cache entry is regenerated, not fatal
-            module = None
-    if module is None:
-        source = generate_serial_source(mech)
-        if _write_atomic(path, source):
-            module = _load(path, key)
-        else:
-            module = types.ModuleType(f"mechcal_generated_{key}")
-            exec(compile(source, f"<mechcal generated {mech.name}>", "exec"), module.__dict__)
-    _loaded[key] = module
-    return module
-
-
 def derive_serial(mech: SerialMDH):
     """The tape and the output matrices (as lists of rows of sympy expressions)."""
     import sympy as sp

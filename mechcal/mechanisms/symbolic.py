@@ -148,8 +148,12 @@ def cache_key(mech: SymbolicMechanism) -> str:
     return h.hexdigest()[:32]
 
 
-def compiled_module(mech: SymbolicMechanism) -> types.ModuleType:
-    """The generated module of ``mech``: from memory, the disk cache, or derived anew."""
+def compiled_module(mech: SymbolicMechanism, generate=None) -> types.ModuleType:
+    """The generated module of ``mech``: from memory, the disk cache, or derived anew.
+
+    ``generate(mech) -> source`` writes the code on a cache miss (default:
+    :func:`generate_source`; a mechanism may bring a faster generator of its own).
+    """
     key = cache_key(mech)
     if key in _loaded:
         return _loaded[key]
@@ -161,7 +165,7 @@ def compiled_module(mech: SymbolicMechanism) -> types.ModuleType:
         except Exception:  # a corrupt cache entry is regenerated, not fatal
             module = None
     if module is None:
-        source = generate_source(mech)
+        source = (generate or generate_source)(mech)
         if _write_atomic(path, source):
             module = _load(path, key)
         else:
