@@ -27,36 +27,17 @@ import gc
 import io
 import os
 import pstats
-import subprocess
 import sys
 import time
 
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
+from _common import blas_threads, git_state  # noqa: E402
 from scipy.optimize import least_squares  # noqa: E402
 
 import mechcal  # noqa: E402
 from mechcal.simulation import pin_plate  # noqa: E402
-
-
-def git_state(root):
-    """``'<commit> (+ uncommitted changes in mechcal/)'``, or ``'?'`` outside git."""
-    try:
-        head = subprocess.run(["git", "-C", root, "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True, timeout=10).stdout.strip() or "no commit"
-        dirty = subprocess.run(["git", "-C", root, "status", "--porcelain", "--", "mechcal"],
-                               capture_output=True, text=True, timeout=10).stdout.strip()
-        return head + (" + uncommitted changes in mechcal/" if dirty else "")
-    except (OSError, subprocess.SubprocessError):
-        return "?"
-
-
-def blas_threads():
-    """The thread settings of the environment (BLAS threads matter on a small, shared machine)."""
-    keys = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-    return ", ".join(f"{k}={os.environ[k]}" for k in keys if k in os.environ) or "library default"
 
 
 def make_scipy_solvers(mech, S, V, tol):

@@ -36,6 +36,8 @@ import sys
 import tempfile
 import time
 
+from _common import blas_threads, git_state
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 
@@ -55,25 +57,6 @@ def current_rss_kb() -> int:
     return -1
 
 
-def git_state(root):
-    """``'<commit> (+ uncommitted changes in mechcal/)'``, or ``'?'`` outside git."""
-    try:
-        head = subprocess.run(["git", "-C", root, "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True, timeout=10).stdout.strip() or "no commit"
-        dirty = subprocess.run(["git", "-C", root, "status", "--porcelain", "--", "mechcal"],
-                               capture_output=True, text=True, timeout=10).stdout.strip()
-        return head + (" + uncommitted changes in mechcal/" if dirty else "")
-    except (OSError, subprocess.SubprocessError):
-        return "?"
-
-
-def blas_threads():
-    """The thread settings of the environment (BLAS threads matter on a small, shared machine)."""
-    keys = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-    return ", ".join(f"{k}={os.environ[k]}" for k in keys if k in os.environ) or "library default"
-
-
-# --------------------------------------------------------------------------- children
 def _load(args):
     import numpy as np
 

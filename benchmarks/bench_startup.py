@@ -32,6 +32,7 @@ import tempfile
 import time
 
 import numpy as np
+from _common import git_state
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
@@ -51,18 +52,6 @@ CHECK_CMD = (
     "print(json.dumps({'sympy': 'sympy' in sys.modules, 't_import': t1 - t0, 't_load': t2 - t1,\n"
     "                  'heavy': heavy, 'n_modules': len(sys.modules)}))\n"
 )
-
-
-def git_state(root):
-    """``'<commit> (+ uncommitted changes in mechcal/)'``, or ``'?'`` outside git."""
-    try:
-        head = subprocess.run(["git", "-C", root, "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True, timeout=10).stdout.strip() or "no commit"
-        dirty = subprocess.run(["git", "-C", root, "status", "--porcelain", "--", "mechcal"],
-                               capture_output=True, text=True, timeout=10).stdout.strip()
-        return head + (" + uncommitted changes in mechcal/" if dirty else "")
-    except (OSError, subprocess.SubprocessError):
-        return "?"
 
 
 def env_with(cache_dir=None):

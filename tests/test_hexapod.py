@@ -24,6 +24,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from conftest import perturbed_design
+from numdiff import column_errors, numeric_jacobians
 from scipy.spatial.transform import Rotation
 
 import mechcal
@@ -32,8 +33,6 @@ from mechcal.errors import UserError
 from mechcal.mechanisms.hexapod import Hexapod, parameter_names, rotation_matrix
 
 REL_TOL = 1e-7
-H_LENGTH = 0.1      # mm
-H_ANGLE = 1e-4      # rad
 Z_MAX = 4.0         # |estimate - truth| / standard error
 
 
@@ -198,30 +197,6 @@ def test_constraints_against_numpy(hexapod):
                        (V[:, None, :3] + (R @ A.T).transpose(0, 2, 1) - B) @ np.ones(3))
 
 
-def richardson(fun, x, j, h):
-    """d fun / d x[..., j] by central differences at h and h/2, Richardson-extrapolated."""
-
-    def central(step):
-        xp, xm = x.copy(), x.copy()
-        xp[..., j] += step
-        xm[..., j] -= step
-        return (fun(xp) - fun(xm)) / (2.0 * step)
-
-    return (4.0 * central(h / 2.0) - central(h)) / 3.0
-
-
-def column_errors(analytic, numeric):
-    """Per column: max |analytic - numeric| / max |analytic|  (arrays (n, m, k))."""
-    diff = np.abs(analytic - numeric).max(axis=(0, 1))
-    scale = np.abs(analytic).max(axis=(0, 1))
-    assert (scale > 0).all(), "a Jacobian column is identically zero"
-    return diff / scale
-
-
-def steps_for(kinds):
-    return [H_LENGTH if k == "length" else H_ANGLE for k in kinds]
-
-
 @pytest.mark.parametrize("which", ["nominal", "perturbed", "seven_legs"])
 def test_jacobians_match_finite_differences(hexapod, hexapod7, which):
     mech = hexapod7 if which == "seven_legs" else hexapod
@@ -230,12 +205,7 @@ def test_jacobians_match_finite_differences(hexapod, hexapod7, which):
     # readings near (not exactly at) the pose's: f != 0 exercises the general case
     S = mech.inverse(d, V) + np.random.default_rng(6).normal(0.0, 1.0, (30, mech.shape["r"]))
     f, Jd, Jv, Js = mech.jacobians(d, S, V)
-    Nd = np.stack([richardson(lambda x: mech.f(x, S, V), d, j, h)
-                   for j, h in enumerate(steps_for(mech.parameter_kinds))], axis=-1)
-    Nv = np.stack([richardson(lambda x: mech.f(d, S, x), V, j, h)
-                   for j, h in enumerate(steps_for(mech.output_kinds))], axis=-1)
-    Ns = np.stack([richardson(lambda x: mech.f(d, x, V), S, j, h)
-                   for j, h in enumerate(steps_for(mech.input_kinds))], axis=-1)
+    Nd, Nv, Ns = numeric_jacobians(mech, d, S, V)
     for label, a, n in (("df/dd", Jd, Nd), ("df/dv", Jv, Nv), ("df/ds", Js, Ns)):
         err = column_errors(a, n)
         assert err.max() < REL_TOL, f"{label}: worst column error {err.max():.2e}"
