@@ -58,7 +58,8 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--y", type=float, nargs=2, metavar=("LOW", "HIGH"),
                      help="range of the second output (default: the pin plate's)")
     sim.add_argument("--noise", default="2um", help="output noise, 1 sigma, with unit (e.g. 2um)")
-    sim.add_argument("--encoder-noise", default="0um", help="input noise, 1 sigma, with unit")
+    sim.add_argument("--encoder-noise", default="0",
+                     help="input noise, 1 sigma, with a unit of the inputs' kind (e.g. 0.5um, 2urad)")
     sim.add_argument("--machine-seed", type=int, default=1, help="seed of the manufacturing errors")
     sim.add_argument("--seed", type=int, default=0, help="seed of the measurement noise")
     sim.add_argument("--output", "-o", required=True, help="CSV file to write (truth: FILE.truth.yaml)")
@@ -199,7 +200,7 @@ def _simulate(args) -> int:
     mech = load_mechanism(args.mechanism, args.design)
     L = mech.length_unit
     noise = simmod.parse_quantity(args.noise, "length", L, "--noise")
-    enc = simmod.parse_quantity(args.encoder_noise, "length", L, "--encoder-noise")
+    enc, enc_unit = _input_noise(mech, args.encoder_noise)
     unmodelled = {}
     for name in ("guide_bow", "guide_wave", "guide_wave_pitch", "drive_error", "drive_pitch", "joint_play"):
         flag = "--" + name.replace("_", "-")
@@ -246,7 +247,7 @@ def _simulate(args) -> int:
     truth = {**sim.truth, "targets": spec, "data_file": out.name,
              "design": str(args.design) if args.design else "built-in"}
     header = (f"mechcal simulated measurements: {mech.name}, machine seed {args.machine_seed}, "
-              f"noise seed {args.seed}, output noise {noise} {L}, input noise {enc} {L}\n"
+              f"noise seed {args.seed}, output noise {noise} {L}, input noise {enc} {enc_unit}\n"
               f"truth: {truth_path.name}")
     if unmodelled.active:
         pitch_of = {"guide_wave": "guide_wave_pitch", "drive_error": "drive_pitch"}
@@ -258,6 +259,22 @@ def _simulate(args) -> int:
     atomic_write(truth_path, yaml.safe_dump(truth, sort_keys=False).encode())
     print(f"Wrote {out} ({len(targets)} poses) and {truth_path}")
     return 0
+
+
+def _input_noise(mech, text):
+    """``--encoder-noise`` in the unit of the mechanism's inputs (all of one kind)."""
+    from . import simulation as simmod
+
+    kinds = set(mech.input_kinds)
+    if len(kinds) != 1:
+        value = simmod.parse_quantity(text, "length", mech.length_unit, "--encoder-noise")
+        if value:
+            raise UserError(f"--encoder-noise: {mech.name} has inputs of kinds "
+                            f"{', '.join(sorted(kinds))}; one noise level cannot serve both")
+        return 0.0, mech.length_unit
+    kind = kinds.pop()
+    unit = mech.length_unit if kind == "length" else mech.angle_unit
+    return simmod.parse_quantity(text, kind, unit, "--encoder-noise"), unit
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -27,8 +27,9 @@ _QUANTITY = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([A-Z
 
 def parse_quantity(text, kind: str, to_unit: str, where: str) -> float:
     """``'2um'`` -> value in ``to_unit``; a unit is required."""
-    if isinstance(text, (int, float)) and not isinstance(text, bool) and text == 0:
-        return 0.0
+    if (isinstance(text, (int, float)) and not isinstance(text, bool) and text == 0) or \
+            str(text).strip() in ("0", "0.0"):
+        return 0.0          # zero needs no unit
     m = _QUANTITY.match(str(text))
     if not m:
         raise UserError(f"expected a number with a {kind} unit (e.g. '2um'), got {text!r}", where)

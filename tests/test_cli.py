@@ -309,3 +309,22 @@ def test_api_run_pipeline_dict(tmp_path, monkeypatch, results):
     # The same data and settings as the CLI run: the same parameters, bit for bit.
     assert written["d"].values.tobytes() == results["d"].values.tobytes()
     assert written.attrs["data_sha256"] == sha256(EXAMPLE / "calibration.csv")
+
+
+def test_simulate_encoder_noise_takes_the_inputs_unit(cli, tmp_path):
+    """The carriages of the Trijoint are lengths: an angle unit is a clear error."""
+    import mechcal
+
+    ok = cli("simulate", "-m", "trijoint_900h", "--targets", "pin_plate", "--noise", "0",
+             "--encoder-noise", "1um", "--seed", "1", "-o", "enc.csv", cwd=tmp_path)
+    assert ok.returncode == 0, ok.stderr
+    assert "input noise 0.001 mm" in (tmp_path / "enc.csv").read_text()
+    mech = mechcal.load_mechanism("trijoint_900h")
+    noisy = mechcal.read_measurements(tmp_path / "enc.csv", mech)
+    exact = mechcal.simulate(mech, mechcal.simulation.pin_plate(mech), machine_seed=1).S_true
+    assert 0.0003 < np.std(noisy.S - exact) < 0.003          # about 1 um, in mm
+    bad = cli("simulate", "-m", "trijoint_900h", "--encoder-noise", "2urad", "-o", "x.csv",
+              cwd=tmp_path)
+    assert bad.returncode == 2
+    assert len(bad.stderr.splitlines()) == 1 and "--encoder-noise" in bad.stderr
+    assert not (tmp_path / "x.csv").exists()

@@ -213,12 +213,8 @@ class Mechanism(ABC):
         V = self._forward(d, S)
         if V is not None:
             return V
-        if V0 is None:
-            V0 = self._initial_outputs(d, S)
-        if V0 is None:
-            raise NotImplementedError(f"{self.name}: no forward kinematics and no initial guess; pass V0")
-        return solve_per_pose(lambda V: self._f_and_dv(d, S, V), np.array(V0, dtype=float),
-                              what=f"forward kinematics of {self.name}")
+        return self._newton("forward", lambda V: self._f_and_dv(d, S, V),
+                            V0 if V0 is not None else self._initial_outputs(d, S), "V0")
 
     def inverse(self, d, V, S0=None) -> np.ndarray:
         """Inputs ``S`` ``(n, r)`` that bring the mechanism to outputs ``V`` (inverse kinematics)."""
@@ -226,12 +222,16 @@ class Mechanism(ABC):
         S = self._inverse(d, V)
         if S is not None:
             return S
-        if S0 is None:
-            S0 = self._initial_inputs(d, V)
-        if S0 is None:
-            raise NotImplementedError(f"{self.name}: no inverse kinematics and no initial guess; pass S0")
-        return solve_per_pose(lambda S: self._f_and_ds(d, S, V), np.array(S0, dtype=float),
-                              what=f"inverse kinematics of {self.name}")
+        return self._newton("inverse", lambda S: self._f_and_ds(d, S, V),
+                            S0 if S0 is not None else self._initial_inputs(d, V), "S0")
+
+    def _newton(self, which, f_and_jac, start, argument):
+        """Solve ``f = 0`` pose by pose from ``start`` (the engine's fallback kinematics)."""
+        if start is None:
+            raise NotImplementedError(f"{self.name}: no {which} kinematics and no initial guess; "
+                                      f"pass {argument}")
+        return solve_per_pose(f_and_jac, np.array(start, dtype=float),
+                              what=f"{which} kinematics of {self.name}")
 
     # ------------------------------------------------------------------ to implement
     @abstractmethod
