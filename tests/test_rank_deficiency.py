@@ -29,10 +29,6 @@ class _Planar(SymbolicMechanism):
     constraint_names = ("x", "y")
     constraint_kinds = ("length", "length")
 
-    def constraints(self, d, s, v):
-        x, y = self.outputs(d, s)
-        return [v["x"] - x, v["y"] - y]
-
 
 class SumArm(_Planar):
     """A point on a circle of radius a + b around (c, e): only a + b is observable."""
@@ -62,9 +58,6 @@ class LinearSum(SymbolicMechanism):
     def outputs(self, d, s):
         return [d["a"] + d["b"] + d["c"] * s["s"]]
 
-    def constraints(self, d, s, v):
-        return [v["v"] - self.outputs(d, s)[0]]
-
 
 class WeightedSum(LinearSum):
     """v = (a + 2 b) s + c: null direction a - 0.5 b, unequal column norms."""
@@ -90,9 +83,6 @@ class DoubleSum(SymbolicMechanism):
 
     def outputs(self, d, s):
         return [d["a"] + d["b"] + d["c"] + d["e"] * s["s"]]
-
-    def constraints(self, d, s, v):
-        return [v["v"] - self.outputs(d, s)[0]]
 
 
 def build(cls, nominal):

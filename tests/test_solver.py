@@ -36,9 +36,6 @@ class Quadratic(SymbolicMechanism):
     def outputs(self, d, s):
         return [d["a"] + d["b"] * s["s"] + d["c"] * s["s"] ** 2]
 
-    def constraints(self, d, s, v):
-        return [v["v"] - self.outputs(d, s)[0]]
-
 
 class TwoChannel(SymbolicMechanism):
     """x = a + b s, y = c + b t: b is shared, so channel weights matter."""
@@ -55,10 +52,6 @@ class TwoChannel(SymbolicMechanism):
 
     def outputs(self, d, s):
         return [d["a"] + d["b"] * s["s"], d["c"] + d["b"] * s["t"]]
-
-    def constraints(self, d, s, v):
-        x, y = self.outputs(d, s)
-        return [v["x"] - x, v["y"] - y]
 
 
 class TwoChannelImplicit(TwoChannel):

@@ -285,9 +285,6 @@ class _Slider(SymbolicMechanism):
     def outputs(self, d, s):
         return [d["a"] + s["s"]]
 
-    def constraints(self, d, s, v):
-        return [v["v"] - self.outputs(d, s)[0]]
-
     def _initial_inputs(self, d, V):
         return V - d[0]
 

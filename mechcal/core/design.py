@@ -135,3 +135,22 @@ def load_design(source, option_names=()) -> Design:
     options = {k: raw[k] for k in option_names if k in raw}
     extras = {k: raw[k] for k in raw if k not in option_names and k not in ("nominal", "units")}
     return Design(nominal=values, units=units, options=options, extras=extras, source=where)
+
+
+def packaged_design(package: str, resource: str, option_names=()) -> Design:
+    """A design file shipped inside a Python package (a plugin's default design).
+
+    Parameters
+    ----------
+    package : str
+        The package, e.g. ``"mechcal.mechanisms"``.
+    resource : str
+        Path of the file inside it, e.g. ``"designs/trijoint_900h.yaml"``.
+    option_names : sequence of str
+        The mechanism's options (see :func:`load_design`).
+    """
+    from importlib import resources
+
+    ref = resources.files(package).joinpath(*resource.split("/"))
+    with resources.as_file(ref) as path:
+        return load_design(path, option_names)

@@ -55,12 +55,11 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import replace
-from importlib import resources
 
 import numpy as np
 
 from ..core import units as _units
-from ..core.design import load_design
+from ..core.design import packaged_design
 from ..errors import UserError
 from ..hookspecs import hookimpl
 from .symbolic import SymbolicMechanism
@@ -153,9 +152,7 @@ class Hexapod(SymbolicMechanism):
 
     @classmethod
     def default_design(cls):
-        ref = resources.files("mechcal.mechanisms") / "designs" / "hexapod.yaml"
-        with resources.as_file(ref) as path:
-            return load_design(path, cls.option_names)
+        return packaged_design("mechcal.mechanisms", "designs/hexapod.yaml", cls.option_names)
 
     def cache_token(self):
         # home and workspace do not change the expressions

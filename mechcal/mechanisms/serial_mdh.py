@@ -60,11 +60,10 @@ from __future__ import annotations
 import functools
 import inspect
 import re
-from importlib import resources
 
 import numpy as np
 
-from ..core.design import load_design
+from ..core.design import packaged_design
 from ..core.mechanism import Mechanism
 from ..errors import DomainError, UserError, describe_rows
 from ..hookspecs import hookimpl
@@ -161,9 +160,7 @@ class SerialMDH(SymbolicMechanism):
     @classmethod
     def default_design(cls):
         """A UR10-like 6R arm (``designs/serial_ur10.yaml``)."""
-        ref = resources.files("mechcal.mechanisms") / "designs" / "serial_ur10.yaml"
-        with resources.as_file(ref) as path:
-            return load_design(path, cls.option_names)
+        return packaged_design("mechcal.mechanisms", "designs/serial_ur10.yaml", cls.option_names)
 
     def cache_token(self) -> str:
         return (f"joints={''.join(self.joints)};measure={self.measure};"

@@ -56,8 +56,15 @@ class SymbolicMechanism(Mechanism):
 
     # ----------------------------------------------------------- to implement
     def constraints(self, d: dict, s: dict, v: dict) -> list:
-        """Constraint expressions ``f`` (m of them) in the symbols of ``d``, ``s``, ``v``."""
-        raise NotImplementedError
+        """Constraint expressions ``f`` (m of them) in the symbols of ``d``, ``s``, ``v``.
+
+        By default, for a mechanism with forward kinematics :meth:`outputs`:
+        measured minus computed outputs, ``v - g(d, s)``.
+        """
+        g = self.outputs(d, s)
+        if g is None:
+            raise NotImplementedError(f"{type(self).__name__}: implement constraints() or outputs()")
+        return [v[name] - expr for name, expr in zip(self.output_names, g, strict=True)]
 
     def outputs(self, d: dict, s: dict):
         """Forward kinematics ``v = g(d, s)`` as q expressions, or None."""

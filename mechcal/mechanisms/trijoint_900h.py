@@ -24,11 +24,9 @@ spindle; ``docs/data.md`` describes them.
 
 from __future__ import annotations
 
-from importlib import resources
-
 import numpy as np
 
-from ..core.design import load_design
+from ..core.design import packaged_design
 from ..errors import DomainError, UserError, describe_rows
 from ..hookspecs import hookimpl
 from .symbolic import SymbolicMechanism
@@ -62,9 +60,7 @@ class Trijoint900H(SymbolicMechanism):
 
     @classmethod
     def default_design(cls):
-        ref = resources.files("mechcal.mechanisms") / "designs" / "trijoint_900h.yaml"
-        with resources.as_file(ref) as path:
-            return load_design(path, cls.option_names)
+        return packaged_design("mechcal.mechanisms", "designs/trijoint_900h.yaml", cls.option_names)
 
     def cache_token(self):
         return f"assembly_mode={self.assembly_mode}"
@@ -92,10 +88,6 @@ class Trijoint900H(SymbolicMechanism):
         xV = o54[0] + a * sp.cos(theta) + d["y4V"] * sp.sin(theta)
         yV = o54[1] + a * sp.sin(theta) - d["y4V"] * sp.cos(theta)
         return [xV, yV]
-
-    def constraints(self, d, s, v):
-        xV, yV = self.outputs(d, s)
-        return [v["xV"] - xV, v["yV"] - yV]
 
     def domain(self, d, s, v):
         _, _, _, r, cos_gamma = self._geometry(d, s)

@@ -25,11 +25,9 @@ line ``A_1 -> V`` and ``B_2`` to the right of ``A_2 -> V``.  Assembly mode
 
 from __future__ import annotations
 
-from importlib import resources
-
 import numpy as np
 
-from mechcal.core.design import load_design
+from mechcal.core.design import packaged_design
 from mechcal.errors import DomainError, describe_rows
 from mechcal.mechanisms.symbolic import SymbolicMechanism
 
@@ -56,9 +54,7 @@ class FiveBar(SymbolicMechanism):
 
     @classmethod
     def default_design(cls):
-        ref = resources.files(__package__) / "fivebar.yaml"
-        with resources.as_file(ref) as path:
-            return load_design(path, cls.option_names)
+        return packaged_design(__package__, "fivebar.yaml", cls.option_names)
 
     # --------------------------------------------------------------- symbolic
     def constraints(self, d, s, v):
