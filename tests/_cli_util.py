@@ -115,3 +115,33 @@ def snapshot(folder: Path) -> dict:
         st = p.stat()
         out[str(p.relative_to(folder))] = (p.is_dir(), st.st_size, st.st_mtime_ns)
     return out
+
+
+#: The first words of every user-error line on stderr.
+PREFIX = "mechcal: error: "
+
+
+def _needle_ok(needle, msg):
+    if isinstance(needle, re.Pattern):
+        return needle.search(msg) is not None
+    return needle in msg
+
+
+def assert_user_error(proc, folder, before, needles, outdir=None):
+    """Exit 2; one stderr line naming what it should; no report, no traceback, nothing written."""
+    everything = proc.stdout + proc.stderr
+    assert "Traceback" not in everything, everything
+    assert proc.returncode == 2, (
+        f"exit status {proc.returncode}\nstdout: {proc.stdout}\nstderr: {proc.stderr}")
+    lines = proc.stderr.splitlines()
+    assert len(lines) == 1, f"expected one line on stderr, got {len(lines)}:\n{proc.stderr}"
+    msg = lines[0]
+    assert msg.startswith(PREFIX), msg
+    assert proc.stdout == "", f"stdout should be empty, got:\n{proc.stdout}"
+    missing = [n.pattern if isinstance(n, re.Pattern) else n for n in needles if not _needle_ok(n, msg)]
+    assert not missing, f"message lacks {missing}: {msg}"
+    if outdir is not None:
+        assert not outdir.exists(), f"{outdir} was created"
+    assert not (folder / "results").exists(), "the pipeline's output.directory was created"
+    assert snapshot(folder) == before, "files were written or changed"
+    return msg

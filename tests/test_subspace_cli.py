@@ -13,9 +13,7 @@ import re
 
 import numpy as np
 import pytest
-from _cli_util import copy_example, replace_text, snapshot
-
-PREFIX = "mechcal: error: "
+from _cli_util import assert_user_error, copy_example, replace_text, snapshot
 
 STAGE = """
 subspace:
@@ -51,25 +49,6 @@ def open_results(path):
 
     with xr.open_dataset(path) as ds:
         return ds.load()
-
-
-def assert_user_error(proc, folder, before, needles, outdir=None):
-    everything = proc.stdout + proc.stderr
-    assert "Traceback" not in everything, everything
-    assert proc.returncode == 2, (
-        f"exit status {proc.returncode}\nstdout: {proc.stdout}\nstderr: {proc.stderr}")
-    lines = proc.stderr.splitlines()
-    assert len(lines) == 1, f"expected one line on stderr, got {len(lines)}:\n{proc.stderr}"
-    msg = lines[0]
-    assert msg.startswith(PREFIX), msg
-    assert proc.stdout == "", f"stdout should be empty, got:\n{proc.stdout}"
-    missing = [n for n in needles if not (n.search(msg) if isinstance(n, re.Pattern) else n in msg)]
-    assert not missing, f"message lacks {missing}: {msg}"
-    if outdir is not None:
-        assert not outdir.exists(), f"{outdir} was created"
-    assert not (folder / "results").exists(), "the pipeline's output.directory was created"
-    assert snapshot(folder) == before, "files were written or changed"
-    return msg
 
 
 # --------------------------------------------------------------------------- bad input
