@@ -21,13 +21,17 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import mechcal  # noqa: E402
-from mechcal.core.modified import ObjectiveTerm, optimize_subspace  # noqa: E402
-from mechcal.core.optimizer import SearchProblem  # noqa: E402
 from mechcal.core.problem import CalibrationProblem  # noqa: E402
-from mechcal.core.subspace import SubspaceSpec, WeakSubspace  # noqa: E402
 from mechcal.objectives.builtin import MaxAbs, MeanAbs  # noqa: E402
 from mechcal.optimizers.builtin import WeightedSumGA  # noqa: E402
 from mechcal.simulation import pin_plate  # noqa: E402
+from mechcal.stages.subspace import (  # noqa: E402  # noqa: E402
+    ObjectiveTerm,
+    SearchProblem,  # noqa: E402
+    SubspaceSpec,
+    WeakSubspace,
+    optimize_subspace,
+)
 
 
 class _Naive(WeightedSumGA):

@@ -110,11 +110,10 @@ def box_oracle(mech, cal, r, sigma, test, outcome, args, seed):
     its variants), searched directly on the test set's max error: what the
     subspace holds, not what the calibration-set norms can find.
     """
-    from mechcal.core.calibrate import sigma_in_mechanism_units
-    from mechcal.core.optimizer import SearchProblem
+    from mechcal.core.parameters import sigma_in_mechanism_units
     from mechcal.core.problem import CalibrationProblem
-    from mechcal.core.subspace import SubspaceSpec, WeakSubspace
     from mechcal.optimizers.builtin import WeightedSumGA
+    from mechcal.stages.subspace import SearchProblem, SubspaceSpec, WeakSubspace
 
     problem = CalibrationProblem(mech, cal, r.free, sigma_in_mechanism_units(mech, sigma, cal))
     space = WeakSubspace(problem, r.d_nominal, SubspaceSpec(3, 2, "all", 3.0, None))

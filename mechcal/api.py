@@ -1,12 +1,36 @@
-"""The Python API: the same steps as the command line."""
+"""The Python API: the same steps as the command line, each keyword checked by the pipeline's models.
+
+Every function here checks its arguments with the settings models a pipeline
+file is checked with (a value is refused with the same words either way),
+then hands the validated values to the engine or to a stage.
+"""
 
 from __future__ import annotations
 
-from .core.calibrate import calibrate
-from .core.mechanism import Mechanism
-from .simulation import simulate
+import numpy as np
 
-__all__ = ["load_mechanism", "read_measurements", "calibrate", "run_pipeline", "simulate"]
+from ._version import __version__
+from .core.calibrate import solve
+from .core.mechanism import Mechanism
+from .core.solver import SolverOptions
+from .errors import UserError
+from .io.measurements import read_measurements as _read_measurements
+from .io.models import check_keywords
+from .pipeline.run import run_pipeline as _run_pipeline
+from .plugins import load_mechanism as _load_mechanism
+from .plugins import registry
+from .simulation import simulate
+from .stages.calibration.settings import Parameters, Solver, Weights
+from .stages.subspace import run_modified
+from .stages.subspace.optimizer import DEFAULT_EVALUATIONS, DEFAULT_POPULATION, DEFAULT_SEED
+from .stages.subspace.parametrisation import SubspaceSpec
+from .stages.subspace.settings import DEFAULT_OBJECTIVES, DEFAULT_OPTIMIZER, SubspaceSettings
+
+__all__ = ["load_mechanism", "read_measurements", "calibrate", "modified_calibration", "run_pipeline",
+           "simulate"]
+
+_S = SolverOptions
+_SUB = SubspaceSpec
 
 
 def load_mechanism(name: str | None = None, design=None, *, symbolic=None, **options) -> Mechanism:
@@ -34,30 +58,7 @@ def load_mechanism(name: str | None = None, design=None, *, symbolic=None, **opt
         The mechanism's plugin broke the contract (a UserError naming the
         plugin, its distribution and the class).
     """
-    from dataclasses import replace
-
-    from .errors import UserError
-    from .plugins import build_mechanism, check_shapes
-
-    if (name is None) == (symbolic is None):
-        raise UserError("give a registered mechanism name or symbolic=<mechanism file>, "
-                        + ("not both" if name is not None else "neither is given"))
-    if symbolic is None:
-        # Built and checked by the registry: a plugin's fault is named as such.
-        return build_mechanism(name, design, options)
-    from .mechanisms.yaml_mechanism import symbolic_mechanism_class
-
-    cls = symbolic_mechanism_class(symbolic)
-    name = cls.name
-    mech = cls.from_design(design)
-    if options:
-        unknown = [k for k in options if k not in cls.option_names]
-        if unknown:
-            raise UserError(f"unknown option {unknown[0]!r} for {name} "
-                            f"(options: {', '.join(cls.option_names) or 'none'})")
-        mech = cls(replace(mech.design, options={**mech.design.options, **options}))
-    check_shapes(mech)
-    return mech
+    return _load_mechanism(name, design, symbolic=symbolic, **options)
 
 
 def read_measurements(path, mechanism: Mechanism, units=None):
@@ -71,25 +72,89 @@ def read_measurements(path, mechanism: Mechanism, units=None):
         ``{"length": "mm", "angle": "rad"}`` of the file, where the file does
         not declare them (a file that does must agree).
     """
-    from .io.measurements import read_measurements as _read
-
-    return _read(path, mechanism, units)
+    return _read_measurements(path, mechanism, units)
 
 
 def run_pipeline(path_or_dict, output=None, quiet=True):
     """Run a pipeline (a YAML file or its content as a dict); write and return the result."""
-    from .pipeline.run import run_pipeline as _run
-
-    return _run(path_or_dict, output=output, quiet=quiet)
+    return _run_pipeline(path_or_dict, output=output, quiet=quiet)
 
 
-def modified_calibration(mechanism: Mechanism, data, result, *, sigma=None, iterations: int = 3,
-                         free_directions: int = 2, freed: str = "all", bound_factor: float = 3.0,
-                         bounds=None, objectives=(("mean_abs", 1.0), ("max_abs", 1.0)),
-                         optimizer: str = "weighted_sum_ga", population: int = 40,
-                         evaluations: int = 2000, seed: int = 0, select: str = "weights",
-                         selection=None, validation=None, rcond: float = 1e-10,
-                         scaling: str = "columns", progress=None):
+def _free_names(mechanism, free):
+    """A boolean mask of ``free`` as the names it selects (the settings model takes names)."""
+    if isinstance(free, np.ndarray) or (isinstance(free, (list, tuple)) and free
+                                         and all(isinstance(x, (bool, np.bool_)) for x in free)):
+        mask = np.asarray(free, bool)
+        if mask.shape == (len(mechanism.parameter_names),):
+            return [n for n, f in zip(mechanism.parameter_names, mask) if f]
+    return list(free) if isinstance(free, tuple) else free
+
+
+def calibrate(mechanism, data, *, free=None, fixed=None, sigma=None, d0=None,
+              max_iterations: int = _S.max_iterations, ftol: float = _S.ftol, xtol: float = _S.xtol,
+              rcond: float = _S.rcond, scaling: str = _S.scaling, chunk_size: int = _S.chunk_size,
+              outlier_factor: float = _S.outlier_factor, validation=None, provenance=None,
+              callback=None):
+    """Calibrate ``mechanism`` on ``data`` by Gauss-Newton with the SVD.
+
+    Parameters
+    ----------
+    mechanism : Mechanism
+        The mechanism, with its nominal design (the start values unless ``d0``).
+    data : Measurements
+        Calibration measurements (see :func:`mechcal.read_measurements`).
+    free : 'all', 'identifiable' or list of str, optional
+        Parameters to calibrate (default all).  ``'identifiable'``: a maximal
+        identifiable subset of all parameters (less ``fixed``), chosen by QR
+        with column pivoting on the scaled Jacobian at the start values; the
+        others are fixed and ``Result.identifiability`` says why.
+    fixed : list of str, optional
+        Parameters to keep at their start values.
+    sigma : dict, optional
+        Standard deviation of each measured channel, in the data's units.
+    d0 : array_like (p,), optional
+        Start values (default: the nominal design).
+    max_iterations, ftol, xtol, rcond, scaling, chunk_size, outlier_factor
+        The solver's settings, as in a pipeline's ``solver:`` block
+        (:class:`mechcal.core.solver.SolverOptions` says what each means).
+    validation : Measurements, optional
+        Held-out poses: residuals before and after are reported.
+    provenance : dict, optional
+        Extra provenance (pipeline hash) recorded in the result.
+    callback : callable, optional
+        Called with a :class:`mechcal.core.solver.IterationInfo` at the start
+        values and after every accepted step.
+
+    Returns
+    -------
+    Result
+
+    Raises
+    ------
+    UserError
+        Bad arguments (the same messages as the pipeline's keys), too few
+        poses, or poses outside the model's domain.
+    """
+    params = check_keywords(Parameters, free=_free_names(mechanism, "all" if free is None else free),
+                            fixed=list(fixed or []))
+    if sigma is not None:
+        check_keywords(Weights, sigma=sigma)
+    solver = check_keywords(Solver, max_iterations=max_iterations, ftol=ftol, xtol=xtol, rcond=rcond,
+                            scaling=scaling, chunk_size=chunk_size, outlier_factor=outlier_factor)
+    prov = {"mechcal_version": __version__, **(provenance or {})}
+    return solve(mechanism, data, free=params.free, fixed=params.fixed, sigma=sigma, d0=d0,
+                 options=solver.options(), validation=validation, provenance=prov, callback=callback)
+
+
+def modified_calibration(mechanism: Mechanism, data, result, *, sigma=None,
+                         iterations: int = _SUB.iterations, free_directions: int = _SUB.free_directions,
+                         freed: str = _SUB.freed, bound_factor: float = _SUB.bound_factor,
+                         bounds=_SUB.bounds, objectives=DEFAULT_OBJECTIVES,
+                         optimizer: str = DEFAULT_OPTIMIZER, population: int = DEFAULT_POPULATION,
+                         evaluations: int = DEFAULT_EVALUATIONS, seed: int = DEFAULT_SEED,
+                         select: str = "weights", selection=None, validation=None,
+                         rcond: float = _S.rcond, scaling: str = _S.scaling, progress=None,
+                         optimizer_options=None):
     """The paper's modified calibration: optimise the weak components of the Newton steps.
 
     Parameters
@@ -102,7 +167,7 @@ def modified_calibration(mechanism: Mechanism, data, result, *, sigma=None, iter
     sigma : dict, optional
         The same weights as given to :func:`calibrate`.
     iterations, free_directions, freed, bound_factor, bounds
-        See :class:`mechcal.core.subspace.SubspaceSpec`.
+        See :class:`mechcal.stages.subspace.SubspaceSpec`.
     objectives : sequence of (name, weight) or (name, weight, options)
         Error norms (``mechcal plugins`` lists them) and their weights (>= 0).
     optimizer : str
@@ -114,39 +179,31 @@ def modified_calibration(mechanism: Mechanism, data, result, *, sigma=None, iter
         ``calibration``, ``selection``, ``validation``.
     selection, validation : Measurements, optional
         The selection set (chooses the variant) and the test set (reported only).
+    rcond, scaling
+        As for :func:`calibrate`.
     progress : callable, optional
         Called with the number of evaluations after each population.
+    optimizer_options : dict, optional
+        Options of the optimizer (``optimizer.options`` in a pipeline).
 
     Returns
     -------
     Result
         ``d`` is the selected variant; ``result.subspace`` holds the variants.
     """
-    from .core.calibrate import sigma_in_mechanism_units
-    from .core.modified import ObjectiveTerm, modified_result, optimize_subspace
-    from .core.problem import CalibrationProblem
-    from .core.subspace import SubspaceSpec, WeakSubspace
-    from .errors import UserError
-    from .plugins import objective_class, optimizer_class
-
-    terms = []
+    objs = []
     for entry in objectives:
         name, weight, *rest = entry
-        options = rest[0] if rest else {}
-        if isinstance(weight, bool) or not isinstance(weight, (int, float)) or not weight >= 0:
-            raise UserError(f"subspace.objectives: weight of {name!r} must be a number >= 0, got {weight!r}")
-        terms.append(ObjectiveTerm(objective_class(name)(**options), float(weight)))
-    if not terms:
-        raise UserError("subspace.objectives: give at least one objective")
-    opt_cls = optimizer_class(optimizer)
-    if not opt_cls.multi_objective and not any(t.weight > 0 for t in terms):
-        raise UserError("subspace.objectives: the weighted sum needs at least one positive weight")
-    opt = opt_cls(population=population, evaluations=evaluations, seed=seed)
-    spec = SubspaceSpec(iterations, free_directions, freed, bound_factor, bounds)
-    weights = sigma_in_mechanism_units(mechanism, sigma, data)
-    problem = CalibrationProblem(mechanism, data, result.free, weights)
-    space = WeakSubspace(problem, result.d_nominal, spec, rcond=rcond, scaling=scaling)
-    outcome = optimize_subspace(space, terms, opt, result.d, rule=select, selection=selection,
-                                validation=validation, progress=progress,
-                                make_objective=lambda name: objective_class(name)())
-    return modified_result(result, problem, outcome, validation)
+        objs.append({"name": name, "weight": weight, "options": rest[0] if rest else {}})
+    settings = check_keywords(
+        SubspaceSettings, prefix="subspace", iterations=iterations, free_directions=free_directions,
+        freed=freed, bound_factor=bound_factor, bounds=bounds, objectives=objs, select=select,
+        optimizer={"name": optimizer, "population": population, "evaluations": evaluations,
+                   "seed": seed, "options": dict(optimizer_options or {})})
+    solver = check_keywords(Solver, rcond=rcond, scaling=scaling)
+    try:
+        return run_modified(mechanism, data, result, settings, registry(), sigma=sigma,
+                            selection=selection, validation=validation, rcond=solver.rcond,
+                            scaling=solver.scaling, progress=progress)
+    except UserError as exc:
+        raise exc.under("subspace") from None

@@ -18,7 +18,7 @@ EXAMPLES = ("trijoint_900h",)
 
 
 def _parser() -> argparse.ArgumentParser:
-    from . import __version__
+    from ._version import __version__
 
     p = argparse.ArgumentParser(prog="mechcal", description="Kinematic calibration of mechanisms.")
     p.add_argument("--version", action="version", version=f"mechcal {__version__}")
@@ -155,8 +155,7 @@ def _plugins(args) -> int:
     """``mechcal plugins [--check NAME]``: the table of what the plugins register; with
     ``--check``, the report of :func:`mechcal.plugins.check_plugin` (status 2 if a check fails)."""
     from .hookspecs import DISABLE_ENV
-    from .plugin_check import check_plugin
-    from .plugins import registry
+    from .plugins import check_plugin, registry
 
     check = args.check
     reg = registry()
@@ -194,8 +193,8 @@ def _simulate(args) -> int:
 
     from . import simulation as simmod
     from .api import load_mechanism
-    from .io.atomic import atomic_write
-    from .io.measurements import write_measurements_csv
+    from .io.atomic import atomic_files
+    from .io.measurements import measurements_csv
 
     mech = load_mechanism(args.mechanism, args.design)
     L = mech.length_unit
@@ -255,8 +254,9 @@ def _simulate(args) -> int:
             f"{a} {getattr(unmodelled, a)} {L}"
             + (f" at pitch {getattr(unmodelled, pitch_of[a])} {L}" if a in pitch_of else "")
             for a in unmodelled.active)
-    write_measurements_csv(out, mech, sim.data, header)
-    atomic_write(truth_path, yaml.safe_dump(truth, sort_keys=False).encode())
+    # The data and its truth are written as a pair: both or neither.
+    atomic_files([(out, measurements_csv(mech, sim.data, header)),
+                  (truth_path, yaml.safe_dump(truth, sort_keys=False).encode())])
     print(f"Wrote {out} ({len(targets)} poses) and {truth_path}")
     return 0
 

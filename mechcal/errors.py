@@ -1,17 +1,23 @@
 """Exceptions and warnings raised by mechcal.
 
 A :class:`UserError` is a problem with the user's input (a file, a key of a
-pipeline, a row of a data file).  The command line prints its message as one
-line and exits with status 2; anything else is an internal error (status 1).
+pipeline, a row of a data file, a keyword argument).  The command line prints
+its message as one line and exits with status 2; anything else is an internal
+error (status 1).
 """
 
 from __future__ import annotations
+
+import copy
 
 __all__ = [
     "UserError",
     "DomainError",
     "RankDeficiencyWarning",
     "PluginWarning",
+    "FitWarning",
+    "CacheWarning",
+    "describe_rows",
 ]
 
 
@@ -23,25 +29,51 @@ class UserError(ValueError):
     message : str
         What is wrong.
     where : str, optional
-        The file, file and key, or file and row the problem is in; prefixed
-        to the message as ``"where: message"``.
+        The file (or file and row) the problem is in.
+    key : str, optional
+        The dotted key (or keyword argument) the problem is at, e.g.
+        ``solver.max_iterations``.
+    line : int, optional
+        The line of the file where that key is (1-based).
+
+    The message reads ``"where: key: message (line L)"`` with the parts that
+    are known; ``bare_message`` is the message alone, the same whichever
+    route (file or Python keyword) the value came through.
     """
 
-    def __init__(self, message: str, where: str | None = None):
+    def __init__(self, message: str, where: str | None = None, *, key: str | None = None,
+                 line: int | None = None):
         self.where = where
+        self.key = key
+        self.line = line
         self.bare_message = message
-        super().__init__(f"{where}: {message}" if where else message)
+        super().__init__(self._text())
 
-    def located(self, where: str) -> "UserError":
-        """Return a copy of this error located at ``where`` (if it has no location yet)."""
+    def _text(self) -> str:
+        text = ": ".join([p for p in (self.where, self.key) if p] + [self.bare_message])
+        return text if self.line is None else f"{text} (line {self.line})"
+
+    def _copy(self, **changes) -> "UserError":
+        err = copy.copy(self)
+        for k, v in changes.items():
+            setattr(err, k, v)
+        err.args = (err._text(),)
+        return err
+
+    def __str__(self) -> str:
+        return self._text()
+
+    def located(self, where: str, line: int | None = None) -> "UserError":
+        """This error located in ``where`` (a file, or file and key), if it has no location yet."""
         if self.where:
             return self
-        err = type(self).__new__(type(self))
-        UserError.__init__(err, self.bare_message, where)
-        for k, v in vars(self).items():
-            if k not in ("where", "bare_message"):
-                setattr(err, k, v)
-        return err
+        return self._copy(where=where, line=self.line if line is None else line)
+
+    def under(self, prefix: str) -> "UserError":
+        """This error with its key inside ``prefix`` (``solver`` + ``max_iterations``)."""
+        if self.where:
+            return self
+        return self._copy(key=f"{prefix}.{self.key}" if self.key else prefix)
 
 
 class DomainError(UserError):
@@ -49,7 +81,7 @@ class DomainError(UserError):
 
     Attributes
     ----------
-    poses : numpy.ndarray
+    poses : tuple of int
         Indices (0-based rows) of the offending poses.
     """
 
@@ -64,6 +96,14 @@ class RankDeficiencyWarning(UserWarning):
 
 class PluginWarning(UserWarning):
     """A plugin could not be loaded or registered; the others still are."""
+
+
+class CacheWarning(UserWarning):
+    """The generated-code cache cannot be used as it should (code kept in memory)."""
+
+
+class FitWarning(UserWarning):
+    """The fit does not explain its data to the stated noise (model error or outliers)."""
 
 
 def describe_rows(rows, limit: int = 8) -> str:

@@ -1,16 +1,25 @@
 """The plugin contract: the hooks a mechcal plugin may implement.
 
-A plugin is a module with functions marked ``@mechcal.hookimpl`` and named
-like the specifications below.  Each hook takes no argument and returns a list
-of classes; a plugin implements any subset of them.  Plugins are found through
-the entry-point group ``mechcal`` (the entry point names the module)::
+A plugin is a module with functions marked ``@mechcal.hookimpl`` (from
+``mechcal.plugin``) and named like the specifications below.  Plugins are
+found through the entry-point group ``mechcal`` (the entry point names the
+module)::
 
     [project.entry-points.mechcal]
     my_machine = "my_package.mechcal_plugin"
 
-mechcal's own mechanisms, objectives and optimizers register through the
-same entry points and hooks.  Set ``MECHCAL_DISABLE_PLUGIN_AUTOLOAD=1`` to load
-only mechcal's own plugins.
+The hook to implement is :func:`mechcal_register`: mechcal calls it, through
+pluggy, with a registrar object on which the plugin registers what it adds::
+
+    @mechcal.plugin.hookimpl
+    def mechcal_register(registry):
+        registry.add_mechanism(MyMachine)
+
+mechcal's own mechanisms, objectives, optimizers and pipeline stages register
+through the same entry points and the same hook.  The older hooks
+``mechcal_mechanisms()``, ``mechcal_objectives()`` and ``mechcal_optimizers()``
+(no arguments, a list of classes returned) are still honoured.  Set
+``MECHCAL_DISABLE_PLUGIN_AUTOLOAD=1`` to load only mechcal's own plugins.
 
 What mechcal guarantees a plugin, and checks of it (:mod:`mechcal.plugins`):
 
@@ -22,13 +31,12 @@ What mechcal guarantees a plugin, and checks of it (:mod:`mechcal.plugins`):
   has a ``name`` that is a valid identifier, unique within its kind (a second
   class of the same name is skipped with a warning; the first stays).
 * A mechanism's names and kinds are checked at registration where the class
-  declares them, and again on the instance when it is first used: valid
-  identifiers, unique, parameters/inputs/outputs distinct from each other,
-  kinds ``'length'`` or ``'angle'``.  At first use it is also built from its
-  default design and evaluated on a sample pose, and the shapes of ``f``,
-  ``df/dd``, ``df/dv`` and ``df/ds`` are checked.  A mechanism that fails is
-  rejected: a PluginWarning and a :class:`mechcal.plugins.PluginError` name
-  the plugin, the distribution and the class.
+  declares them, and again on the instance when it is first used (one name
+  validator, :mod:`mechcal.core.names`).  At first use it is also built from
+  its default design and evaluated on a sample pose, and the shapes of
+  ``evaluate``'s arrays are checked.  A mechanism that fails is rejected: a
+  PluginWarning and a :class:`mechcal.plugins.PluginError` name the plugin,
+  the distribution and the class.
 * ``mechcal plugins --check NAME`` runs everything above and compares the
   Jacobians with central finite differences on a few sample poses.
 
@@ -48,69 +56,62 @@ ENTRY_POINT_GROUP = PROJECT
 DISABLE_ENV = "MECHCAL_DISABLE_PLUGIN_AUTOLOAD"
 
 hookspec = pluggy.HookspecMarker(PROJECT)
-#: Marker for hook implementations in plugins: ``@mechcal.hookimpl``.
+#: Marker for hook implementations in plugins: ``@mechcal.plugin.hookimpl``.
 hookimpl = pluggy.HookimplMarker(PROJECT)
 
-__all__ = ["PROJECT", "ENTRY_POINT_GROUP", "DISABLE_ENV", "hookspec", "hookimpl",
+__all__ = ["PROJECT", "ENTRY_POINT_GROUP", "DISABLE_ENV", "hookspec", "hookimpl", "mechcal_register",
            "mechcal_mechanisms", "mechcal_objectives", "mechcal_optimizers"]
 
 
 @hookspec
-def mechcal_mechanisms():
-    """Return the mechanism classes this plugin adds.
+def mechcal_register(registry):
+    """Register what this plugin adds.
+
+    Parameters
+    ----------
+    registry : mechcal.plugins.Registrar
+        Call its methods, once per class:
+
+        ``registry.add_mechanism(cls)``
+            A subclass of :class:`mechcal.plugin.Mechanism` (the contract is the
+            docstring of :mod:`mechcal.core.mechanism`): a class attribute
+            ``name`` (a valid identifier, unique among the mechanisms:
+            ``mechcal.load_mechanism(name)``, ``mechanism: {name: ...}`` in a
+            pipeline) and a one-line ``description``; the mappings
+            ``parameters``, ``inputs``, ``outputs`` (and ``constraints``) of
+            name to kind; ``evaluate(d, S, V)``; ``default_design()`` where
+            the mechanism has one.  The class is imported, not instantiated,
+            at registration: importing the plugin must stay cheap (import
+            sympy inside the methods that need it).
+        ``registry.add_objective(cls)``
+            A subclass of :class:`mechcal.plugin.Objective`: an error norm
+            mapping a population of error sets ``(P, n, q)`` to ``(P,)``
+            (``subspace.objectives`` in a pipeline).
+        ``registry.add_optimizer(cls)``
+            A subclass of :class:`mechcal.plugin.Optimizer`: minimises a
+            search problem a population at a time (``subspace.optimizer``);
+            its constructor takes ``population``, ``evaluations``, ``seed``
+            and the options of the pipeline's ``optimizer.options``.
+        ``registry.add_stage(cls)``
+            A subclass of :class:`mechcal.plugin.Stage`: a pipeline stage with
+            its own settings block (the key is the class's ``name``).
 
     Returns
     -------
-    list of type
-        Subclasses of :class:`mechcal.core.mechanism.Mechanism` (usually of
-        :class:`mechcal.mechanisms.symbolic.SymbolicMechanism`), each with
-
-        * a class attribute ``name``: a valid identifier, unique among the
-          mechanisms (``mechcal.load_mechanism(name)``, ``mechanism:`` in a
-          pipeline), and a one-line ``description`` for ``mechcal plugins``;
-        * ``parameter_names``/``_kinds``, ``input_names``/``_kinds``,
-          ``output_names``/``_kinds``, ``constraint_names``/``_kinds`` (class
-          attributes, or set in ``__init__`` before ``Mechanism.__init__``);
-          kinds are ``'length'`` or ``'angle'`` in the mechanism's
-          ``length_unit`` and ``angle_unit``;
-        * ``default_design()`` returning the design used when the user names
-          none (or no such method: the user must then give a design);
-        * the constraint functions ``f(d, s, v) = 0`` and their Jacobians,
-          vectorised over poses (the symbolic helper derives them), and where it
-          can, inverse kinematics (``_inverse`` closed form, or an initial guess
-          ``_initial_inputs`` for Newton's method) for simulation, and forward
-          kinematics (``_forward``, or ``_initial_outputs`` for Newton's method).
-
-        The classes are imported, not instantiated, at registration: importing
-        the plugin must stay cheap (import sympy inside the methods that need it).
+    None
     """
+
+
+@hookspec
+def mechcal_mechanisms():
+    """Older form of ``registry.add_mechanism``: return a list of mechanism classes."""
 
 
 @hookspec
 def mechcal_objectives():
-    """Return the objective (error norm) classes this plugin adds.
-
-    Returns
-    -------
-    list of type
-        Subclasses of :class:`mechcal.core.objective.Objective` with a unique
-        ``name`` (``subspace.objectives`` in a pipeline) and a ``description``.
-        An objective maps a population of error sets ``(P, n, q)`` to ``(P,)``
-        values in one vectorised call; its constructor takes the options it
-        declares in ``options`` (with defaults).
-    """
+    """Older form of ``registry.add_objective``: return a list of objective classes."""
 
 
 @hookspec
 def mechcal_optimizers():
-    """Return the optimizer classes this plugin adds.
-
-    Returns
-    -------
-    list of type
-        Subclasses of :class:`mechcal.core.optimizer.Optimizer` with a unique
-        ``name`` (``subspace.optimizer`` in a pipeline) and a ``description``.
-        An optimizer minimises a :class:`~mechcal.core.optimizer.SearchProblem`,
-        evaluating a whole population per call; its constructor takes
-        ``population``, ``evaluations`` and ``seed``.
-    """
+    """Older form of ``registry.add_optimizer``: return a list of optimizer classes."""

@@ -308,8 +308,11 @@ def test_seven_leg_calibration(hexapod7):
 # --------------------------------------------------------------------------- registration
 def test_registered_by_hook():
     from mechcal.mechanisms import hexapod as module
+    from mechcal.plugins import Registrar
 
-    assert module.mechcal_mechanisms() == [Hexapod]
+    registrar = Registrar()
+    module.mechcal_register(registrar)
+    assert [cls for _, cls in registrar.pending] == [Hexapod]
 
 
 def test_load_mechanism(monkeypatch, mechcal_cache_dir):

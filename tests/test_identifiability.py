@@ -169,28 +169,21 @@ class Line(Mechanism):
     """``v = a + b s + c s + 0 e``: b and c act alike, e does nothing."""
 
     name = "line_test"
-    parameter_names = ("a", "b", "c", "e")
-    parameter_kinds = ("length", "length", "length", "length")
-    input_names = ("s",)
-    input_kinds = ("length",)
-    output_names = ("v",)
-    output_kinds = ("length",)
-    constraint_names = ("v",)
-    constraint_kinds = ("length",)
+    parameters = {"a": "length", "b": "length", "c": "length", "e": "length"}
+    inputs = {"s": "length"}
+    outputs = {"v": "length"}
+    constraints = {"v": "length"}
 
-    def _f(self, d, S, V):
-        return V - (d[0] + (d[1] + d[2]) * S)
-
-    def _f_and_df_dd(self, d, S, V):
-        n = len(S)
-        J = np.zeros((n, 1, 4))
-        J[:, 0, 0] = -1.0
-        J[:, 0, 1] = J[:, 0, 2] = -S[:, 0]
-        return self._f(d, S, V), J
-
-    def _jacobians(self, d, S, V):
-        f, J = self._f_and_df_dd(d, S, V)
-        return f, J, np.ones((len(S), 1, 1)), -(d[1] + d[2]) * np.ones((len(S), 1, 1))
+    def evaluate(self, d, S, V):
+        # The one method of the contract; d may be a population (P, 4).
+        a, b, c, _ = (np.asarray(d, float)[..., k, None] for k in range(4))
+        s = S[:, 0]
+        f = (V[:, 0] - (a + (b + c) * s))[..., None]
+        Jd = np.zeros(f.shape + (4,))
+        Jd[..., 0, 0] = -1.0
+        Jd[..., 0, 1] = Jd[..., 0, 2] = -s
+        Js = -(b + c + 0 * s)[..., None, None]
+        return f, Jd, Js, np.ones(f.shape + (1,))
 
 
 @pytest.fixture()
@@ -232,8 +225,8 @@ def test_candidates_and_errors(line):
 # ----------------------------------------------------------------------------- wiring
 def _wired():
     """True once ``free: identifiable`` is wired into calibrate, the pipeline and the registry."""
-    from mechcal.pipeline.schema import Parameters
     from mechcal.plugins import registry
+    from mechcal.stages.calibration import Parameters
 
     try:
         Parameters(free="identifiable")

@@ -37,7 +37,6 @@ import yaml
 
 import mechcal
 import mechcal.cli
-import mechcal.plugin_check as plugin_check
 import mechcal.plugins as plugins
 from mechcal.errors import PluginWarning, UserError
 
@@ -201,8 +200,7 @@ class TestFiveBar:
 SLIDER = '''
 import numpy as np
 import mechcal
-from mechcal.core.design import load_design
-from mechcal.core.mechanism import Mechanism
+from mechcal.plugin import Mechanism, Model, load_design
 
 
 class Slider(Mechanism):
@@ -210,39 +208,31 @@ class Slider(Mechanism):
 
     name = "slider"
     description = "a carriage on a tilted guide (test plugin)"
-    parameter_names = ("x0", "y0", "phi")
-    parameter_kinds = ("length", "length", "angle")
-    input_names, input_kinds = ("s",), ("length",)
-    output_names, output_kinds = ("x", "y"), ("length", "length")
-    constraint_names, constraint_kinds = ("x", "y"), ("length", "length")
+    parameters = {"x0": "length", "y0": "length", "phi": "angle"}
+    inputs = {"s": "length"}
+    outputs = {"x": "length", "y": "length"}
+    explicit = True
 
     @classmethod
     def default_design(cls):
-        return load_design({"nominal": {"x0": 1.0, "y0": 2.0, "phi": 0.3}})
+        return load_design({"nominal": {"x0": 1.0, "y0": 2.0, "phi": 0.3}}, cls)
 
-    @property
-    def explicit(self):
-        return True
-
-    def _forward(self, d, S):
+    def forward_kinematics(self, d, S):
         x0, y0, phi = d
         return np.column_stack([x0 + S[:, 0] * np.cos(phi), y0 + S[:, 0] * np.sin(phi)])
 
-    def _f(self, d, S, V):
-        return V - self._forward(d, S)
-
-    def _f_and_df_dd(self, d, S, V):
-        return self._jacobians(d, S, V)[:2]
-
-    def _jacobians(self, d, S, V):
-        x0, y0, phi = d
-        n, s = len(S), S[:, 0]
-        Jd = np.zeros((n, 2, 3))
-        Jd[:, 0, 0] = Jd[:, 1, 1] = -1.0
-        Jd[:, 0, 2], Jd[:, 1, 2] = s * np.sin(phi), -s * np.cos(phi)
-        Jv = np.broadcast_to(np.eye(2), (n, 2, 2)).copy()
-        Js = np.stack([-np.full(n, np.cos(phi)), -np.full(n, np.sin(phi))], axis=1)[:, :, None]
-        return self._f(d, S, V), Jd, Jv, Js
+    def evaluate(self, d, S, V):
+        # d is (3,) or a population (P, 3): each parameter broadcasts against the poses.
+        x0, y0, phi = (np.asarray(d, float)[..., k, None] for k in range(3))
+        s = S[:, 0]
+        c, sn = np.cos(phi) + 0 * s, np.sin(phi) + 0 * s
+        f = np.stack([V[:, 0] - (x0 + s * c), V[:, 1] - (y0 + s * sn)], axis=-1)
+        Jd = np.zeros(f.shape + (3,))
+        Jd[..., 0, 0] = Jd[..., 1, 1] = -1.0
+        Jd[..., 0, 2], Jd[..., 1, 2] = s * sn, -s * c
+        Js = np.stack([-c, -sn], axis=-1)[..., None]
+        Jv = np.broadcast_to(np.eye(2), f.shape + (2,)).copy()
+        return f, Jd, Js, Jv
 '''
 
 
@@ -257,31 +247,31 @@ MODULES = {
         class WrongShapes(Slider):
             name = "wrongshape"
 
-            def _jacobians(self, d, S, V):
-                f, Jd, Jv, Js = super()._jacobians(d, S, V)
-                return f, Jd[:, :, :2], Jv, Js
+            def evaluate(self, d, S, V):
+                f, Jd, Js, Jv = super().evaluate(d, S, V)
+                return f, Jd[..., :2], Js, Jv
         ''') + _hook("WrongShapes"),
     "wrongjac": SLIDER + textwrap.dedent('''
         class WrongJacobian(Slider):
             name = "wrongjac"
 
-            def _jacobians(self, d, S, V):
-                f, Jd, Jv, Js = super()._jacobians(d, S, V)
-                Jd[:, 0, 2] *= -1.0
-                return f, Jd, Jv, Js
+            def evaluate(self, d, S, V):
+                f, Jd, Js, Jv = super().evaluate(d, S, V)
+                Jd[..., 0, 2] *= -1.0
+                return f, Jd, Js, Jv
         ''') + _hook("WrongJacobian"),
     "badnames": SLIDER + textwrap.dedent('''
         class BadName(Slider):
             name = "badname"
-            parameter_names = ("x0", "y-0", "phi")
+            parameters = {"x0": "length", "y-0": "length", "phi": "angle"}
 
         class Clash(Slider):
             name = "clash"
-            parameter_names = ("x0", "y0", "s")
+            parameters = {"x0": "length", "y0": "length", "s": "angle"}
 
         class BadKind(Slider):
             name = "badkind"
-            constraint_kinds = ("length", "area")
+            constraints = {"x": "length", "y": "area"}
 
         class NotAMechanism:
             name = "nam"
@@ -294,9 +284,12 @@ MODULES = {
                 raise RuntimeError("cannot build this one")
         ''') + _hook("Unbuildable"),
     "picky": SLIDER + textwrap.dedent('''
+        class PickyOptions(Model):
+            mode: int = 0
+
         class Picky(Slider):
             name = "picky"
-            option_names = ("mode",)
+            options_model = PickyOptions
 
             def __init__(self, design):
                 if design.nominal.get("x0") == 99.0:
@@ -519,7 +512,7 @@ def test_check_builtin_objective_and_optimizer():
     plugins.registry.cache_clear()
     try:
         for name in ("percentile", "straightness", "weighted_sum_ga"):
-            (report,) = plugin_check.check_plugin(name)
+            (report,) = plugins.check_plugin(name)
             assert report.ok, report.rows
     finally:
         plugins.registry.cache_clear()
@@ -530,10 +523,10 @@ def test_symbolic_reserved_names():
 
     class Reserved(SymbolicMechanism):
         name = "reserved"
-        parameter_names, parameter_kinds = ("J", "b"), ("length", "length")
-        input_names, input_kinds = ("s",), ("length",)
-        output_names, output_kinds = ("x",), ("length",)
-        constraint_names, constraint_kinds = ("x",), ("length",)
+        parameters = {"J": "length", "b": "length"}
+        inputs = {"s": "length"}
+        outputs = {"x": "length"}
+        constraints = {"x": "length"}
 
     with pytest.raises(TypeError, match=r"parameter name 'J' is reserved by the symbolic helper"):
         plugins.check_mechanism_names(Reserved)
@@ -564,7 +557,7 @@ import sys
 import mechcal
 import mechcal.mechanisms.symbolic as symbolic
 mechcal.load_mechanism("trijoint_900h")
-print(sorted(m for m in sys.modules if m.startswith("bp_") or m == "sympy"), len(symbolic._loaded))
+print(sorted(m for m in sys.modules if m.startswith("bp_") or m == "sympy"), len(symbolic.cache._loaded))
 """
 
 

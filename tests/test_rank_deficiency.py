@@ -22,22 +22,18 @@ from mechcal.mechanisms.symbolic import SymbolicMechanism
 
 
 class _Planar(SymbolicMechanism):
-    input_names = ("s",)
-    input_kinds = ("angle",)
-    output_names = ("x", "y")
-    output_kinds = ("length", "length")
-    constraint_names = ("x", "y")
-    constraint_kinds = ("length", "length")
+    inputs = {"s": "angle"}
+    outputs = {"x": "length", "y": "length"}
+    constraints = {"x": "length", "y": "length"}
 
 
 class SumArm(_Planar):
     """A point on a circle of radius a + b around (c, e): only a + b is observable."""
 
     name = "test_sum_arm"
-    parameter_names = ("a", "b", "c", "e")
-    parameter_kinds = ("length",) * 4
+    parameters = {"a": "length", "b": "length", "c": "length", "e": "length"}
 
-    def outputs(self, d, s):
+    def forward_expressions(self, d, s):
         R = d["a"] + d["b"]
         return [R * sp.cos(s["s"]) + d["c"], R * sp.sin(s["s"]) + d["e"]]
 
@@ -46,16 +42,12 @@ class LinearSum(SymbolicMechanism):
     """v = (a + b) + c s: linear, one output."""
 
     name = "test_linear_sum"
-    parameter_names = ("a", "b", "c")
-    parameter_kinds = ("length",) * 3
-    input_names = ("s",)
-    input_kinds = ("length",)
-    output_names = ("v",)
-    output_kinds = ("length",)
-    constraint_names = ("v",)
-    constraint_kinds = ("length",)
+    parameters = {"a": "length", "b": "length", "c": "length"}
+    inputs = {"s": "length"}
+    outputs = {"v": "length"}
+    constraints = {"v": "length"}
 
-    def outputs(self, d, s):
+    def forward_expressions(self, d, s):
         return [d["a"] + d["b"] + d["c"] * s["s"]]
 
 
@@ -64,7 +56,7 @@ class WeightedSum(LinearSum):
 
     name = "test_weighted_sum"
 
-    def outputs(self, d, s):
+    def forward_expressions(self, d, s):
         return [(d["a"] + 2 * d["b"]) * s["s"] + d["c"]]
 
 
@@ -72,16 +64,12 @@ class DoubleSum(SymbolicMechanism):
     """v = a + b + c + e s: two null directions."""
 
     name = "test_double_sum"
-    parameter_names = ("a", "b", "c", "e")
-    parameter_kinds = ("length",) * 4
-    input_names = ("s",)
-    input_kinds = ("length",)
-    output_names = ("v",)
-    output_kinds = ("length",)
-    constraint_names = ("v",)
-    constraint_kinds = ("length",)
+    parameters = {"a": "length", "b": "length", "c": "length", "e": "length"}
+    inputs = {"s": "length"}
+    outputs = {"v": "length"}
+    constraints = {"v": "length"}
 
-    def outputs(self, d, s):
+    def forward_expressions(self, d, s):
         return [d["a"] + d["b"] + d["c"] + d["e"] * s["s"]]
 
 

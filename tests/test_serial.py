@@ -274,7 +274,11 @@ def test_default_design_and_registration_hook():
     assert mech.joints == ("R",) * 6 and mech.measure == "position"
     assert mech.nominal[mech.parameter_names.index("a3")] == pytest.approx(612.7)
     assert "manufacturing_errors" in mech.design.extras
-    assert serial_mdh.mechcal_mechanisms() == [serial_mdh.SerialMDH]
+    from mechcal.plugins import Registrar
+
+    registrar = Registrar()
+    serial_mdh.mechcal_register(registrar)
+    assert [cls for _, cls in registrar.pending] == [serial_mdh.SerialMDH]
     from mechcal.plugins import check_shapes
 
     check_shapes(mech)

@@ -24,16 +24,12 @@ class Quadratic(SymbolicMechanism):
     """v = a + b s + c s^2."""
 
     name = "test_quadratic"
-    parameter_names = ("a", "b", "c")
-    parameter_kinds = ("length", "length", "length")
-    input_names = ("s",)
-    input_kinds = ("length",)
-    output_names = ("v",)
-    output_kinds = ("length",)
-    constraint_names = ("v",)
-    constraint_kinds = ("length",)
+    parameters = {"a": "length", "b": "length", "c": "length"}
+    inputs = {"s": "length"}
+    outputs = {"v": "length"}
+    constraints = {"v": "length"}
 
-    def outputs(self, d, s):
+    def forward_expressions(self, d, s):
         return [d["a"] + d["b"] * s["s"] + d["c"] * s["s"] ** 2]
 
 
@@ -41,16 +37,12 @@ class TwoChannel(SymbolicMechanism):
     """x = a + b s, y = c + b t: b is shared, so channel weights matter."""
 
     name = "test_two_channel"
-    parameter_names = ("a", "b", "c")
-    parameter_kinds = ("length", "length", "length")
-    input_names = ("s", "t")
-    input_kinds = ("length", "length")
-    output_names = ("x", "y")
-    output_kinds = ("length", "length")
-    constraint_names = ("x", "y")
-    constraint_kinds = ("length", "length")
+    parameters = {"a": "length", "b": "length", "c": "length"}
+    inputs = {"s": "length", "t": "length"}
+    outputs = {"x": "length", "y": "length"}
+    constraints = {"x": "length", "y": "length"}
 
-    def outputs(self, d, s):
+    def forward_expressions(self, d, s):
         return [d["a"] + d["b"] * s["s"], d["c"] + d["b"] * s["t"]]
 
 
@@ -59,10 +51,10 @@ class TwoChannelImplicit(TwoChannel):
 
     name = "test_two_channel_implicit"
 
-    def outputs(self, d, s):
+    def forward_expressions(self, d, s):
         return None
 
-    def constraints(self, d, s, v):
+    def constraint_expressions(self, d, s, v):
         return [2 * (v["x"] - d["a"] - d["b"] * s["s"]), 2 * (v["y"] - d["c"] - d["b"] * s["t"])]
 
 

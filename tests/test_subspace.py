@@ -14,12 +14,12 @@ import numpy as np
 import pytest
 
 import mechcal
-from mechcal.core.calibrate import sigma_in_mechanism_units
+from mechcal.core.parameters import sigma_in_mechanism_units
 from mechcal.core.problem import CalibrationProblem
-from mechcal.core.solver import decompose, gauss_newton
-from mechcal.core.subspace import SubspaceSpec, WeakSubspace
+from mechcal.core.solver import SolverOptions, decompose, gauss_newton
 from mechcal.errors import UserError
 from mechcal.objectives.builtin import MaxAbs, MeanAbs
+from mechcal.stages.subspace import SubspaceSpec, WeakSubspace
 
 WEIGHTS = np.array([1.0, 1.0])           # the default objectives: mean_abs + max_abs
 OBJECTIVES = [("mean_abs", 1.0), ("max_abs", 1.0)]
@@ -112,7 +112,8 @@ def test_zero_offsets_reproduce_gauss_newton(problem, gn, iterations, freed):
     for row in D:
         rel_close(row, space.reference[-1].d)
     # The reference iterates are the plain Gauss-Newton iterates from the design values.
-    history, _, _ = gauss_newton(problem, gn.d_nominal, max_iterations=iterations, ftol=0, xtol=0)
+    options = SolverOptions(max_iterations=iterations, ftol=0, xtol=0)
+    history, _, _ = gauss_newton(problem, gn.d_nominal, options)
     np.testing.assert_array_equal(space.reference[0].d, gn.d_nominal)
     for i, it in enumerate(space.reference):
         # The solver stops where a step would raise the deviations by rounding (at the
@@ -130,7 +131,7 @@ def test_zero_offsets_reproduce_weighted_gauss_newton(weighted_problem, freed):
     space = WeakSubspace(problem, r.d_nominal, SubspaceSpec(3, 2, freed))
     D, bad = space.designs(np.zeros((2, space.n_var)))
     assert not bad.any()
-    history, _, _ = gauss_newton(problem, r.d_nominal, max_iterations=3, ftol=0, xtol=0)
+    history, _, _ = gauss_newton(problem, r.d_nominal, SolverOptions(max_iterations=3, ftol=0, xtol=0))
     for row in D:
         rel_close(row, history[-1].d)
     rel_close(D[0], r.d)
@@ -152,7 +153,8 @@ def _sequential_design(problem, space, t):
         return sign * y
 
     it = space.spec.iterations
-    history, _, _ = gauss_newton(problem, space.d0, max_iterations=it, ftol=0, xtol=0, steps=steps)
+    options = SolverOptions(max_iterations=it, ftol=0, xtol=0)
+    history, _, _ = gauss_newton(problem, space.d0, options, steps=steps)
     assert len(history) == it + 1
     return history[-1].d
 

@@ -63,7 +63,7 @@ def test_assembly_mode_has_its_own_cache_entry(tmp_path, monkeypatch):
     from mechcal.mechanisms import symbolic
 
     monkeypatch.setenv("MECHCAL_CACHE_DIR", str(tmp_path))
-    monkeypatch.setattr(symbolic, "_loaded", {})
+    monkeypatch.setattr(symbolic.cache, "_loaded", {})
     plus = mechcal.load_mechanism("trijoint_900h")
     minus = mechcal.load_mechanism("trijoint_900h", assembly_mode=-1)
     assert symbolic.cache_key(plus) != symbolic.cache_key(minus)

@@ -273,19 +273,15 @@ class _Slider(SymbolicMechanism):
     """v = a + s: a mechanism without guides."""
 
     name = "test_slider"
-    parameter_names = ("a",)
-    parameter_kinds = ("length",)
-    input_names = ("s",)
-    input_kinds = ("length",)
-    output_names = ("v",)
-    output_kinds = ("length",)
-    constraint_names = ("v",)
-    constraint_kinds = ("length",)
+    parameters = {"a": "length"}
+    inputs = {"s": "length"}
+    outputs = {"v": "length"}
+    constraints = {"v": "length"}
 
-    def outputs(self, d, s):
+    def forward_expressions(self, d, s):
         return [d["a"] + s["s"]]
 
-    def _initial_inputs(self, d, V):
+    def initial_inputs(self, d, V):
         return V - d[0]
 
 

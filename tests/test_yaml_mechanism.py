@@ -333,7 +333,7 @@ def test_nothing_is_evaluated(tmp_path):
 # --------------------------------------------------------------------------- the cache
 def test_cache_key_follows_the_expressions(tmp_path, monkeypatch):
     monkeypatch.setenv("MECHCAL_CACHE_DIR", str(tmp_path / "cache"))
-    monkeypatch.setattr(symbolic, "_loaded", {})
+    monkeypatch.setattr(symbolic.cache, "_loaded", {})
     a = load_symbolic_mechanism(write(tmp_path, SLIDER, "a.yaml"))
     # Comments, layout and nominal values do not change the generated code: same entry.
     same = SLIDER.replace("10.0", "12.5").replace("x0 + s*cx", "x0+s*cx   ") + "# note\n"

@@ -43,6 +43,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import RankDeficiencyWarning, UserError
+from .common import column_norms
+from .parameters import resolve_free, sigma_in_mechanism_units
 from .problem import CalibrationProblem
 from .uncertainty import combination_text
 
@@ -215,34 +217,17 @@ class RankInfo:
 
 
 def _free_mask(mechanism, free, fixed):
-    from .calibrate import resolve_free
-
-    if free is None or isinstance(free, str):
-        return resolve_free(mechanism, free, fixed)
-    arr = np.asarray(free)
-    if arr.dtype == bool:
-        if arr.shape != (len(mechanism.parameter_names),):
-            raise UserError(f"free: expected {len(mechanism.parameter_names)} booleans, "
-                            f"got shape {arr.shape}")
-        mask = arr.copy()
-        for n in fixed or ():
-            mask[list(mechanism.parameter_names).index(n)] = False
-        if not mask.any():
-            raise UserError("no parameter is free to calibrate")
-        return mask
-    return resolve_free(mechanism, list(free), fixed)
+    return resolve_free(mechanism, None if free is None else free, fixed)
 
 
 def _scaled_R(mechanism, data, mask, d, sigma, chunk_size):
-    from .calibrate import sigma_in_mechanism_units
-
     sigma_mech = sigma_in_mechanism_units(mechanism, sigma, data)
     problem = CalibrationProblem(mechanism, data, mask, sigma_mech, chunk_size)
     d = mechanism.nominal.copy() if d is None else np.asarray(d, dtype=float).copy()
     if d.shape != mechanism.nominal.shape or not np.isfinite(d).all():
         raise UserError(f"d: expected {mechanism.nominal.size} finite values")
     R = problem.linearize(d).R
-    norms = np.sqrt(np.einsum("ij,ij->j", R, R))
+    norms = column_norms(R)
     top = norms.max(initial=0.0)
     live = norms > 1e-14 * top if top > 0 else np.zeros(norms.shape, bool)
     Rs = np.zeros_like(R)

@@ -2,101 +2,167 @@
 
 A mechanism has ``p`` dimensions ``d``, ``r`` input coordinates ``s`` (drive
 and joint sensors), ``q`` output coordinates ``v`` (the end-effector pose) and
-``m`` constraints per pose ``f(d, s, v) = 0``.  All functions are vectorised
-over ``n`` poses: ``S`` is ``(n, r)``, ``V`` is ``(n, q)``.
+``m`` constraints per pose ``f(d, s, v) = 0``, evaluated for ``n`` poses at
+once: ``S`` is ``(n, r)``, ``V`` is ``(n, q)``.
 
-Concrete mechanisms implement the private methods (``_f``, ``_f_and_df_dd``,
-``_jacobians`` and, optionally, ``_forward``, ``_inverse``, ``_initial_outputs``,
-``_initial_inputs``, ``_domain_violations``); the public methods check
-arguments and shapes, then call them.  The engine never imports a concrete
-mechanism.
+A mechanism written by hand declares four mappings of name to kind
+(``'length'`` or ``'angle'``) and implements one method::
+
+    class Slider(Mechanism):
+        name = "slider"
+        parameters = {"x0": "length", "y0": "length", "phi": "angle"}
+        inputs = {"s": "length"}
+        outputs = {"x": "length", "y": "length"}
+        # constraints: default the outputs (f = measured - computed outputs)
+
+        def evaluate(self, d, S, V):
+            ...
+            return f, df_dd, df_dS, df_dV
+
+``d`` is ``(p,)`` or, for a population of designs (the weak-subspace stage,
+batched Monte Carlo), ``(P, p)``; every returned array then carries the same
+leading axis: ``f (P, n, m)``, ``df/dd (P, n, m, p)`` and so on.  A mechanism
+that cannot broadcast over designs sets ``vectorized_designs = False`` and the
+engine evaluates the designs one by one.
+
+Everything else has a default and may be overridden where a mechanism can do
+better (the symbolic helper overrides all of them):
+
+=========================  =================================================
+``evaluate_f``             ``(f, outside)``: constraints only
+``evaluate_f_dd``          ``(f, df/dd, outside)``: the solver's hot path
+``outside_domain``         boolean mask ``(..., n)`` of poses outside the model's
+                           domain (unreachable, other assembly branch), or None;
+                           non-finite constraint values count as outside anyway
+``forward_kinematics``     closed-form outputs for inputs, or None (Newton on
+                           ``df/dV`` from ``initial_outputs``)
+``inverse_kinematics``     closed-form inputs for outputs, or None (Newton on
+                           ``df/dS`` from ``initial_inputs``)
+=========================  =================================================
+
+The public methods (:meth:`f`, :meth:`jacobians`, :meth:`forward`, ...) check
+their arguments, call the implementation and name the poses that leave the
+domain.  The engine never imports a concrete mechanism.
 """
 
 from __future__ import annotations
 
-import re
 from abc import ABC, abstractmethod
-from typing import ClassVar
+from typing import Any, ClassVar, Mapping
 
 import numpy as np
 
 from ..errors import DomainError, UserError, describe_rows
-from .design import Design, load_design
+from .design import Design
 from .kinematics import solve_per_pose
+from .names import GROUPS, declaration_problems
 
-_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+class _Declared:
+    """``parameter_names``, ``parameter_kinds``, ...: the names or kinds of a declared mapping,
+    read on the class as on the instance (whose ``__init__`` may declare its own)."""
+
+    def __init__(self, attr: str, part: str):
+        self.attr, self.part = attr, part
+        self.__doc__ = f"The {part} of ``{attr}``, in order."
+
+    def __get__(self, obj, owner):
+        target = owner if obj is None else obj
+        value = getattr(target, self.attr)
+        if value is None and self.attr == "constraints":
+            value = target.outputs        # measured minus computed outputs
+        return tuple(value) if self.part == "names" else tuple(value.values())
 
 
 class Mechanism(ABC):
-    """Abstract mechanism.
+    """Abstract mechanism (see the module docstring for the contract).
 
-    Class attributes (metadata, read without instantiating)
-    ---------------------------------------------------------
+    Class attributes
+    ----------------
     name : str
         Registry name, e.g. ``"trijoint_900h"``.
     description : str
         One line for ``mechcal plugins``.
-    option_names : tuple of str
-        Mechanism-specific keys a design file may have.
-
-    Instance attributes (set by the subclass before ``Mechanism.__init__``)
-    ------------------------------------------------------------------------
-    parameter_names, parameter_kinds : tuple of str
-        Names of ``d`` and the kind (``'length'``/``'angle'``) of each.
-    input_names, input_kinds, output_names, output_kinds : tuple of str
-        Names and kinds of ``s`` and ``v``.
-    constraint_names, constraint_kinds : tuple of str
-        Names and kinds of the ``m`` constraint values ``f``.
+    parameters, inputs, outputs, constraints : mapping of str to str
+        Name -> kind (``'length'``/``'angle'``) of ``d``, ``s``, ``v`` and ``f``,
+        in order.  Class attributes, or set on the instance in ``__init__``
+        before ``Mechanism.__init__`` (when they depend on the design's
+        options).  ``constraints`` defaults to ``outputs``.
     length_unit, angle_unit : str
         The units the mechanism computes in (e.g. ``"mm"``, ``"rad"``).
+    options_model : type, optional
+        A pydantic model of the design's options (read by
+        :mod:`mechcal.io.designs`, which fills in the defaults).
+    explicit : bool
+        True if ``f = v - g(d, s)`` (measured minus computed outputs).
+    vectorized_designs : bool
+        True if :meth:`evaluate` accepts a population ``d (P, p)``.
     """
 
     name: ClassVar[str] = ""
     description: ClassVar[str] = ""
-    option_names: ClassVar[tuple[str, ...]] = ()
     length_unit: ClassVar[str] = "mm"
     angle_unit: ClassVar[str] = "rad"
+    options_model: ClassVar[Any] = None
+    explicit: bool = False
+    vectorized_designs: ClassVar[bool] = True
 
-    parameter_names: tuple[str, ...]
-    parameter_kinds: tuple[str, ...]
-    input_names: tuple[str, ...]
-    input_kinds: tuple[str, ...]
-    output_names: tuple[str, ...]
-    output_kinds: tuple[str, ...]
-    constraint_names: tuple[str, ...]
-    constraint_kinds: tuple[str, ...]
+    parameters: Mapping[str, str]
+    inputs: Mapping[str, str]
+    outputs: Mapping[str, str]
+    constraints: Mapping[str, str] | None = None
 
     def __init__(self, design: Design):
+        problems = declaration_problems(self.declarations(self))
+        if problems:
+            raise TypeError(f"{type(self).__name__}: {problems[0]}")
         self.design = design
-        for group in ("parameter", "input", "output", "constraint"):
-            names = tuple(getattr(self, f"{group}_names"))
-            kinds = tuple(getattr(self, f"{group}_kinds"))
-            if len(names) != len(kinds):
-                raise TypeError(f"{type(self).__name__}: {group}_names and {group}_kinds differ in length")
-            bad = [n for n in names if not _NAME.match(n)]
-            if bad:
-                raise TypeError(f"{type(self).__name__}: invalid {group} name {bad[0]!r}")
-            if len(set(names)) != len(names):
-                raise TypeError(f"{type(self).__name__}: duplicate {group} names")
-        channels = self.input_names + self.output_names
-        if len(set(channels)) != len(channels):
-            raise TypeError(f"{type(self).__name__}: an input and an output share a name")
         self.nominal = design.values(self.parameter_names, self.parameter_kinds,
                                      self.units_of(self.parameter_kinds))
 
-    # ------------------------------------------------------------------ metadata
+    # ------------------------------------------------------------------ declarations
+    @staticmethod
+    def declarations(obj) -> dict:
+        """``group -> {name: kind}`` of a mechanism class or instance (groups it declares)."""
+        out = {}
+        for group, attr in zip(GROUPS, ("parameters", "inputs", "outputs", "constraints")):
+            value = getattr(obj, attr, None)
+            if attr == "constraints" and value is None:
+                value = getattr(obj, "outputs", None)
+            if value is not None:
+                if not isinstance(value, Mapping):
+                    raise TypeError(f"{attr} must be a mapping of name to kind, got "
+                                    f"{type(value).__name__}")
+                out[group] = dict(value)
+        return out
+
+    parameter_names = _Declared("parameters", "names")
+    parameter_kinds = _Declared("parameters", "kinds")
+    input_names = _Declared("inputs", "names")
+    input_kinds = _Declared("inputs", "kinds")
+    output_names = _Declared("outputs", "names")
+    output_kinds = _Declared("outputs", "kinds")
+    constraint_names = _Declared("constraints", "names")
+    constraint_kinds = _Declared("constraints", "kinds")
+
     @classmethod
     def default_design(cls) -> Design:
         """The design used when the user names none."""
         raise UserError(f"mechanism {cls.name!r} has no default design: give one")
 
     @classmethod
-    def from_design(cls, design=None) -> "Mechanism":
-        """Build the mechanism from a design file, mapping or :class:`Design` (None: default)."""
+    def from_design(cls, design: Design | None = None) -> "Mechanism":
+        """Build the mechanism from a :class:`Design` (None: the default design).
+
+        Files and mappings are read by :func:`mechcal.io.designs.load_design`
+        (``mechcal.load_mechanism(name, design=FILE)`` does both).
+        """
         if design is None:
             design = cls.default_design()
-        elif not isinstance(design, Design):
-            design = load_design(design, cls.option_names)
+        if not isinstance(design, Design):
+            raise TypeError(f"{cls.__name__}.from_design: expected a Design, got "
+                            f"{type(design).__name__}; read files and mappings with "
+                            f"mechcal.plugin.load_design or mechcal.load_mechanism")
         return cls(design)
 
     def units_of(self, kinds) -> tuple[str, ...]:
@@ -113,10 +179,65 @@ class Mechanism(ABC):
         return {"p": len(self.parameter_names), "r": len(self.input_names),
                 "q": len(self.output_names), "m": len(self.constraint_names)}
 
-    @property
-    def explicit(self) -> bool:
-        """True if ``f = v - g(d, s)`` (measured minus computed outputs)."""
-        return False
+    # ------------------------------------------------------------------ to implement
+    @abstractmethod
+    def evaluate(self, d, S, V):
+        """``f``, ``df/dd``, ``df/dS``, ``df/dV`` for every pose (and design).
+
+        Shapes ``(..., n, m)``, ``(..., n, m, p)``, ``(..., n, m, r)``,
+        ``(..., n, m, q)`` where ``...`` is ``()`` for ``d (p,)`` and ``(P,)``
+        for a population ``d (P, p)``.
+        """
+
+    def evaluate_f(self, d, S, V):
+        """``(f, outside)``: the constraints and the domain mask (or None)."""
+        return self.evaluate(d, S, V)[0], self.outside_domain(d, S, V)
+
+    def evaluate_f_dd(self, d, S, V):
+        """``(f, df/dd, outside)``: what the solver needs per linearisation."""
+        f, Jd = self.evaluate(d, S, V)[:2]
+        return f, Jd, self.outside_domain(d, S, V)
+
+    def outside_domain(self, d, S, V):
+        """Boolean mask ``(..., n)`` of poses outside the model's domain, or None."""
+        return None
+
+    def forward_kinematics(self, d, S):
+        """Closed-form outputs ``V (n, q)`` for inputs ``S``, or None (then Newton)."""
+        return None
+
+    def inverse_kinematics(self, d, V):
+        """Closed-form inputs ``S (n, r)`` for outputs ``V``, or None (then Newton)."""
+        return None
+
+    def initial_outputs(self, d, S):
+        """Start of Newton's forward kinematics ``(n, q)``, or None."""
+        return None
+
+    def initial_inputs(self, d, V):
+        """Start of Newton's inverse kinematics ``(n, r)``, or None."""
+        return None
+
+    # ------------------------------------------------------------------ engine helpers
+    def _outside(self, f, outside):
+        """Pose mask: the mechanism's domain mask or'ed with non-finite constraint values."""
+        bad = ~np.isfinite(f).all(axis=-1)
+        return bad if outside is None else (np.asarray(outside, bool) | bad)
+
+    def _f_and_dv(self, d, S, V):
+        out = self.evaluate(d, S, V)
+        return out[0], out[3]
+
+    def _f_and_ds(self, d, S, V):
+        out = self.evaluate(d, S, V)
+        return out[0], out[2]
+
+    def _population(self, method, D, S, V):
+        """``method`` on a population ``D (P, p)``, broadcast or one design at a time."""
+        if self.vectorized_designs:
+            return method(D, S, V)
+        parts = [method(d, S, V) for d in D]
+        return tuple(None if p[0] is None else np.stack(p) for p in zip(*parts))
 
     # ------------------------------------------------------------------ checks
     def _check(self, d, S=None, V=None):
@@ -136,59 +257,51 @@ class Mechanism(ABC):
                 raise ValueError(f"V: expected shape ({n if n is not None else 'n'}, {q}), got {V.shape}")
         return d, S, V
 
-    def check_domain(self, d, S, V) -> None:
-        """Raise :class:`DomainError` naming the poses outside the model's domain."""
-        self._raise_domain(self._domain_violations(d, S, V))
+    def _check_batch(self, D):
+        D = np.asarray(D, dtype=float)
+        if D.ndim != 2 or D.shape[1] != len(self.parameter_names):
+            raise ValueError(f"D: expected shape (P, {len(self.parameter_names)}), got {D.shape}")
+        return D
 
-    def _raise_domain(self, bad) -> None:
-        if bad is not None and bad.any():
+    def raise_domain(self, bad) -> None:
+        """Raise :class:`DomainError` naming the rows of ``bad`` (a pose mask), if any."""
+        if bad is not None and np.any(bad):
             rows = np.flatnonzero(bad)
             raise DomainError(
                 f"{len(rows)} pose(s) outside the domain of {self.name} "
                 f"(unreachable or on another assembly branch): rows {describe_rows(rows)}",
                 rows)
 
+    def check_domain(self, d, S, V) -> None:
+        """Raise :class:`DomainError` naming the poses outside the model's domain."""
+        d, S, V = self._check(d, S, V)
+        f, outside = self.evaluate_f(d, S, V)
+        self.raise_domain(self._outside(f, outside))
+
     # ------------------------------------------------------------------ public API
     def f(self, d, S, V) -> np.ndarray:
         """Constraint values ``f(d, s_j, v_j)`` for every pose: ``(n, m)``."""
         d, S, V = self._check(d, S, V)
-        self.check_domain(d, S, V)
-        return self._f(d, S, V)
+        f, outside = self.evaluate_f(d, S, V)
+        self.raise_domain(self._outside(f, outside))
+        return f
 
     def f_and_df_dd(self, d, S, V):
         """``f`` ``(n, m)`` and ``df/dd`` ``(n, m, p)`` in one call (the solver's hot path)."""
         d, S, V = self._check(d, S, V)
-        f, J, bad = self._f_and_df_dd_domain(d, S, V)
-        self._raise_domain(bad)
+        f, J, outside = self.evaluate_f_dd(d, S, V)
+        self.raise_domain(self._outside(f, outside))
         return f, J
 
     def jacobians(self, d, S, V):
-        """``f, df/dd, df/dv, df/ds`` with shapes ``(n,m), (n,m,p), (n,m,q), (n,m,r)``."""
-        d, S, V = self._check(d, S, V)
-        self.check_domain(d, S, V)
-        return self._jacobians(d, S, V)
+        """``f, df/dd, df/dv, df/ds`` with shapes ``(n,m), (n,m,p), (n,m,q), (n,m,r)``.
 
-    def f_batch(self, D, S, V):
-        """``f (P, n, m)`` for a population of designs ``D (P, p)`` at once, and a mask
-        ``(P,)`` of the designs that put some pose outside the model's domain.
-
-        Such designs are flagged, not raised: the caller decides (the subspace
-        search scores them as infeasible).
+        (Note the order: :meth:`evaluate` returns ``df/dS`` before ``df/dV``.)
         """
-        D = self._check_batch(D)
-        return self._f_batch(D, np.asarray(S, float), np.asarray(V, float))
-
-    def f_and_df_dd_batch(self, D, S, V):
-        """``f (P, n, m)``, ``df/dd (P, n, m, p)`` and a mask ``(P,)`` of designs that
-        put some pose outside the domain, for a population ``D (P, p)``."""
-        D = self._check_batch(D)
-        return self._f_and_df_dd_batch(D, np.asarray(S, float), np.asarray(V, float))
-
-    def _check_batch(self, D):
-        D = np.asarray(D, dtype=float)
-        if D.ndim != 2 or D.shape[1] != len(self.parameter_names):
-            raise ValueError(f"D: expected shape (P, {len(self.parameter_names)}), got {D.shape}")
-        return D
+        d, S, V = self._check(d, S, V)
+        f, Jd, Js, Jv = self.evaluate(d, S, V)
+        self.raise_domain(self._outside(f, self.outside_domain(d, S, V)))
+        return f, Jd, Jv, Js
 
     def df_dd(self, d, S, V):
         """``df/dd``: ``(n, m, p)``."""
@@ -202,6 +315,25 @@ class Mechanism(ABC):
         """``df/ds``: ``(n, m, r)``."""
         return self.jacobians(d, S, V)[3]
 
+    def f_batch(self, D, S, V):
+        """``f (P, n, m)`` for a population of designs ``D (P, p)`` at once, and a mask
+        ``(P,)`` of the designs that put some pose outside the model's domain.
+
+        Such designs are flagged, not raised: the caller decides (the subspace
+        search scores them as infeasible).
+        """
+        D = self._check_batch(D)
+        f, outside = self._population(self.evaluate_f, D, np.asarray(S, float), np.asarray(V, float))
+        return f, self._outside(f, outside).any(axis=-1)
+
+    def f_and_df_dd_batch(self, D, S, V):
+        """``f (P, n, m)``, ``df/dd (P, n, m, p)`` and a mask ``(P,)`` of designs that
+        put some pose outside the domain, for a population ``D (P, p)``."""
+        D = self._check_batch(D)
+        f, J, outside = self._population(self.evaluate_f_dd, D, np.asarray(S, float),
+                                         np.asarray(V, float))
+        return f, J, self._outside(f, outside).any(axis=-1)
+
     def forward(self, d, S, V0=None) -> np.ndarray:
         """Outputs ``V`` ``(n, q)`` reached with inputs ``S`` (forward kinematics).
 
@@ -210,20 +342,20 @@ class Mechanism(ABC):
         starting from ``V0`` or the mechanism's initial guess.
         """
         d, S, _ = self._check(d, S)
-        V = self._forward(d, S)
+        V = self.forward_kinematics(d, S)
         if V is not None:
             return V
         return self._newton("forward", lambda V: self._f_and_dv(d, S, V),
-                            V0 if V0 is not None else self._initial_outputs(d, S), "V0")
+                            V0 if V0 is not None else self.initial_outputs(d, S), "V0")
 
     def inverse(self, d, V, S0=None) -> np.ndarray:
         """Inputs ``S`` ``(n, r)`` that bring the mechanism to outputs ``V`` (inverse kinematics)."""
         d, _, V = self._check(d, None, V)
-        S = self._inverse(d, V)
+        S = self.inverse_kinematics(d, V)
         if S is not None:
             return S
         return self._newton("inverse", lambda S: self._f_and_ds(d, S, V),
-                            S0 if S0 is not None else self._initial_inputs(d, V), "S0")
+                            S0 if S0 is not None else self.initial_inputs(d, V), "S0")
 
     def _newton(self, which, f_and_jac, start, argument):
         """Solve ``f = 0`` pose by pose from ``start`` (the engine's fallback kinematics)."""
@@ -232,57 +364,6 @@ class Mechanism(ABC):
                                       f"pass {argument}")
         return solve_per_pose(f_and_jac, np.array(start, dtype=float),
                               what=f"{which} kinematics of {self.name}")
-
-    # ------------------------------------------------------------------ to implement
-    @abstractmethod
-    def _f(self, d, S, V) -> np.ndarray: ...
-
-    @abstractmethod
-    def _f_and_df_dd(self, d, S, V): ...
-
-    @abstractmethod
-    def _jacobians(self, d, S, V): ...
-
-    def _f_and_df_dd_domain(self, d, S, V):
-        """``f``, ``df/dd`` and the domain mask in one call (override to share the work)."""
-        f, J = self._f_and_df_dd(d, S, V)
-        return f, J, self._domain_violations(d, S, V)
-
-    def _f_and_dv(self, d, S, V):
-        f, _, Jv, _ = self._jacobians(d, S, V)
-        return f, Jv
-
-    def _f_and_ds(self, d, S, V):
-        f, _, _, Js = self._jacobians(d, S, V)
-        return f, Js
-
-    def _f_batch(self, D, S, V):
-        """Override to evaluate the population in one call (the default loops over designs)."""
-        outside = np.array([bool(np.any(self._domain_violations(d, S, V))) for d in D])
-        return np.stack([self._f(d, S, V) for d in D]), outside
-
-    def _f_and_df_dd_batch(self, D, S, V):
-        out = [self._f_and_df_dd_domain(d, S, V) for d in D]
-        outside = np.array([bad is not None and bool(bad.any()) for _, _, bad in out])
-        return np.stack([o[0] for o in out]), np.stack([o[1] for o in out]), outside
-
-    def _domain_violations(self, d, S, V):
-        """Boolean mask ``(n,)`` of poses outside the model's domain, or None."""
-        return None
-
-    def _forward(self, d, S):
-        """Closed-form forward kinematics, or None to let the engine solve ``f = 0``."""
-        return None
-
-    def _inverse(self, d, V):
-        """Closed-form inverse kinematics, or None to let the engine solve ``f = 0``."""
-        return None
-
-    def _initial_outputs(self, d, S):
-        return None
-
-    def _initial_inputs(self, d, V):
-        return None
 
     def __repr__(self):
         s = self.shape

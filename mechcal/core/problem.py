@@ -8,12 +8,12 @@ vectors as ``J``, so memory does not grow with the number of poses.
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import DomainError, UserError, describe_rows
+from .common import lapack, upper_mask
 from .data import Measurements, report_factors
 
 
@@ -117,15 +117,16 @@ class CalibrationProblem:
         S, V = self.data.S[sl], self.data.V[sl]
         mech = self.mechanism
         if self._sigma_v is None:
-            # Shapes were checked once when the problem was built: call the implementation.
-            f, Jd, bad = mech._f_and_df_dd_domain(d, S, V)
-            mech._raise_domain(bad)
+            # Shapes were checked when the mechanism was built: call the implementation.
+            f, Jd, outside = mech.evaluate_f_dd(d, S, V)
+            mech.raise_domain(mech._outside(f, outside))
             if self._diag_weight is not None:
                 w = self._diag_weight
                 return f, f * w, Jd * w[None, :, None]
             return f, f, Jd
         # Implicit constraints: cov(f_j) = Jv Σv Jvᵀ + Js Σs Jsᵀ, whitened per pose.
-        f, Jd, Jv, Js = mech.jacobians(d, S, V)
+        f, Jd, Js, Jv = mech.evaluate(d, S, V)
+        mech.raise_domain(mech._outside(f, mech.outside_domain(d, S, V)))
         cov = ((Jv * self._sigma_v**2) @ Jv.transpose(0, 2, 1)
                + (Js * self._sigma_s**2) @ Js.transpose(0, 2, 1))
         try:
@@ -209,7 +210,7 @@ class CalibrationProblem:
             qr, _, _, info = dgeqrf(a, overwrite_a=True)
             if info != 0:  # pragma: no cover - LAPACK reports only argument errors here
                 raise RuntimeError(f"geqrf failed with info={info}")
-            work[:k] = qr[:k] * _upper_mask(k, k)   # leading zero rows change nothing
+            work[:k] = qr[:k] * upper_mask(k, k)   # leading zero rows change nothing
             raw = raw_all[sl] = f * self._report
             flat = raw.ravel()
             # einsum, not flat @ flat: a BLAS ddot wakes OpenBLAS's thread pool, whose
@@ -221,17 +222,3 @@ class CalibrationProblem:
         self._last_residuals = (d.tobytes(), raw_all)
         return Linearization(R[:pf, :pf], R[:pf, pf].copy(), rss,
                              float(np.sqrt(sq / self.n_equations)), mx)
-
-
-@functools.cache
-def lapack():
-    """scipy's LAPACK wrappers, imported on first use (keeps ``import mechcal`` light)."""
-    from scipy.linalg import lapack as _lapack
-
-    return _lapack
-
-
-@functools.lru_cache(maxsize=64)
-def _upper_mask(k, n):
-    return np.triu(np.ones((k, n)))
-

@@ -4,11 +4,22 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
 from .solver import Iterate, Status
 from .uncertainty import NullDirection, analyse, calibrability
+
+#: Builds ``Result.dataset``; provided by the layer that owns the dataset's names
+#: (:mod:`mechcal.io.results`), so that the engine imports no I/O.
+_dataset_builder: Callable | None = None
+
+
+def provide_dataset(builder: Callable) -> None:
+    """Register the function that turns a :class:`Result` into its ``xarray.Dataset``."""
+    global _dataset_builder
+    _dataset_builder = builder
 
 
 @dataclass(frozen=True)
@@ -101,11 +112,14 @@ class Result:
         With ``free='identifiable'``: the rank, the kept and fixed parameters
         and the combination each fixed one belongs to.
     validation : ValidationResult or None
+    stages : dict
+        The outcome of every pipeline stage that ran after the calibration,
+        by stage name (e.g. ``"subspace"``).
     subspace : SubspaceOutcome or None
-        The weak-subspace stage, where it ran: then ``d``, ``residual`` and
-        ``validation`` belong to the selected variant, while ``history`` and the
-        uncertainty fields stay those of the plain Gauss-Newton solution
-        (``subspace.d_gauss_newton``).
+        ``stages["subspace"]``: the weak-subspace stage, where it ran: then
+        ``d``, ``residual`` and ``validation`` belong to the selected variant,
+        while ``history`` and the uncertainty fields stay those of the plain
+        Gauss-Newton solution (``subspace.d_gauss_newton``).
     provenance : dict
         mechcal version, data hashes and sources (and the pipeline's hash when run from one).
     """
@@ -130,9 +144,13 @@ class Result:
     weighted: bool = False
     identifiability: object | None = None
     validation: ValidationResult | None = None
-    subspace: object | None = None
+    stages: dict = field(default_factory=dict)
     provenance: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
+
+    @property
+    def subspace(self):
+        return self.stages.get("subspace")
 
     @functools.cached_property
     def _uncertainty(self):
@@ -220,9 +238,9 @@ class Result:
     @functools.cached_property
     def dataset(self):
         """The result as an :class:`xarray.Dataset` (names documented in docs/results.md)."""
-        from ..io.results import to_dataset
-
-        return to_dataset(self)
+        if _dataset_builder is None:  # pragma: no cover - importing mechcal provides it
+            raise RuntimeError("the results dataset is built by mechcal.io.results: import mechcal")
+        return _dataset_builder(self)
 
 
 __all__ = ["Result", "ValidationResult", "Iterate", "NullDirection", "Status"]

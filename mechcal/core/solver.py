@@ -1,4 +1,4 @@
-"""Gauss-Newton with the SVD of the column-scaled Jacobian (DESIGN.md 1.2).
+"""Gauss-Newton with the SVD of the column-scaled Jacobian (docs/method.md).
 
 In iteration ``i`` the paper solves ``J_iᵀJ_i δd_i = J_iᵀ δr_i`` through
 ``J_iᵀJ_i = U_i S_i V_iᵀ``, ``y_i = V_iᵀ δd_i``, ``S_i y_i = U_iᵀ J_iᵀ δr_i``.
@@ -13,12 +13,78 @@ from __future__ import annotations
 
 import enum
 import functools
+import logging
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
 from ..errors import DomainError
-from .problem import CalibrationProblem, Linearization, lapack
+from .common import column_scale, lapack, svd_of
+from .problem import CalibrationProblem, Linearization
+
+#: The ``mechcal`` logger's child for the solver: debug lines per Gauss-Newton iteration.
+log = logging.getLogger("mechcal.solver")
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """Settings of the Gauss-Newton solve, with their defaults (the one place they are written).
+
+    Ranges are checked where users give them (``mechcal.settings``): the
+    pipeline's ``solver:`` block and :func:`mechcal.calibrate`'s keywords.
+
+    Attributes
+    ----------
+    max_iterations : int
+        Iteration limit.
+    ftol : float
+        Stop when the relative change of the residual sum of squares is below ``ftol``.
+    xtol : float
+        Stop when the scaled step is below ``xtol`` relative to the scaled parameters.
+    rcond : float
+        Singular values of the scaled ``J`` below ``rcond * max`` count as zero.
+    scaling : {'columns', 'none'}
+        Column scaling of ``J`` for the SVD (unit-norm columns) or none.
+    chunk_size : int
+        Poses linearised at a time (memory is proportional to it, not to n).
+    outlier_factor : float
+        Gross-error check at the start values (0 disables it).
+    """
+
+    max_iterations: int = 20
+    ftol: float = 1e-10
+    xtol: float = 1e-10
+    rcond: float = 1e-10
+    scaling: str = "columns"
+    chunk_size: int = 50_000
+    outlier_factor: float = 100.0
+
+
+@dataclass(frozen=True)
+class IterationInfo:
+    """What the per-iteration callback of :func:`gauss_newton` receives.
+
+    Attributes
+    ----------
+    iteration : int
+        0 for the start values, k after k accepted steps.
+    d : ndarray (p,)
+    cost : float
+        Whitened residual sum of squares.
+    step_norm : float
+        Norm of the scaled step that led here (0 at the start).
+    rank : int
+    condition : float
+        Ratio of the largest to the smallest singular value of the scaled ``J`` (inf if singular).
+    """
+
+    iteration: int
+    d: np.ndarray
+    cost: float
+    step_norm: float
+    rank: int
+    condition: float
 
 
 class Status(enum.IntEnum):
@@ -94,16 +160,8 @@ def decompose(lin: Linearization, rcond: float, scaling: str = "columns") -> Ste
     """SVD of the (scaled) linearised system."""
     R = lin.R
     pf = R.shape[1]
-    if scaling == "columns":
-        norms = np.sqrt(np.einsum("ij,ij->j", R, R))
-        scale = 1.0 / np.where(norms > 0, norms, 1.0)     # a column of zeros stays unscaled
-    else:
-        scale = np.ones(pf)
-    W, sigma, Vt, info = lapack().dgesdd(R * scale)
-    if info != 0:   # divide and conquer did not converge: the slower, robust QR-iteration driver
-        W, sigma, Vt, info = lapack().dgesvd(R * scale)
-        if info != 0:
-            raise np.linalg.LinAlgError(f"SVD did not converge (LAPACK info {info})")
+    scale = column_scale(R, scaling)
+    W, sigma, Vt = svd_of(R * scale)
     rank = int(np.count_nonzero(sigma > rcond * sigma[0])) if pf and sigma[0] > 0 else 0
     rhs = np.zeros(pf)
     rhs[:rank] = -(W[:, :rank].T @ lin.qtf) / sigma[:rank]
@@ -119,17 +177,33 @@ class Iterate:
     svd: StepSVD
 
 
-def gauss_newton(problem: CalibrationProblem, d0, *, max_iterations=20, ftol=1e-10, xtol=1e-10,
-                 rcond=1e-10, scaling="columns", steps=None, lin0=None):
+def _report(callback, i, d, lin, svd, step_norm):
+    sig = svd.sigma
+    cond = float(sig[0] / sig[-1]) if sig.size and sig[-1] > 0 else float("inf")
+    log.debug("iteration %d: cost %.6g, step %.3g, rank %d, condition %.3g", i, lin.rss,
+              step_norm, svd.rank, cond)
+    if callback is not None:
+        callback(IterationInfo(i, d.copy(), float(lin.rss), float(step_norm), int(svd.rank), cond))
+
+
+def gauss_newton(problem: CalibrationProblem, d0, options: SolverOptions | None = None, *,
+                 steps=None, lin0=None, callback: Callable | None = None):
     """Iterate ``d_{i+1} = d_i + δd_i`` from ``d0`` while the deviations decrease.
 
     Parameters
     ----------
+    options : SolverOptions
+        Iteration limit, tolerances, ``rcond`` and scaling (``chunk_size`` and
+        ``outlier_factor`` belong to the problem and the caller).
     steps : callable, optional
         ``steps(i, svd) -> y`` overrides the components of step ``i`` (used by the
         weak-subspace stage); by default the least-squares components.
     lin0 : Linearization, optional
         The linearisation at ``d0`` if the caller has it already.
+    callback : callable, optional
+        Called with an :class:`IterationInfo` at the start values and after
+        every accepted step (the ``mechcal.solver`` logger says the same at
+        debug level).
 
     Returns
     -------
@@ -139,11 +213,15 @@ def gauss_newton(problem: CalibrationProblem, d0, *, max_iterations=20, ftol=1e-
     nfev : int
         Number of linearisations (each evaluates ``f`` and ``df/dd`` on all poses).
     """
+    options = SolverOptions() if options is None else options
+    max_iterations, ftol, xtol = options.max_iterations, options.ftol, options.xtol
+    rcond, scaling = options.rcond, options.scaling
     free = problem.free
     d = np.array(d0, dtype=float)
     lin = problem.linearize(d) if lin0 is None else lin0
     svd = decompose(lin, rcond, scaling)
     history = [Iterate(d, lin, svd)]
+    _report(callback, 0, d, lin, svd, 0.0)
     nfev = 1
     status = Status.MAX_ITERATIONS
     floor = problem.rss_floor
@@ -164,10 +242,12 @@ def gauss_newton(problem: CalibrationProblem, d0, *, max_iterations=20, ftol=1e-
             status = Status.DEVIATIONS_STALLED if stalled else Status.DEVIATIONS_INCREASED
             break
         step_s, d_s = delta / svd.scale, d_new[free] / svd.scale
-        small = np.sqrt(step_s @ step_s) <= xtol * (np.sqrt(d_s @ d_s) + xtol)
+        step_norm = float(np.sqrt(step_s @ step_s))
+        small = step_norm <= xtol * (np.sqrt(d_s @ d_s) + xtol)
         d, lin = d_new, lin_new
         svd = decompose(lin, rcond, scaling)
         history.append(Iterate(d, lin, svd))
+        _report(callback, len(history) - 1, d, lin, svd, step_norm)
         if small:
             status = Status.SMALL_STEP
             break

@@ -1,10 +1,34 @@
-"""Write files atomically: a temporary file in the same folder, then a rename."""
+"""Writing files and result directories whole or not at all.
+
+* :func:`atomic_write`: a temporary file in the same folder, flushed, then
+  renamed over the target: readers see the old file or the new one, never
+  half of one.  A symbolic link is followed (the link stays a link); a
+  target that is not a regular file (a device, a directory, a pipe) is
+  refused, never replaced.
+* :func:`atomic_files`: several files as one unit (a data file and its truth
+  file): all are written to temporaries first, then renamed.
+* :func:`replace_directory`: a results directory built beside the target and
+  swapped in (an atomic exchange where the system has one), so the files of
+  one run are never mixed with another's.  A directory that holds anything
+  but what mechcal writes there is refused, not replaced.
+
+Every failure removes the temporaries and is a :class:`~mechcal.errors.UserError`
+naming the path (the command line prints one line, status 2).
+"""
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import os
+import shutil
+import stat
 import tempfile
 from pathlib import Path
+
+from ..errors import UserError
+
+__all__ = ["atomic_write", "atomic_files", "atomic_with", "replace_directory", "writable_target"]
 
 
 def _umask() -> int:
@@ -13,31 +37,151 @@ def _umask() -> int:
     return mask
 
 
+def writable_target(path) -> Path:
+    """The regular file a write to ``path`` replaces (symbolic links followed); checked."""
+    path = Path(path)
+    if str(path) in ("", "."):
+        raise UserError("no file name given", str(path) or "''")
+    real = Path(os.path.realpath(path))
+    try:
+        st = os.stat(real)
+    except FileNotFoundError:
+        st = None
+    except OSError as exc:
+        raise UserError(f"cannot write here: {exc.strerror or exc}", str(path)) from None
+    if st is not None and not stat.S_ISREG(st.st_mode):
+        what = "a directory" if stat.S_ISDIR(st.st_mode) else "not a regular file"
+        raise UserError(f"is {what}: refusing to replace it", str(path))
+    parent = real.parent
+    if not parent.is_dir():
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UserError(f"cannot create the folder {parent}: {exc.strerror or exc}", str(path)) from None
+    return real
+
+
+def _temporary(real: Path) -> str:
+    try:
+        fd, tmp = tempfile.mkstemp(dir=real.parent, prefix=f".{real.name}.", suffix=".tmp")
+    except OSError as exc:
+        raise UserError(f"cannot write in {real.parent}: {exc.strerror or exc}", str(real)) from None
+    os.close(fd)
+    return tmp
+
+
+def _fill(tmp: str, data: bytes) -> None:
+    with open(tmp, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.chmod(tmp, 0o666 & ~_umask())      # mkstemp makes 0600; give the usual permissions
+
+
+def atomic_files(items) -> list[Path]:
+    """Write ``[(path, bytes), ...]`` as one unit: every temporary first, then the renames."""
+    targets = [(writable_target(p), data, p) for p, data in items]
+    temps = []
+    try:
+        for real, data, shown in targets:
+            tmp = _temporary(real)
+            temps.append(tmp)
+            try:
+                _fill(tmp, data)
+            except OSError as exc:
+                raise UserError(f"cannot write: {exc.strerror or exc}", str(shown)) from None
+        for (real, _, shown), tmp in zip(targets, temps):
+            try:
+                os.replace(tmp, real)
+            except OSError as exc:
+                raise UserError(f"cannot write: {exc.strerror or exc}", str(shown)) from None
+    finally:
+        for tmp in temps:
+            Path(tmp).unlink(missing_ok=True)
+    return [Path(p) for p, _ in items]
+
+
 def atomic_write(path, data: bytes) -> None:
     """Write ``data`` to ``path`` so that readers see the old file or the new one, never half."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual permissions
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_files([(path, data)])
 
 
 def atomic_with(path, writer) -> None:
     """Call ``writer(tmp_path)`` and rename the result to ``path``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
+    real = writable_target(path)
+    tmp = _temporary(real)
     try:
         writer(tmp)
         os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
+        os.replace(tmp, real)
+    finally:
         Path(tmp).unlink(missing_ok=True)
-        raise
+
+
+# --------------------------------------------------------------------------- directories
+_RENAME_EXCHANGE = 2
+_AT_FDCWD = -100
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two paths atomically (Linux ``renameat2``); False where the system cannot."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or None, use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    return fn(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0
+
+
+def replace_directory(target, files: dict, owned=()) -> list[Path]:
+    """Make ``target`` a directory holding exactly ``files`` (``{relative name: bytes}``).
+
+    The files are written into a fresh directory beside ``target``, which then
+    takes its place: an atomic exchange where the system has one (Linux), else
+    two renames (the old directory stays whole under a hidden name until the
+    new one is in place).  ``target`` may be missing, or a directory holding
+    only names in ``owned`` (what earlier runs wrote); anything else is refused.
+    """
+    target = Path(target)
+    if target.is_symlink():
+        target = Path(os.path.realpath(target))
+    if target.exists():
+        if not target.is_dir():
+            raise UserError("output directory is a file: refusing to replace it", str(target))
+        foreign = sorted(p.name for p in target.iterdir() if p.name not in set(owned) | set(files))
+        if foreign:
+            raise UserError(f"output directory holds files mechcal did not write ({', '.join(foreign[:3])}"
+                            f"{', ...' if len(foreign) > 3 else ''}): give an empty or a results directory",
+                            str(target))
+    parent = target.parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        fresh = Path(tempfile.mkdtemp(dir=parent, prefix=f".{target.name}.new-"))
+    except OSError as exc:
+        raise UserError(f"cannot write in {parent}: {exc.strerror or exc}", str(target)) from None
+    old = None
+    try:
+        for name, data in files.items():
+            path = fresh / name
+            path.parent.mkdir(parents=True, exist_ok=True)
+            _fill(str(path), data)
+        os.chmod(fresh, 0o777 & ~_umask())
+        if not target.exists():
+            os.rename(fresh, target)
+        elif _exchange(fresh, target):
+            old = fresh                                   # now holds the previous results
+        else:
+            old = Path(tempfile.mkdtemp(dir=parent, prefix=f".{target.name}.old-"))
+            os.rename(target, old / "results")
+            os.rename(fresh, target)
+    except OSError as exc:
+        if old is not None and not target.exists() and (old / "results").exists():
+            os.rename(old / "results", target)            # put the previous results back
+        raise UserError(f"cannot write the results: {exc.strerror or exc}", str(target)) from None
+    finally:
+        if fresh.exists() and fresh != old:
+            shutil.rmtree(fresh, ignore_errors=True)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    return [target / name for name in files]

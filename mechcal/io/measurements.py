@@ -23,6 +23,7 @@ import numpy as np
 from ..core import units as _units
 from ..core.data import Measurements, _channel_factors
 from ..errors import UserError
+from .atomic import atomic_write
 
 _UNITS_COMMENT = re.compile(r"^#\s*units\s*:\s*(.*)$", re.IGNORECASE)
 OPTIONAL_COLUMNS = ("pose", "line")
@@ -207,10 +208,8 @@ def _read_netcdf(path: Path, mechanism):
     return columns, file_units, list(range(n))
 
 
-def write_measurements_csv(path, mechanism, data: Measurements, header_comment=""):
-    """Write ``data`` as CSV in its own units, with a units comment (atomically)."""
-    from .atomic import atomic_write
-
+def measurements_csv(mechanism, data: Measurements, header_comment="") -> bytes:
+    """``data`` as CSV bytes in its own units, with a units comment."""
     fl = 1.0 / _channel_factors(mechanism.input_kinds, mechanism, data.length_unit, data.angle_unit)
     fo = 1.0 / _channel_factors(mechanism.output_kinds, mechanism, data.length_unit, data.angle_unit)
     cols = ["pose", *mechanism.input_names, *mechanism.output_names]
@@ -227,4 +226,9 @@ def write_measurements_csv(path, mechanism, data: Measurements, header_comment="
         if data.line is not None:
             vals.append(str(data.line[i]))
         out.write(",".join(vals) + "\n")
-    atomic_write(path, out.getvalue().encode())
+    return out.getvalue().encode()
+
+
+def write_measurements_csv(path, mechanism, data: Measurements, header_comment=""):
+    """Write ``data`` as CSV in its own units, with a units comment (atomically)."""
+    atomic_write(path, measurements_csv(mechanism, data, header_comment))

@@ -53,15 +53,16 @@ for :meth:`Hexapod.random_poses`), all in the design's units.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import replace
+from typing import Literal
 
 import numpy as np
 
 from ..core import units as _units
-from ..core.design import packaged_design
 from ..errors import UserError
 from ..hookspecs import hookimpl
+from ..io.designs import FiniteFloat, Range, options_of, packaged_design
+from ..io.models import Model
 from .symbolic import SymbolicMechanism
 
 POSE = ("x", "y", "z", "phi_x", "phi_y", "phi_z")
@@ -113,46 +114,75 @@ def _rotation_sympy(phx, phy, phz):
     return Rz * Ry * Rx
 
 
+class Home(Model):
+    """The start pose of the forward kinematics (design units); absent coordinates are 0."""
+
+    x: FiniteFloat = 0.0
+    y: FiniteFloat = 0.0
+    z: FiniteFloat = 0.0
+    phi_x: FiniteFloat = 0.0
+    phi_y: FiniteFloat = 0.0
+    phi_z: FiniteFloat = 0.0
+
+
+class Workspace(Model):
+    """Ranges ``[low, high]`` of the pose for :meth:`Hexapod.random_poses` (design units).
+
+    ``phi`` is the range of each angle not given on its own; an absent range
+    stays at the home pose.
+    """
+
+    x: Range | None = None
+    y: Range | None = None
+    z: Range | None = None
+    phi_x: Range | None = None
+    phi_y: Range | None = None
+    phi_z: Range | None = None
+    phi: Range | None = None
+
+
+class HexapodOptions(Model):
+    """Design options of the hexapod."""
+
+    #: 7 adds the measuring leg (a redundant sensor, for self-calibration).
+    legs: Literal[6, 7] = 6
+    #: Nominal values of the seventh leg where ``nominal`` lacks them.
+    leg7: dict[str, FiniteFloat] | None = None
+    home: Home | None = None
+    workspace: Workspace | None = None
+
+
 class Hexapod(SymbolicMechanism):
     """Gough-Stewart hexapod calibrated from externally measured platform poses."""
 
     name = "hexapod"
     description = "Gough-Stewart hexapod (6 legs, optional 7th), pose measured; mm, rad"
-    option_names = ("legs", "leg7", "home", "workspace")
+    options_model = HexapodOptions
 
     # Metadata of the default (six-leg) machine; __init__ sets the instance's own.
-    parameter_names = parameter_names(6)
-    parameter_kinds = ("length",) * 42
-    input_names = tuple(f"s{i}" for i in range(1, 7))
-    input_kinds = ("length",) * 6
-    output_names = POSE
-    output_kinds = POSE_KINDS
-    constraint_names = tuple(f"leg{i}" for i in range(1, 7))
-    constraint_kinds = ("length",) * 6
+    parameters = dict.fromkeys(parameter_names(6), "length")
+    inputs = {f"s{i}": "length" for i in range(1, 7)}
+    outputs = dict(zip(POSE, POSE_KINDS))
+    constraints = {f"leg{i}": "length" for i in range(1, 7)}
 
     def __init__(self, design):
-        legs = design.options.get("legs", 6)
-        if isinstance(legs, bool) or legs not in (6, 7):
-            raise UserError(f"must be 6 or 7, got {legs!r}", f"{design.source}: legs")
-        self.legs = int(legs)
+        options = options_of(type(self), design)
+        self.legs = int(options.legs)
         if self.legs == 7:
             design = _with_leg7(design)
         n = self.legs
-        self.parameter_names = parameter_names(n)
-        self.parameter_kinds = ("length",) * len(self.parameter_names)
-        self.input_names = tuple(f"s{i}" for i in range(1, n + 1))
-        self.input_kinds = ("length",) * n
-        self.constraint_names = tuple(f"leg{i}" for i in range(1, n + 1))
-        self.constraint_kinds = ("length",) * n
+        self.parameters = dict.fromkeys(parameter_names(n), "length")
+        self.inputs = {f"s{i}": "length" for i in range(1, n + 1)}
+        self.constraints = {f"leg{i}": "length" for i in range(1, n + 1)}
         self._length = _units.factor(design.units["length"], self.length_unit)
         self._angle = _units.factor(design.units["angle"], self.angle_unit)
-        self.home = self._read_home(design)
-        self.workspace = self._read_workspace(design)
+        self.home = self._read_home(options.home)
+        self.workspace = self._read_workspace(options.workspace)
         super().__init__(design)
 
     @classmethod
     def default_design(cls):
-        return packaged_design("mechcal.mechanisms", "designs/hexapod.yaml", cls.option_names)
+        return packaged_design("mechcal.mechanisms", "designs/hexapod.yaml", cls)
 
     def cache_token(self):
         # home and workspace do not change the expressions
@@ -162,42 +192,18 @@ class Hexapod(SymbolicMechanism):
     def _pose_factors(self):
         return np.array([self._length] * 3 + [self._angle] * 3)
 
-    def _read_home(self, design) -> np.ndarray:
-        where = f"{design.source}: home"
-        home = design.options.get("home")
+    def _read_home(self, home) -> np.ndarray:
         if home is None:
             return np.zeros(6)
-        if not isinstance(home, Mapping):
-            raise UserError("expected a mapping {x, y, z, phi_x, phi_y, phi_z}", where)
-        unknown = [k for k in home if k not in POSE]
-        if unknown:
-            raise UserError(f"unknown key {unknown[0]!r} (use {', '.join(POSE)})", where)
-        out = np.zeros(6)
-        for j, k in enumerate(POSE):
-            out[j] = _number(home.get(k, 0.0), f"{where}.{k}")
-        return out * self._pose_factors()
+        return np.array([getattr(home, k) for k in POSE]) * self._pose_factors()
 
-    def _read_workspace(self, design):
-        where = f"{design.source}: workspace"
-        ws = design.options.get("workspace")
+    def _read_workspace(self, ws):
         if ws is None:
             return None
-        if not isinstance(ws, Mapping):
-            raise UserError("expected a mapping like {x: [lo, hi], ..., phi: [lo, hi]}", where)
-        unknown = [k for k in ws if k not in WORKSPACE_KEYS]
-        if unknown:
-            raise UserError(f"unknown key {unknown[0]!r} (use {', '.join(WORKSPACE_KEYS)})", where)
         out = np.zeros((6, 2))
         for j, k in enumerate(POSE):
-            rng = ws.get(k, ws.get("phi") if k.startswith("phi_") else None)
-            if rng is None:
-                rng = [self.home[j] / self._pose_factors()[j]] * 2
-            if not (isinstance(rng, (list, tuple)) and len(rng) == 2):
-                raise UserError(f"{k}: expected [low, high], got {rng!r}", where)
-            lo, hi = (_number(v, f"{where}.{k}") for v in rng)
-            if lo > hi:
-                raise UserError(f"{k}: low {lo} exceeds high {hi}", where)
-            out[j] = lo, hi
+            rng = getattr(ws, k) or (ws.phi if k.startswith("phi_") else None)
+            out[j] = rng if rng is not None else [self.home[j] / self._pose_factors()[j]] * 2
         return out * self._pose_factors()[:, None]
 
     def random_poses(self, n, rng=None) -> np.ndarray:
@@ -212,7 +218,7 @@ class Hexapod(SymbolicMechanism):
         return lo + (hi - lo) * rng.uniform(0.0, 1.0, (int(n), 6))
 
     # --------------------------------------------------------------- symbolic
-    def constraints(self, d, s, v):
+    def constraint_expressions(self, d, s, v):
         import sympy as sp
 
         R = _rotation_sympy(v["phi_x"], v["phi_y"], v["phi_z"])
@@ -249,12 +255,12 @@ class Hexapod(SymbolicMechanism):
         R = rotation_matrix(V[:, 3:6])
         return V[:, None, :3] + np.einsum("nij,kj->nki", R, A) - B[None]
 
-    def _inverse(self, d, V):
+    def inverse_kinematics(self, d, V):
         """Leg readings ``s_i = |p + R a_i - b_i| - l0_i`` (closed form)."""
         _, _, l0 = self._joints(d)
         return np.linalg.norm(self._leg_vectors(d, V), axis=2) - l0
 
-    def _initial_outputs(self, d, S):
+    def initial_outputs(self, d, S):
         """The design's home pose for every row: forward kinematics is local to it."""
         return np.tile(self.home, (len(S), 1))
 
@@ -264,12 +270,6 @@ class Hexapod(SymbolicMechanism):
         return f[:, :6], J[:, :6, :]
 
 
-def _number(value, where) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
-        raise UserError(f"expected a finite number, got {value!r}", where)
-    return float(value)
-
-
 def _with_leg7(design):
     """The design with the seventh leg's nominal values from its ``leg7`` section where missing."""
     names = leg_parameter_names(7)
@@ -277,7 +277,7 @@ def _with_leg7(design):
         return design
     extra = design.options.get("leg7")
     where = f"{design.source}: leg7"
-    if not isinstance(extra, Mapping):
+    if extra is None:
         raise UserError(f"legs: 7 needs nominal values for {', '.join(names)}: give them in "
                         "'nominal' or in a 'leg7' section", design.source)
     unknown = [k for k in extra if k not in names]
@@ -289,10 +289,10 @@ def _with_leg7(design):
     nominal = dict(design.nominal)
     for n in names:
         if n not in nominal:
-            nominal[n] = _number(extra[n], f"{where}.{n}")
+            nominal[n] = float(extra[n])
     return replace(design, nominal=nominal)
 
 
 @hookimpl
-def mechcal_mechanisms():
-    return [Hexapod]
+def mechcal_register(registry):
+    registry.add_mechanism(Hexapod)

@@ -24,15 +24,26 @@ spindle; ``docs/data.md`` describes them.
 
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
 
-from ..core.design import packaged_design
+from ..core.targets import pin_plate
 from ..errors import DomainError, UserError, describe_rows
 from ..hookspecs import hookimpl
+from ..io.designs import options_of, packaged_design
+from ..io.models import Model
 from .symbolic import SymbolicMechanism
 
 PARAMETERS = ("x1P2", "y1P2", "x1P5", "y1P5", "beta2", "beta5", "l3", "l4", "x4V", "y4V")
 KINDS = ("length",) * 4 + ("angle",) * 2 + ("length",) * 4
+
+
+class TrijointOptions(Model):
+    """Design options of the Trijoint 900H."""
+
+    #: The sign of gamma: the branch of the arm triangle the machine works on.
+    assembly_mode: Literal[1, -1] = 1
 
 
 class Trijoint900H(SymbolicMechanism):
@@ -40,27 +51,19 @@ class Trijoint900H(SymbolicMechanism):
 
     name = "trijoint_900h"
     description = "Trijoint 900H planar hybrid machining centre (2 guides, 2 arms); mm, rad"
-    option_names = ("assembly_mode",)
+    options_model = TrijointOptions
 
-    parameter_names = PARAMETERS
-    parameter_kinds = KINDS
-    input_names = ("s12", "s15")
-    input_kinds = ("length", "length")
-    output_names = ("xV", "yV")
-    output_kinds = ("length", "length")
-    constraint_names = ("xV", "yV")
-    constraint_kinds = ("length", "length")
+    parameters = dict(zip(PARAMETERS, KINDS))
+    inputs = {"s12": "length", "s15": "length"}
+    outputs = {"xV": "length", "yV": "length"}
 
     def __init__(self, design):
-        mode = design.options.get("assembly_mode", 1)
-        if isinstance(mode, bool) or mode not in (1, -1):
-            raise UserError(f"must be +1 or -1, got {mode!r}", f"{design.source}: assembly_mode")
-        self.assembly_mode = int(mode)
+        self.assembly_mode = int(options_of(type(self), design).assembly_mode)
         super().__init__(design)
 
     @classmethod
     def default_design(cls):
-        return packaged_design("mechcal.mechanisms", "designs/trijoint_900h.yaml", cls.option_names)
+        return packaged_design("mechcal.mechanisms", "designs/trijoint_900h.yaml", cls)
 
     def cache_token(self):
         return f"assembly_mode={self.assembly_mode}"
@@ -76,7 +79,7 @@ class Trijoint900H(SymbolicMechanism):
         cos_gamma = (d["l4"] ** 2 + r**2 - d["l3"] ** 2) / (2 * d["l4"] * r)
         return o54, Dx, Dy, r, cos_gamma
 
-    def outputs(self, d, s):
+    def forward_expressions(self, d, s):
         import sympy as sp
 
         o54, Dx, Dy, r, cos_gamma = self._geometry(d, s)
@@ -89,12 +92,12 @@ class Trijoint900H(SymbolicMechanism):
         yV = o54[1] + a * sp.sin(theta) - d["y4V"] * sp.cos(theta)
         return [xV, yV]
 
-    def domain(self, d, s, v):
+    def domain_expressions(self, d, s, v):
         _, _, _, r, cos_gamma = self._geometry(d, s)
         return [(cos_gamma, -1.0, 1.0), (r, 1e-9, np.inf)]
 
     # --------------------------------------------------------------- closed-form inverse
-    def _inverse(self, d, V):
+    def inverse_kinematics(self, d, V):
         """Carriage positions for spindle positions ``V`` (closed form).
 
         ``O54`` is where guide 5 meets the circle of radius ``|O54 V|`` around
@@ -130,7 +133,7 @@ class Trijoint900H(SymbolicMechanism):
                 f"{self.assembly_mode:+d}: rows {describe_rows(rows)}", rows)
         return S
 
-    def _initial_outputs(self, d, S):
+    def initial_outputs(self, d, S):
         return self._code.forward(d, S)
 
     # --------------------------------------------------------------- unmodelled errors
@@ -143,8 +146,6 @@ class Trijoint900H(SymbolicMechanism):
     def guide_travel(self):
         """Travel range ``{s12: [lo, hi], s15: [lo, hi]}`` of the carriages over the
         design's pin plate, at the nominal dimensions (fixed for a design)."""
-        from ..simulation import pin_plate
-
         if not isinstance(self.design.extras.get("pin_plate"), dict):
             raise UserError("guide bow needs the carriages' travel, taken over the design's pin "
                             "plate, but the design has no 'pin_plate' section", self.design.source)
@@ -257,5 +258,5 @@ def _near_root(w, e, radius):
 
 
 @hookimpl
-def mechcal_mechanisms():
-    return [Trijoint900H]
+def mechcal_register(registry):
+    registry.add_mechanism(Trijoint900H)

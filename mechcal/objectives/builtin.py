@@ -43,11 +43,11 @@ import numbers
 
 import numpy as np
 
-from ..core.objective import Objective
 from ..errors import UserError
 from ..hookspecs import hookimpl
+from ..stages.subspace.objective import Objective
 
-__all__ = ["MeanAbs", "MaxAbs", "Rms", "Percentile", "Straightness", "mechcal_objectives"]
+__all__ = ["MeanAbs", "MaxAbs", "Rms", "Percentile", "Straightness", "mechcal_register"]
 
 #: A line whose spread across it exceeds this fraction of its spread along it is not a line.
 MAX_CROSS_SPREAD = 0.1
@@ -213,5 +213,6 @@ class Straightness(Objective):
 
 
 @hookimpl
-def mechcal_objectives():
-    return [MeanAbs, MaxAbs, Rms, Percentile, Straightness]
+def mechcal_register(registry):
+    for cls in (MeanAbs, MaxAbs, Rms, Percentile, Straightness):
+        registry.add_objective(cls)

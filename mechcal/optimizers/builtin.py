@@ -2,10 +2,16 @@
 
 from __future__ import annotations
 
+import numbers
+
 import numpy as np
 
-from ..core.optimizer import OptimizationResult, Optimizer, SearchProblem
+from ..errors import UserError
 from ..hookspecs import hookimpl
+from ..stages.subspace.optimizer import OptimizationResult, Optimizer, SearchProblem
+
+#: Options of both built-in optimizers (None: pymoo's default of the algorithm).
+OPERATOR_OPTIONS = {"crossover_eta": None, "crossover_prob": None, "mutation_eta": None}
 
 
 def _pymoo_problem(problem: SearchProblem, weighted: bool, history: list):
@@ -41,7 +47,36 @@ def _run(algorithm, problem: SearchProblem, weighted: bool, evaluations: int, se
     return res, np.array(history, dtype=float).reshape(-1, 2)
 
 
-class WeightedSumGA(Optimizer):
+class _PymooOptimizer(Optimizer):
+    """Options of pymoo's SBX crossover and polynomial mutation (None: the algorithm's default)."""
+
+    options = OPERATOR_OPTIONS
+
+    def _check_settings(self) -> None:
+        for key, low, high in (("crossover_eta", 0.0, 1e6), ("crossover_prob", 0.0, 1.0),
+                               ("mutation_eta", 0.0, 1e6)):
+            v = self.settings[key]
+            if v is not None and (isinstance(v, bool) or not isinstance(v, numbers.Real)
+                                  or not low <= v <= high):
+                raise UserError(f"optimizer {self.name!r}: option {key!r} must be a number in "
+                                f"[{low:g}, {high:g}], got {v!r}")
+
+    def _operators(self) -> dict:
+        """The crossover and mutation to pass to the pymoo algorithm, where options change them."""
+        from pymoo.operators.crossover.sbx import SBX
+        from pymoo.operators.mutation.pm import PM
+
+        s = self.settings
+        out = {}
+        if s["crossover_eta"] is not None or s["crossover_prob"] is not None:
+            kw = {k: s[f"crossover_{k}"] for k in ("eta", "prob") if s[f"crossover_{k}"] is not None}
+            out["crossover"] = SBX(**{"eta": 15, "prob": 0.9, **kw})
+        if s["mutation_eta"] is not None:
+            out["mutation"] = PM(eta=s["mutation_eta"])
+        return out
+
+
+class WeightedSumGA(_PymooOptimizer):
     """Real-coded genetic algorithm (SBX crossover, polynomial mutation) on the weighted sum."""
 
     name = "weighted_sum_ga"
@@ -51,14 +86,14 @@ class WeightedSumGA(Optimizer):
     def _minimize(self, problem: SearchProblem) -> OptimizationResult:
         from pymoo.algorithms.soo.nonconvex.ga import GA
 
-        res, hist = _run(GA(pop_size=self.population, eliminate_duplicates=True), problem, True,
-                         self.evaluations, self.seed)
+        res, hist = _run(GA(pop_size=self.population, eliminate_duplicates=True, **self._operators()),
+                         problem, True, self.evaluations, self.seed)
         X = np.atleast_2d(res.X).astype(float)
         return OptimizationResult(X, problem.evaluate(X), hist, int(hist[-1, 0]),
                                   f"GA: {int(hist[-1, 0])} evaluations, population {self.population}")
 
 
-class NSGA2(Optimizer):
+class NSGA2(_PymooOptimizer):
     """NSGA-II: the Pareto set of the objectives."""
 
     name = "nsga2"
@@ -68,7 +103,8 @@ class NSGA2(Optimizer):
     def _minimize(self, problem: SearchProblem) -> OptimizationResult:
         from pymoo.algorithms.moo.nsga2 import NSGA2 as _NSGA2
 
-        res, hist = _run(_NSGA2(pop_size=self.population), problem, False, self.evaluations, self.seed)
+        res, hist = _run(_NSGA2(pop_size=self.population, **self._operators()), problem, False,
+                         self.evaluations, self.seed)
         X = np.atleast_2d(res.X).astype(float)
         F = np.atleast_2d(res.F).astype(float)
         order = np.lexsort(F.T[::-1])           # variants sorted by the first objective
@@ -81,5 +117,6 @@ class NSGA2(Optimizer):
 
 
 @hookimpl
-def mechcal_optimizers():
-    return [WeightedSumGA, NSGA2]
+def mechcal_register(registry):
+    registry.add_optimizer(WeightedSumGA)
+    registry.add_optimizer(NSGA2)

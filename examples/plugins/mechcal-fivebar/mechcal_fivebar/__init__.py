@@ -1,14 +1,14 @@
 """mechcal-fivebar: a planar five-bar parallel mechanism as a mechcal plugin.
 
 mechcal imports this module through the entry point ``fivebar`` in the group
-``mechcal`` (see ``pyproject.toml``) and calls the hooks marked
-``@mechcal.hookimpl``.  Importing it is cheap: sympy is imported only when the
+``mechcal`` (see ``pyproject.toml``) and calls its ``mechcal_register`` hook
+with a registrar.  Importing it is cheap: sympy is imported only when the
 constraints are derived (once per code cache).
 """
 
 from __future__ import annotations
 
-import mechcal
+from mechcal.plugin import hookimpl
 
 from .fivebar import FiveBar
 
@@ -16,7 +16,7 @@ __version__ = "0.1.0"
 __all__ = ["FiveBar"]
 
 
-@mechcal.hookimpl
-def mechcal_mechanisms():
-    """The mechanisms this plugin adds (see mechcal.hookspecs)."""
-    return [FiveBar]
+@hookimpl
+def mechcal_register(registry):
+    """Register what this plugin adds (see mechcal.hookspecs)."""
+    registry.add_mechanism(FiveBar)

@@ -8,7 +8,7 @@ links of length ``l_i`` join their ends ``B_i`` at the tool point ``V = (x, y)``
     |V - B_i|^2 - l_i^2 = 0                                   (i = 1, 2)
 
 Each leg is one constraint; no forward kinematics is given: mechcal solves
-``f = 0`` for ``V`` by Newton's method (from :meth:`FiveBar._initial_outputs`).
+``f = 0`` for ``V`` by Newton's method (from :meth:`FiveBar.initial_outputs`).
 The constraint is written divided by ``2 l_i``::
 
     f_i = (|V - B_i|^2 - l_i^2) / (2 l_i)
@@ -27,9 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mechcal.core.design import packaged_design
-from mechcal.errors import DomainError, describe_rows
-from mechcal.mechanisms.symbolic import SymbolicMechanism
+from mechcal.plugin import DomainError, SymbolicMechanism, describe_rows, packaged_design
 
 PARAMETERS = ("xA1", "yA1", "xA2", "yA2", "r1", "r2", "l1", "l2", "th1", "th2")
 KINDS = ("length",) * 8 + ("angle",) * 2
@@ -43,21 +41,17 @@ class FiveBar(SymbolicMechanism):
     name = "fivebar"
     description = "planar five-bar parallel mechanism, implicit constraints (mechcal-fivebar); mm, rad"
 
-    parameter_names = PARAMETERS
-    parameter_kinds = KINDS
-    input_names = ("s1", "s2")
-    input_kinds = ("angle", "angle")
-    output_names = ("x", "y")
-    output_kinds = ("length", "length")
-    constraint_names = ("leg1", "leg2")
-    constraint_kinds = ("length", "length")   # (|V - B|^2 - l^2) / (2 l): a length, see above
+    parameters = dict(zip(PARAMETERS, KINDS))
+    inputs = {"s1": "angle", "s2": "angle"}
+    outputs = {"x": "length", "y": "length"}
+    constraints = {"leg1": "length", "leg2": "length"}   # (|V - B|^2 - l^2) / (2 l): a length, see above
 
     @classmethod
     def default_design(cls):
-        return packaged_design(__package__, "fivebar.yaml", cls.option_names)
+        return packaged_design(__package__, "fivebar.yaml", cls)
 
     # --------------------------------------------------------------- symbolic
-    def constraints(self, d, s, v):
+    def constraint_expressions(self, d, s, v):
         import sympy as sp
 
         out = []
@@ -80,7 +74,7 @@ class FiveBar(SymbolicMechanism):
         return [A + r * np.column_stack([np.cos(S[:, i] + th), np.sin(S[:, i] + th)])
                 for i, (A, r, _, th) in enumerate(self._legs(d))]
 
-    def _inverse(self, d, V):
+    def inverse_kinematics(self, d, V):
         """Actuated angles for tool points ``V`` (closed form, elbows out).
 
         ``B_i`` is where the circle of radius ``r_i`` about ``A_i`` meets the
@@ -106,7 +100,7 @@ class FiveBar(SymbolicMechanism):
                               f"{describe_rows(rows)}", rows)
         return S
 
-    def _initial_outputs(self, d, S):
+    def initial_outputs(self, d, S):
         """Start of Newton's forward kinematics: above the midpoint of ``B_1 B_2``.
 
         Exact when ``l_1 = l_2``; it also picks the assembly mode (``V`` left of

@@ -1,4 +1,4 @@
-"""The weak subspace of the Newton steps (DESIGN.md 1.3), for a whole population at once.
+"""The weak subspace of the Newton steps (docs/subspace.md), for a whole population at once.
 
 In each of ``m_it`` Newton iterations from the design values, the components
 ``y_i`` of the step along the ``k`` lowest singular values become free: they
@@ -15,9 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import UserError
-from .problem import CalibrationProblem
-from .solver import Iterate, decompose
+from ...core.common import column_scale
+from ...core.data import report_factors
+from ...core.problem import CalibrationProblem
+from ...core.solver import Iterate, decompose
+from ...errors import UserError
 
 FREED = ("all", "last")
 #: Objective value given to a design that puts some pose outside the model's domain.
@@ -50,19 +52,14 @@ class SubspaceSpec:
     bounds: float | None = None
 
     def check(self, n_free: int) -> None:
-        for label, v in (("iterations", self.iterations), ("free_directions", self.free_directions)):
-            low = 1
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
-                raise UserError(f"subspace.{label}: must be an integer >= {low}, got {v!r}")
+        """What needs the problem: ``free_directions`` at most the free parameters.
+
+        The ranges of every field are checked where users give them
+        (:class:`mechcal.stages.subspace.settings.SubspaceSettings`).
+        """
         if self.free_directions > n_free:
-            raise UserError(f"subspace.free_directions: {self.free_directions} is more than the "
-                            f"{n_free} free parameters")
-        if self.freed not in FREED:
-            raise UserError(f"subspace.freed: must be one of {', '.join(FREED)}, got {self.freed!r}")
-        if not (isinstance(self.bound_factor, (int, float)) and self.bound_factor > 0):
-            raise UserError(f"subspace.bound_factor: must be a number > 0, got {self.bound_factor!r}")
-        if self.bounds is not None and not (isinstance(self.bounds, (int, float)) and self.bounds > 0):
-            raise UserError(f"subspace.bounds: must be a number > 0, got {self.bounds!r}")
+            raise UserError(f"{self.free_directions} is more than the {n_free} free parameters",
+                            key="free_directions")
 
 
 class WeakSubspace:
@@ -177,11 +174,7 @@ class WeakSubspace:
         A[bad] = np.nan_to_num(A[bad], nan=0.0, posinf=0.0, neginf=0.0)
         R = np.linalg.qr(A, mode="r")
         Rj, qtf = R[:, :pf, :pf], R[:, :pf, pf]
-        if self.scaling == "columns":
-            norms = np.sqrt(np.einsum("pij,pij->pj", Rj, Rj))
-            scale = 1.0 / np.where(norms > 0, norms, 1.0)
-        else:
-            scale = np.ones((P, pf))
+        scale = column_scale(Rj, self.scaling)
         W, sig, Vt = np.linalg.svd(Rj * scale[:, None, :])
         V = Vt.transpose(0, 2, 1)
         # Singular vectors have arbitrary signs: align them with the plain iterate's, so
@@ -201,8 +194,6 @@ class WeakSubspace:
         """Residuals ``(P, n, m)`` of designs ``D`` on ``data`` (default: the calibration
         data), measured minus computed, in the data's units, and a mask ``(P,)`` of
         infeasible designs (some pose outside the domain; their errors are set to 0)."""
-        from .data import report_factors
-
         data = self.problem.data if data is None else data
         mech = self.problem.mechanism
         E, bad = mech.f_batch(D, data.S, data.V)

@@ -8,14 +8,15 @@ variants; the validation set is only reported.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..errors import UserError
-from .data import Measurements
+from ...core.calibrate import validation_result
+from ...core.data import Measurements, report_factors
+from ...errors import UserError
 from .optimizer import SearchProblem
-from .subspace import INFEASIBLE, WeakSubspace
+from .parametrisation import INFEASIBLE, WeakSubspace
 
 SETS = ("calibration", "selection", "validation")
 
@@ -88,30 +89,31 @@ def parse_rule(rule: str, terms, sets_present, make_objective=None, sets_with_li
 
     The objective of a set-based rule is one of ``terms`` (by label or name)
     or, through ``make_objective(name)``, any registered objective: a
-    criterion for choosing need not be one the search minimises.
+    criterion for choosing need not be one the search minimises.  Errors are
+    keyed ``select``.
     """
     if rule in ("weights", "knee"):
         return (rule,)
     parts = rule.split(":")
     if len(parts) != 2 or parts[0] not in SETS:
-        raise UserError(f"subspace.select: expected 'weights', 'knee' or '<set>:<objective>' with "
-                        f"<set> one of {', '.join(SETS)}, got {rule!r}")
+        raise UserError(f"expected 'weights', 'knee' or '<set>:<objective>' with <set> one of "
+                        f"{', '.join(SETS)}, got {rule!r}", key="select")
     where, name = parts
     if where not in sets_present:
-        raise UserError(f"subspace.select: {rule!r} needs {where} data (data.{where} is not given)")
+        raise UserError(f"{rule!r} needs {where} data (data.{where} is not given)", key="select")
     objective = next((t.objective for t in terms if name in (t.label, t.objective.name)), None)
     if objective is None:
         if make_objective is None:
-            raise UserError(f"subspace.select: objective {name!r} is not among the stage's objectives "
-                            f"({', '.join(t.label for t in terms)})")
+            raise UserError(f"objective {name!r} is not among the stage's objectives "
+                            f"({', '.join(t.label for t in terms)})", key="select")
         try:
             objective = make_objective(name)
         except UserError as exc:
-            raise UserError(f"subspace.select: {exc.bare_message}") from None
+            raise UserError(exc.bare_message, key="select") from None
     # A criterion that needs lines chooses nothing on a set without them (all NaN).
     if objective.needs_lines and sets_with_lines is not None and where not in sets_with_lines:
-        raise UserError(f"subspace.select: {rule!r}: objective {name!r} needs line labels (a 'line' "
-                        f"column) in the {where} data, which has none")
+        raise UserError(f"{rule!r}: objective {name!r} needs line labels (a 'line' column) in the "
+                        f"{where} data, which has none", key="select")
     return (where, objective)
 
 
@@ -200,8 +202,6 @@ def optimize_subspace(space: WeakSubspace, terms, optimizer, d_gauss_newton, *, 
 
 
 def _to_data_units(space, ds):
-    from .data import report_factors
-
     mech = space.problem.mechanism
     return report_factors(mech.output_kinds, mech, ds.length_unit, ds.angle_unit)
 
@@ -223,18 +223,9 @@ def _select(parsed, F, F_gn, weights, n_search) -> int:
 
 def modified_result(result, problem, outcome: SubspaceOutcome, validation=None):
     """The calibration result with ``d`` (and residuals) of the selected variant."""
-    from dataclasses import replace
-
-    from .data import report_factors
-    from .result import ValidationResult
-
     d = outcome.d_selected
-    mech = problem.mechanism
     val = result.validation
     if validation is not None:
-        fac = report_factors(mech.constraint_kinds, mech, validation.length_unit, validation.angle_unit)
-        before = (val.residual_nominal if val is not None
-                  else mech.f(result.d_nominal, validation.S, validation.V) * fac)
-        val = ValidationResult(mech.f(d, validation.S, validation.V) * fac, before,
-                               validation.pose, validation.source, validation.sha256)
-    return replace(result, d=d, residual=problem.residuals(d), validation=val, subspace=outcome)
+        val = validation_result(problem.mechanism, d, result.d_nominal, validation)
+    return replace(result, d=d, residual=problem.residuals(d), validation=val,
+                   stages={**result.stages, "subspace": outcome})

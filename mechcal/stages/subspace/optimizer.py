@@ -8,7 +8,7 @@ from typing import Callable, ClassVar
 
 import numpy as np
 
-from ..errors import UserError
+from ...errors import UserError
 
 
 @dataclass(frozen=True)
@@ -63,6 +63,12 @@ class OptimizationResult:
     message: str
 
 
+#: Defaults of every optimizer's budget (the pipeline's ``optimizer:`` block uses them too).
+DEFAULT_POPULATION = 40
+DEFAULT_EVALUATIONS = 2000
+DEFAULT_SEED = 0
+
+
 class Optimizer(ABC):
     """Abstract optimizer.
 
@@ -71,21 +77,41 @@ class Optimizer(ABC):
     name, description : str
     multi_objective : bool
         True if it returns a Pareto set, False if the best weighted sum.
+    options : dict
+        Option name -> default value accepted by the constructor besides
+        ``population``, ``evaluations`` and ``seed`` (``optimizer.options`` in
+        a pipeline).
     """
 
     name: ClassVar[str] = ""
     description: ClassVar[str] = ""
     multi_objective: ClassVar[bool] = False
+    options: ClassVar[dict] = {}
+    #: Largest evaluation budget (a bound on what a pipeline can make us compute).
+    MAX_EVALUATIONS: ClassVar[int] = 10_000_000
 
-    def __init__(self, population: int = 40, evaluations: int = 2000, seed: int = 0):
+    def __init__(self, population: int = DEFAULT_POPULATION, evaluations: int = DEFAULT_EVALUATIONS,
+                 seed: int = DEFAULT_SEED, **options):
         for label, v, low in (("population", population, 2), ("evaluations", evaluations, 1)):
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
                 raise UserError(f"optimizer {self.name!r}: {label} must be an integer >= {low}, got {v!r}")
-        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
-            raise UserError(f"optimizer {self.name!r}: seed must be an integer, got {seed!r}")
+        if evaluations > self.MAX_EVALUATIONS:
+            raise UserError(f"optimizer {self.name!r}: evaluations must be at most "
+                            f"{self.MAX_EVALUATIONS}, got {evaluations!r}")
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise UserError(f"optimizer {self.name!r}: seed must be an integer >= 0, got {seed!r}")
+        unknown = [k for k in options if k not in self.options]
+        if unknown:
+            known = ", ".join(self.options) or "none"
+            raise UserError(f"optimizer {self.name!r}: unknown option {unknown[0]!r} (options: {known})")
         self.population = int(population)
         self.evaluations = int(evaluations)
         self.seed = int(seed)
+        self.settings = {**self.options, **options}
+        self._check_settings()
+
+    def _check_settings(self) -> None:  # noqa: B027  (a hook with nothing to check by default)
+        """Validate ``self.settings`` (raise UserError); override where there are options."""
 
     def minimize(self, problem: SearchProblem) -> OptimizationResult:
         """Minimise ``problem``; check the result's shapes."""

@@ -1,8 +1,9 @@
 """``mechcal plugins --check NAME``: a registered plugin checked in full.
 
 Shapes on sample poses, the Jacobians against Richardson-extrapolated central
-differences, and the agreement of the single and population evaluations; for
-objectives and optimizers, a small evaluation.
+differences (:mod:`mechcal.testing`), and the agreement of the single and
+population evaluations; for objectives and optimizers, a small evaluation;
+for a stage, its settings model.
 """
 
 from __future__ import annotations
@@ -11,12 +12,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import UserError
-from .plugins import KINDS, _describe, _shapes, build_mechanism, registry
+from ..core.units import factor
+from ..errors import UserError
+from ..stages.subspace.optimizer import SearchProblem
+from ..testing import column_errors, richardson
+from .build import build_mechanism
+from .contract import describe, shapes
+from .registry import KINDS, registry
 
 FD_TOLERANCE = 1e-6
 FD_STEP = 1e-4
-
 
 
 @dataclass
@@ -76,7 +81,7 @@ def check_plugin(name: str, n_poses: int = 5) -> list[CheckReport]:
         info = reg.by_kind[kind][name]
         report = CheckReport(name, kind, info.where)
         {"mechanism": _check_mechanism, "objective": _check_objective,
-         "optimizer": _check_optimizer}[kind](reg, info, report, n_poses)
+         "optimizer": _check_optimizer, "stage": _check_stage}[kind](reg, info, report, n_poses)
         reports.append(report)
     return reports
 
@@ -87,7 +92,7 @@ def _check_mechanism(reg, info, report, n_poses):
         reg.mechanism(info.name)
         mech = build_mechanism(info.name)
     except Exception as exc:
-        report.add("build and shapes", _describe(exc), False)
+        report.add("build and shapes", describe(exc), False)
         return
     s = mech.shape
     report.add("design", mech.design.source)
@@ -99,10 +104,10 @@ def _check_mechanism(reg, info, report, n_poses):
     d = mech.nominal
     L = mech.length_unit
     try:
-        f, Jd, Jv, Js = (np.asarray(a, float) for a in mech._jacobians(d, S, V))
-        _shapes(mech, S, V)
+        f, Jd, Js, Jv = (np.asarray(a, float) for a in mech.evaluate(d, S, V))
+        shapes(mech, S, V)
     except Exception as exc:
-        report.add("evaluation", _describe(exc), False)
+        report.add("evaluation", describe(exc), False)
         return
     if not all(np.isfinite(a).all() for a in (f, Jd, Jv, Js)):
         hint = "" if real else ": give the design a pin_plate or the mechanism its kinematics"
@@ -122,15 +127,18 @@ def _check_mechanism(reg, info, report, n_poses):
     except NotImplementedError as exc:
         report.add("forward kinematics", f"none: {exc}")
     except Exception as exc:
-        report.add("forward kinematics", _describe(exc), False)
-    fun = {"df/dd": (lambda x: mech._f(x, S, V), d[None], mech.parameter_names, Jd),
-           "df/dv": (lambda x: mech._f(d, S, x), V, mech.output_names, Jv),
-           "df/ds": (lambda x: mech._f(d, x, V), S, mech.input_names, Js)}
+        report.add("forward kinematics", describe(exc), False)
+    def f_only(dd, SS, VV):
+        return mech.evaluate_f(dd, SS, VV)[0]
+
+    fun = {"df/dd": (lambda x: f_only(x, S, V), d[None], mech.parameter_names, Jd),
+           "df/dv": (lambda x: f_only(d, S, x), V, mech.output_names, Jv),
+           "df/ds": (lambda x: f_only(d, x, V), S, mech.input_names, Js)}
     for label, (g, x0, names, J) in fun.items():
         try:
             err, worst = _fd_error(g, x0, names, J, per_pose=label != "df/dd")
         except Exception as exc:
-            report.add(label, f"finite differences failed: {_describe(exc)}", False)
+            report.add(label, f"finite differences failed: {describe(exc)}", False)
             continue
         text = f"max relative error {err:.1e} vs central differences"
         if worst and err > FD_TOLERANCE:
@@ -146,48 +154,40 @@ def _fd_error(g, x0, names, J, per_pose):
     all poses) or ``(n, k)`` (per pose).
     """
     k = x0.shape[1]
-    cols = []
-    for j in range(k):
-        h = FD_STEP * max(1.0, float(np.abs(x0[:, j]).max()))
-
-        def central(step, j=j):
-            xp, xm = x0.copy(), x0.copy()
-            xp[:, j] += step
-            xm[:, j] -= step
-            return (g(xp if per_pose else xp[0]) - g(xm if per_pose else xm[0])) / (2 * step)
-
-        cols.append((4.0 * central(h / 2) - central(h)) / 3.0)
-    numeric = np.stack(cols, axis=-1)
-    diff = np.abs(J - numeric).max(axis=(0, 1))
-    size = np.maximum(np.abs(J).max(axis=(0, 1)), np.abs(numeric).max(axis=(0, 1)))
-    floor = 1e-12 * max(float(size.max(initial=0.0)), 1e-300)
-    rel = diff / np.maximum(size, floor)
-    if rel.size == 0:
+    if k == 0:
         return 0.0, ""
+    call = g if per_pose else (lambda x: g(x[0]))
+    numeric = np.stack([richardson(call, x0, j, FD_STEP * max(1.0, float(np.abs(x0[:, j]).max())))
+                        for j in range(k)], axis=-1)
+    rel = column_errors(J, numeric, floor=1e-12)
     worst = int(np.argmax(rel))
     return float(rel[worst]), names[worst]
 
 
 def _consistency(mech, S, V, f, Jd):
+    """``evaluate``, ``evaluate_f``, ``evaluate_f_dd``, ``jacobians`` and the population agree."""
     d = mech.nominal
     try:
-        f1 = np.asarray(mech._f(d, S, V))
-        f2, J2 = (np.asarray(a) for a in mech._f_and_df_dd(d, S, V))
+        f1 = np.asarray(mech.evaluate_f(d, S, V)[0])
+        f2, J2 = (np.asarray(a) for a in mech.evaluate_f_dd(d, S, V)[:2])
         step = FD_STEP * np.maximum(1.0, np.abs(d))
         D = np.stack([d, d + step])
-        fb, outside = mech._f_batch(D, S, V)
-        fb2, Jb2, _ = mech._f_and_df_dd_batch(D, S, V)
-        f_other, Jd_other = (np.asarray(a, float) for a in mech._jacobians(D[1], S, V)[:2])
+        fb, outside = mech.f_batch(D, S, V)
+        fb2, Jb2, _ = mech.f_and_df_dd_batch(D, S, V)
+        f_other, Jd_other = (np.asarray(a, float) for a in mech.evaluate(D[1], S, V)[:2])
+        fj, Jj = (np.asarray(a, float) for a in mech.jacobians(d, S, V)[:2])
         diffs = [np.abs(f1 - f), np.abs(f2 - f), np.abs(J2 - Jd), np.abs(fb[0] - f),
-                 np.abs(fb[1] - f_other), np.abs(fb2[0] - f), np.abs(Jb2[1] - Jd_other)]
+                 np.abs(fb[1] - f_other), np.abs(fb2[0] - f), np.abs(Jb2[1] - Jd_other),
+                 np.abs(fj - f), np.abs(Jj - Jd)]
         if np.shape(outside) != (2,):
-            raise TypeError(f"_f_batch returned a domain mask of shape {np.shape(outside)}, expected (2,)")
+            raise TypeError(f"the population's domain mask has shape {np.shape(outside)}, expected (2,)")
     except Exception as exc:
-        return ("consistency", f"f, f_and_df_dd, jacobians and the population functions: "
-                               f"{_describe(exc)}", False)
+        return ("consistency", f"evaluate, evaluate_f, evaluate_f_dd, jacobians and a population of "
+                               f"designs: {describe(exc)}", False)
     scale = 1.0 + max(float(np.abs(f).max(initial=0.0)), float(np.abs(Jd).max(initial=0.0)))
     err = max(float(x.max(initial=0.0)) for x in diffs) / scale
-    return ("consistency", f"f, f_and_df_dd, jacobians, f_batch agree to {err:.1e}", err <= 1e-9)
+    return ("consistency", f"evaluate, evaluate_f, evaluate_f_dd, jacobians and a population agree "
+                           f"to {err:.1e}", err <= 1e-9)
 
 
 def sample_poses(mech, n=5):
@@ -214,7 +214,7 @@ def sample_poses(mech, n=5):
                 return S, V, "inside the design's pin plate, by inverse kinematics", True
             why.append(f"inverse kinematics gave shape {S.shape} or non-finite values")
         except Exception as exc:
-            why.append(f"inverse kinematics on the pin plate: {_describe(exc)}")
+            why.append(f"inverse kinematics on the pin plate: {describe(exc)}")
     rng = np.random.default_rng(0)
     S = rng.uniform(-1.0, 1.0, (n, r)) * _unit_sizes(mech, mech.input_kinds)
     try:
@@ -223,15 +223,13 @@ def sample_poses(mech, n=5):
             return S, V, "inputs near zero, by forward kinematics", True
         why.append("forward kinematics gave non-finite values near zero inputs")
     except Exception as exc:
-        why.append(f"forward kinematics near zero inputs: {_describe(exc)}")
+        why.append(f"forward kinematics near zero inputs: {describe(exc)}")
     V = rng.uniform(-1.0, 1.0, (n, q)) * _unit_sizes(mech, mech.output_kinds)
     return S, V, "arbitrary points near zero: no real pose found (" + "; ".join(why) + ")", False
 
 
 def _unit_sizes(mech, kinds):
     """1 mm per length and 0.01 rad per angle, in the mechanism's units."""
-    from .core.units import factor
-
     length, angle = factor("mm", mech.length_unit), 0.01 * factor("rad", mech.angle_unit)
     return np.array([length if k == "length" else angle for k in kinds])
 
@@ -241,7 +239,7 @@ def _check_objective(reg, info, report, n_poses):
     try:
         obj = info.cls()
     except Exception as exc:
-        report.add("construct with default options", _describe(exc), False)
+        report.add("construct with default options", describe(exc), False)
         return
     report.add("construct with default options", "no error", True)
     n, P = 10, 3
@@ -254,16 +252,14 @@ def _check_objective(reg, info, report, n_poses):
         report.add(f"evaluate errors ({P}, {n}, 2)", f"values of shape {values.shape}"
                    + ("" if ok else ", expected finite values of shape (3,)"), ok)
     except Exception as exc:
-        report.add(f"evaluate errors ({P}, {n}, 2)", _describe(exc), False)
+        report.add(f"evaluate errors ({P}, {n}, 2)", describe(exc), False)
 
 
 def _check_optimizer(reg, info, report, n_poses):
-    from .core.optimizer import SearchProblem
-
     try:
         opt = info.cls(population=8, evaluations=40, seed=0)
     except Exception as exc:
-        report.add("construct (population 8, 40 evaluations)", _describe(exc), False)
+        report.add("construct (population 8, 40 evaluations)", describe(exc), False)
         return
     n_obj = 2 if getattr(info.cls, "multi_objective", False) else 1
 
@@ -278,4 +274,16 @@ def _check_optimizer(reg, info, report, n_poses):
         report.add(f"minimise a {n_obj}-objective quadratic", f"{len(res.X)} variant(s), "
                    f"{res.n_evaluations} evaluations", True)
     except Exception as exc:
-        report.add(f"minimise a {n_obj}-objective quadratic", _describe(exc), False)
+        report.add(f"minimise a {n_obj}-objective quadratic", describe(exc), False)
+
+
+def _check_stage(reg, info, report, n_poses):
+    model = getattr(info.cls, "settings_model", None)
+    if model is None:
+        report.add("settings", "its keys are the pipeline's own (parameters, weights, solver)")
+        return
+    try:
+        model.model_validate({})
+        report.add("settings with defaults", f"{len(model.model_fields)} keys", True)
+    except Exception as exc:
+        report.add("settings with defaults", f"some keys are required: {describe(exc)}")

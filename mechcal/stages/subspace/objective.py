@@ -14,7 +14,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from ..errors import UserError
+from ...errors import UserError
 
 
 class Objective(ABC):

@@ -1,0 +1,218 @@
+"""Design files: read, checked against a model of the common keys plus the mechanism's options.
+
+A design file (or mapping) has the keys of :class:`DesignFile` and, at the
+top level too, the mechanism's own options, described by the mechanism's
+``options_model`` (e.g. the Trijoint's ``assembly_mode``, the hexapod's
+``legs``, ``home``, ``workspace``).  Errors name the file, the key and the line.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal, Mapping
+
+from pydantic import AfterValidator, BeforeValidator, Field, create_model, model_validator
+
+from ..core.design import Design
+from ..errors import UserError
+from . import yamlfile
+from .models import Model, show, validate
+
+__all__ = ["load_design", "packaged_design", "option_names", "options_of", "check_options", "FiniteFloat",
+           "Range", "ErrorRanges", "DesignFile", "design_model"]
+
+
+def _finite(value):
+    if not math.isfinite(value):
+        raise ValueError(f"expected a finite number, got {show(value)}")
+    return value
+
+
+#: A finite number (integers accepted).
+FiniteFloat = Annotated[float, AfterValidator(_finite)]
+
+
+def _pair(value):
+    if not (isinstance(value, (list, tuple)) and len(value) == 2):
+        raise ValueError(f"expected [low, high], got {show(value)}")
+    return list(value)
+
+
+def _ordered(value):
+    if value[0] > value[1]:
+        raise ValueError(f"low {value[0]!r} exceeds high {value[1]!r}")
+    return value
+
+
+#: ``[low, high]`` with ``low <= high``.
+Range = Annotated[list[FiniteFloat], BeforeValidator(_pair), AfterValidator(_ordered)]
+
+
+class Units(Model):
+    """Units of the values of a design: ``length`` (m, mm, um) and ``angle`` (rad, deg, mrad, urad)."""
+
+    length: Literal["m", "mm", "um"] = "mm"
+    angle: Literal["rad", "deg", "mrad", "urad"] = "rad"
+
+
+class PinPlate(Model):
+    """A calibration plate: ``nx`` x ``ny`` pins over ``x`` x ``y`` (row by row)."""
+
+    nx: int = Field(ge=1, le=10_000)
+    ny: int = Field(ge=1, le=10_000)
+    x: Range
+    y: Range
+
+
+def _error_ranges(value):
+    from ..core import units as _units
+
+    if not isinstance(value, Mapping):
+        return value
+    for key in value:
+        kind, _, unit = str(key).partition("_")
+        if kind not in _units.KINDS or unit not in _units.KINDS[kind]:
+            raise ValueError(f"key {key!r} must be <kind>_<unit>, e.g. length_mm or angle_rad")
+    return value
+
+
+def _non_negative(value):
+    if value[0] < 0:
+        raise ValueError(f"ranges of |error| must be >= 0, got {value!r}")
+    return value
+
+
+#: ``{<kind>_<unit>: [low, high]}``: ranges of |manufacturing error| for the simulator.
+ErrorRanges = Annotated[dict[str, Annotated[Range, AfterValidator(_non_negative)]],
+                        BeforeValidator(_error_ranges)]
+
+
+class DesignFile(Model):
+    """The keys every design file may have (a mechanism adds its options)."""
+
+    description: str | None = None
+    units: Units = Field(default_factory=Units)
+    parameters: list[str] | None = None
+    nominal: dict[str, FiniteFloat] = Field(min_length=1)
+    inputs: list[str] | None = None
+    outputs: list[str] | None = None
+    pin_plate: PinPlate | None = None
+    manufacturing_errors: ErrorRanges | None = None
+
+    @model_validator(mode="after")
+    def _declared_parameters(self):
+        if self.parameters is not None and list(self.parameters) != list(self.nominal):
+            raise ValueError("'parameters' and the keys of 'nominal' differ")
+        return self
+
+
+COMMON_KEYS = tuple(DesignFile.model_fields)
+
+
+def option_names(cls) -> tuple[str, ...]:
+    """The design options a mechanism class declares (the fields of its ``options_model``)."""
+    model = getattr(cls, "options_model", None)
+    return tuple(model.model_fields) if model is not None else ()
+
+
+@functools.cache
+def design_model(cls):
+    """The model of a design file for mechanism class ``cls``: common keys plus its options."""
+    model = getattr(cls, "options_model", None)
+    if model is None:
+        return DesignFile
+    clash = set(model.model_fields) & set(COMMON_KEYS)
+    if clash:
+        raise TypeError(f"{cls.__name__}.options_model: option {sorted(clash)[0]!r} is a "
+                        f"common design key")
+    fields = {k: (f.annotation, f) for k, f in model.model_fields.items()}
+    return create_model(f"{cls.__name__}Design", __base__=DesignFile, **fields)
+
+
+def load_design(source, cls=None) -> Design:
+    """A :class:`Design` from a YAML file, a mapping or a Design, checked for mechanism ``cls``.
+
+    Parameters
+    ----------
+    source : str, Path, mapping or Design
+        The design file, or its content already parsed.
+    cls : Mechanism class, optional
+        Whose options the design may (and, with defaults, does) carry.
+
+    Raises
+    ------
+    UserError
+        The file is missing or not valid YAML, a key is unknown or given
+        twice, a value is not a finite number, a unit or option is bad.
+    """
+    if isinstance(source, Design):
+        return source
+    model = design_model(cls) if cls is not None else DesignFile
+    if isinstance(source, Mapping):
+        raw, where, doc = dict(source), "<design>", None
+    else:
+        doc = yamlfile.load_file(Path(source), "design file")
+        raw, where = doc.data, str(source)
+    if not isinstance(raw, Mapping):
+        raise UserError("a design file must be a mapping of keys to values", where)
+    checked = validate(model, raw, where, document=doc)
+    dumped = checked.model_dump()
+    options = {k: dumped[k] for k in option_names(cls)} if cls is not None else {}
+    extras = {k: dumped[k] for k in ("pin_plate", "manufacturing_errors", "description", "parameters",
+                                     "inputs", "outputs") if dumped.get(k) is not None}
+    return Design(nominal=dict(checked.nominal), units=dict(dumped["units"]), options=options,
+                  extras=extras, source=where)
+
+
+def check_options(cls, design: Design, options: Mapping[str, Any]) -> Design:
+    """``design`` with the keyword ``options`` merged in, checked by the mechanism's model."""
+    if not options:
+        return design
+    names = option_names(cls)
+    unknown = [k for k in options if k not in names]
+    if unknown:
+        raise UserError(f"unknown option {unknown[0]!r} for {cls.name} "
+                        f"(options: {', '.join(names) or 'none'})")
+    merged = {**design.options, **options}
+    checked = validate(cls.options_model, merged, design.source)
+    from dataclasses import replace
+
+    return replace(design, options=checked.model_dump())
+
+
+def options_of(cls, design: Design):
+    """The design's options as an instance of the mechanism's ``options_model`` (defaults filled).
+
+    What a mechanism's ``__init__`` reads its options from: a design built by
+    hand in Python is checked here like one read from a file.
+    """
+    model = getattr(cls, "options_model", None)
+    if model is None:
+        return None
+    return validate(model, dict(design.options), design.source)
+
+
+@functools.cache
+def _packaged(package: str, resource: str, cls) -> Design:
+    from importlib import resources
+
+    ref = resources.files(package).joinpath(*resource.split("/"))
+    with resources.as_file(ref) as path:
+        return load_design(path, cls)
+
+
+def packaged_design(package: str, resource: str, cls=None) -> Design:
+    """A design file shipped inside a Python package (a plugin's default design), read once.
+
+    Parameters
+    ----------
+    package : str
+        The package, e.g. ``"mechcal.mechanisms"``.
+    resource : str
+        Path of the file inside it, e.g. ``"designs/trijoint_900h.yaml"``.
+    cls : Mechanism class, optional
+        The mechanism whose options the design carries.
+    """
+    return _packaged(package, resource, cls)

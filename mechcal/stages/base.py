@@ -1,0 +1,144 @@
+"""The stage protocol: what every step of a pipeline provides.
+
+A pipeline is a sequence of stages.  The calibration (:mod:`mechcal.stages.calibration`)
+always runs first; every other stage has its own block in the pipeline file,
+keyed by the stage's ``name`` and described by its ``settings_model``, and
+runs when the block is there.  A stage provides four things:
+
+``check(run)``
+    Everything that can be checked before anything runs (``mechcal validate``
+    stops after the checks of every stage): raise a
+    :class:`~mechcal.errors.UserError` naming the file and key.
+``run(run)``
+    Do the work on ``run.result`` (the result so far) and return the new
+    result, with the stage's outcome in ``result.stages[name]``.
+``dataset_part(outcome, result)``
+    The variables, coordinates and attributes the stage adds to results.nc
+    (documented in docs/results.md: a public contract).
+``report_section(outcome, result)``
+    Its lines of the printed report.
+
+Adding a stage is one new module with a :class:`Stage` subclass and its
+registration (``registry.add_stage(cls)`` in a ``mechcal_register`` hook):
+docs/architecture.md shows it with the weak-subspace stage.
+"""
+
+from __future__ import annotations
+
+import sys
+from abc import ABC, abstractmethod
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+
+@dataclass
+class DatasetPart:
+    """What a stage adds to the results dataset: ``(dims, values, attrs)`` per variable."""
+
+    coords: dict = field(default_factory=dict)
+    data_vars: dict = field(default_factory=dict)
+    attrs: dict = field(default_factory=dict)
+
+
+@dataclass
+class Run:
+    """Everything the stages of one pipeline run share.
+
+    Attributes
+    ----------
+    pipeline : object
+        The validated pipeline (a settings model).
+    source : str
+        The pipeline file (``"<pipeline>"`` for a mapping), for messages.
+    mechanism : Mechanism
+    data : dict
+        The data sets by role: ``calibration`` and, where given, ``selection``,
+        ``validation`` (:class:`~mechcal.core.data.Measurements`).
+    registry : Registry
+        The plugins (objective, optimizer and stage classes by name).
+    provenance : dict
+        Hashes and sources recorded in the results.
+    quiet : bool
+        No progress bars or report.
+    result : Result or None
+        The result so far (None before the calibration).
+    """
+
+    pipeline: Any
+    source: str
+    mechanism: Any
+    data: dict
+    registry: Any
+    provenance: dict = field(default_factory=dict)
+    quiet: bool = True
+    result: Any = None
+
+    def key(self, *parts) -> str:
+        """``"pipeline.yaml: subspace"``: where a stage's messages point."""
+        return ": ".join([self.source, ".".join(str(p) for p in parts)]) if parts else self.source
+
+    @contextmanager
+    def progress(self, total: int, desc: str, unit: str = "it"):
+        """A progress bar on stderr (none when quiet or without a terminal); yields ``update(n)``."""
+        from tqdm import tqdm
+
+        bar = tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, leave=False,
+                   disable=self.quiet or not sys.stderr.isatty())
+        done = [0]
+
+        def update(n):
+            n = min(int(n), total)
+            bar.update(n - done[0])
+            done[0] = n
+
+        try:
+            yield update
+        finally:
+            bar.close()
+
+
+class Stage(ABC):
+    """A step of a pipeline (see the module docstring for the protocol).
+
+    Class attributes
+    ----------------
+    name : str
+        The key of the stage's block in a pipeline file, e.g. ``"subspace"``.
+    description : str
+        One line for ``mechcal plugins``.
+    settings_model : type
+        The pydantic model of the block (a :class:`mechcal.io.models.Model`).
+    order : int
+        Where the stage runs among the stages of a pipeline (lower first).
+    """
+
+    name: ClassVar[str] = ""
+    description: ClassVar[str] = ""
+    settings_model: ClassVar[Any] = None
+    order: ClassVar[int] = 100
+
+    def __init__(self, settings):
+        self.settings = settings
+
+    @classmethod
+    def configured(cls, pipeline):
+        """The stage's settings in ``pipeline``, or None if the pipeline does not run it."""
+        return getattr(pipeline, cls.name, None)
+
+    def check(self, run: Run) -> None:  # noqa: B027 - a stage may have nothing to check
+        """Check everything possible before anything runs (raise UserError)."""
+
+    @abstractmethod
+    def run(self, run: Run):
+        """Run the stage on ``run.result``; return the new result."""
+
+    @classmethod
+    def dataset_part(cls, outcome, result) -> DatasetPart:
+        """What the stage adds to results.nc."""
+        return DatasetPart()
+
+    @classmethod
+    def report_section(cls, outcome, result) -> list[str]:
+        """The stage's lines of the printed report."""
+        return []

@@ -1,0 +1,102 @@
+"""The calibration's part of results.nc (docs/results.md: a public contract)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from ..base import DatasetPart
+
+
+def residual_unit(result) -> str:
+    """The unit of the residual channels: one unit, or ``mixed: ...`` per channel."""
+    units = [result.length_unit if k == "length" else result.angle_unit for k in result.constraint_kinds]
+    return units[0] if len(set(units)) == 1 else "mixed: " + ", ".join(units)
+
+
+def dataset_part(result) -> DatasetPart:
+    """Coordinates, variables and attributes of the calibration."""
+    r = result
+    names = list(r.parameter_names)
+    free_names = [n for n, f in zip(names, r.free) if f]
+    n_it = len(r.history)
+    pf = len(free_names)
+    lu, au = r.length_unit, r.angle_unit
+    res_unit = residual_unit(r)
+    coords = {
+        "parameter": ("parameter", names),
+        "parameter_b": ("parameter_b", names),
+        "iteration": ("iteration", np.arange(n_it)),
+        "pose": ("pose", np.asarray(r.pose)),
+        "output": ("output", list(r.constraint_names)),
+        "component": ("component", np.arange(pf)),
+        "free_parameter": ("free_parameter", free_names),
+    }
+    units = list(r.parameter_units)
+    data_vars = {
+        "d_nominal": (("parameter",), r.d_nominal, {"long_name": "design (start) values"}),
+        "d": (("parameter",), r.d, {"long_name": "identified values"}),
+        "d_history": (("iteration", "parameter"), r.d_history,
+                      {"long_name": "parameters at each iteration (0 = nominal)"}),
+        "std_error": (("parameter",), r.std_error,
+                      {"long_name": "standard error (NaN: not identifiable, see std_error_note; 0: fixed)"}),
+        "std_error_note": (("parameter",), np.array(r.std_error_note, dtype=str)),
+        "unit": (("parameter",), np.array(units, dtype=str)),
+        "calibrated": (("parameter",), r.free.astype(np.int8),
+                       {"long_name": "1 if free (calibrated), 0 if fixed"}),
+        "correlation": (("parameter", "parameter_b"), r.correlation),
+        "covariance": (("parameter", "parameter_b"), r.covariance,
+                       {"units": "product of the two parameters' units"}),
+        "singular_values": (("iteration", "component"), r.singular_values,
+                            {"long_name": "singular values of J^T J with unit-norm columns (descending)",
+                             "scaling": "columns of J normalised to unit length"}),
+        "singular_values_raw": (("iteration", "component"), r.singular_values_raw,
+                                {"long_name": "singular values of J^T J in the parameters' own units"}),
+        "singular_vectors": (("iteration", "free_parameter", "component"),
+                             np.array([it.svd.V for it in r.history]),
+                             {"long_name": "V_i: right singular vectors (columns) in scaled coordinates"}),
+        "residual": (("pose", "output"), r.residual,
+                     {"long_name": "final residual, measured minus computed", "units": res_unit}),
+        "residual_rms": (("iteration",), r.residual_rms, {"units": res_unit}),
+        "residual_max": (("iteration",), r.residual_max, {"units": res_unit}),
+    }
+    if r.validation is not None:
+        v = r.validation
+        coords["validation_pose"] = ("validation_pose", np.asarray(v.pose))
+        data_vars["validation_residual"] = (("validation_pose", "output"), v.residual,
+                                            {"long_name": "validation residual after calibration",
+                                             "units": res_unit})
+        data_vars["validation_residual_nominal"] = (("validation_pose", "output"), v.residual_nominal,
+                                                    {"long_name": "validation residual at the design values",
+                                                     "units": res_unit})
+    attrs = {
+        "mechanism": r.mechanism,
+        "mechcal_version": r.provenance.get("mechcal_version", ""),
+        "calibrability_own_units": r.calibrability["own_units"],
+        "calibrability_si": r.calibrability["si"],
+        "calibrability_scaled": r.calibrability["scaled"],
+        "calibrability_note": ("cond(J^T J) at the solution: own_units = the parameters' units ("
+                               + ", ".join(sorted(set(units))) + "); si = m and rad; "
+                               "scaled = unit-norm columns"),
+        "rank": r.rank,
+        "n_free": int(r.free.sum()),
+        "null_space": "; ".join(nd.text for nd in r.null_space),
+        "status": int(r.status),
+        "stop_reason": r.message,
+        "n_iterations": r.n_iterations,
+        "sigma_hat": r.sigma_hat,
+        "dof": r.dof,
+        "length_unit": lu,
+        "angle_unit": au,
+        "parameter_units": json.dumps(dict(zip(names, units))),
+    }
+    if r.identifiability is not None:
+        ident = r.identifiability
+        attrs["identifiable_rank"] = int(ident.rank)
+        attrs["identifiability_fixed"] = "; ".join(
+            f"{f.name}: {f.acts_as} (null direction {f.null_direction})" for f in ident.details)
+    for k, v in r.provenance.items():
+        if k != "mechcal_version":
+            attrs[k] = str(v)
+    return DatasetPart(coords, data_vars, attrs)

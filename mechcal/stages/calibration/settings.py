@@ -1,0 +1,50 @@
+"""The calibration's settings: one model each for ``parameters:``, ``weights:`` and ``solver:``.
+
+The same models check the keyword arguments of :func:`mechcal.calibrate`, so
+a value is refused with the same words whichever way it comes.  Defaults come
+from :class:`mechcal.core.solver.SolverOptions` (written there once).
+"""
+
+from __future__ import annotations
+
+from typing import Literal, Union
+
+from pydantic import Field
+
+from ...core.solver import SolverOptions
+from ...io.models import Model
+
+_D = SolverOptions()
+
+#: Bounds on what a settings file can make the solver compute.
+MAX_ITERATIONS = 10_000
+MAX_CHUNK = 10_000_000
+
+
+class Parameters(Model):
+    """Which parameters are calibrated (names are checked against the mechanism later)."""
+
+    free: Union[Literal["all", "identifiable"], list[str]] = "all"
+    fixed: list[str] = Field(default_factory=list)
+
+
+class Weights(Model):
+    """Standard deviation of each measured channel, in the data's units."""
+
+    sigma: dict[str, float] = Field(default_factory=dict)
+
+
+class Solver(Model):
+    """Gauss-Newton settings (see :class:`mechcal.core.solver.SolverOptions`)."""
+
+    max_iterations: int = Field(_D.max_iterations, ge=1, le=MAX_ITERATIONS)
+    ftol: float = Field(_D.ftol, ge=0, lt=1)
+    xtol: float = Field(_D.xtol, ge=0, lt=1)
+    rcond: float = Field(_D.rcond, ge=0, lt=1)
+    scaling: Literal["columns", "none"] = _D.scaling
+    chunk_size: int = Field(_D.chunk_size, ge=1, le=MAX_CHUNK)
+    outlier_factor: float = Field(_D.outlier_factor, ge=0)
+
+    def options(self) -> SolverOptions:
+        """The values as the engine takes them."""
+        return SolverOptions(**self.model_dump())

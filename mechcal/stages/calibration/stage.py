@@ -1,0 +1,86 @@
+"""The calibration stage: Gauss-Newton with the SVD on the calibration data (always first)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ...core.calibrate import solve
+from ...core.data import check_gross_errors
+from ...core.parameters import check_sigma, resolve_free
+from ...errors import DomainError, UserError, describe_rows
+from ..base import Stage
+from . import dataset, report
+from .settings import Parameters, Solver, Weights
+
+
+@dataclass(frozen=True)
+class CalibrationSettings:
+    """The pipeline's ``parameters:``, ``weights:`` and ``solver:`` blocks together."""
+
+    parameters: Parameters
+    weights: Weights | None
+    solver: Solver
+
+    @property
+    def sigma(self):
+        return None if self.weights is None or not self.weights.sigma else dict(self.weights.sigma)
+
+
+class CalibrationStage(Stage):
+    """Calibrate the mechanism on ``data.calibration`` (the pipeline's top-level keys)."""
+
+    name = "calibration"
+    description = "Gauss-Newton with the SVD of the column-scaled Jacobian (parameters, weights, solver)"
+    order = 0
+
+    @classmethod
+    def configured(cls, pipeline):
+        return CalibrationSettings(pipeline.parameters, pipeline.weights, pipeline.solver)
+
+    def check(self, run) -> None:
+        s = self.settings
+        mech, cal = run.mechanism, run.data["calibration"]
+        free = s.parameters.free
+        try:
+            # 'identifiable' is resolved on the data when the stage runs; check the names only.
+            mask = resolve_free(mech, None if free == "identifiable" else free, s.parameters.fixed)
+        except UserError as exc:
+            raise exc.under("parameters").located(run.source) from None
+        m = mech.shape["m"]
+        if free != "identifiable" and cal.n * m <= mask.sum():
+            raise UserError(f"{cal.n} poses give {cal.n * m} equations, but {int(mask.sum())} parameters "
+                            f"are free: need more than {int(mask.sum())} equations", cal.source)
+        try:
+            check_sigma(mech, s.sigma)
+        except UserError as exc:
+            raise exc.under("weights").located(run.source) from None
+        # Every pose must lie in the model's domain at the start values.
+        for data in run.data.values():
+            check_domain(mech, mech.nominal, data)
+            residual = mech.f(mech.nominal, data.S, data.V)
+            check_gross_errors(residual, data, s.solver.outlier_factor, mech.length_unit)
+
+    def run(self, run):
+        s = self.settings
+        return solve(run.mechanism, run.data["calibration"], free=s.parameters.free,
+                     fixed=s.parameters.fixed, sigma=s.sigma, options=s.solver.options(),
+                     validation=run.data.get("validation"), provenance=run.provenance)
+
+    @classmethod
+    def dataset_part(cls, outcome, result):
+        return dataset.dataset_part(result)
+
+    @classmethod
+    def report_section(cls, outcome, result, correlation_threshold=0.9):
+        return report.report_lines(result, correlation_threshold)
+
+
+def check_domain(mech, d, data):
+    """Raise naming the poses (by label) that are outside the mechanism's domain at ``d``."""
+    try:
+        mech.check_domain(d, data.S, data.V)
+    except DomainError as exc:
+        labels = data.pose[list(exc.poses)]
+        raise DomainError(f"{len(labels)} pose(s) outside the domain of {mech.name} at the design "
+                          f"values (unreachable or on another assembly branch): poses "
+                          f"{describe_rows(labels)}", exc.poses, data.source) from None
