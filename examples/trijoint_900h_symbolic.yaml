@@ -1,5 +1,5 @@
 # Trijoint 900H written as a YAML mechanism: the same model as the built-in
-# plugin trijoint_900h (DESIGN.md section 2, docs/mechanisms.md), in
+# plugin trijoint_900h (docs/mechanisms.md), in
 # assembly mode +1, with the nominal design of
 # mechcal/mechanisms/designs/trijoint_900h.yaml.
 #

@@ -9,7 +9,7 @@
   of about 10^3 and a real error in a derivative cannot hide in it.
 * ``forward``/``inverse`` round-trip to 1e-9 mm.
 * The generated forward kinematics equal an independent numpy transcription
-  of DESIGN.md section 2 (gamma and delta via arccos).
+  of docs/mechanisms.md, "Trijoint 900H" (gamma and delta via arccos).
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ REL_TOL = 1e-7
 
 # --------------------------------------------------------------------------- helpers
 def forward_numpy(d, S):
-    """DESIGN.md section 2, written out independently with arccos for gamma and delta."""
+    """docs/mechanisms.md (Trijoint 900H), written out independently with arccos for gamma and delta."""
     x1P2, y1P2, x1P5, y1P5, beta2, beta5, l3, l4, x4V, y4V = d
     s12, s15 = S[:, 0], S[:, 1]
     O23x, O23y = x1P2 + s12 * np.cos(beta2), y1P2 + s12 * np.sin(beta2)

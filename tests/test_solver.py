@@ -302,7 +302,7 @@ def test_trijoint_noise_free_recovers_truth(trijoint, plate):
 
 
 def test_trijoint_calibrability_matches_design_notes(trijoint, plate):
-    """DESIGN.md 2: cond(J^T J) ~2e6 in m, ~4e11 in mm, ~2.5e6 with normalised columns."""
+    """docs/method.md, "Calibrability": cond(J^T J) ~2e6 in m, ~4e11 in mm, ~2.5e6 with normalised columns."""
     sim = mechcal.simulate(trijoint, plate, noise=0.002, machine_seed=1, seed=2)
     c = mechcal.calibrate(trijoint, sim.data).calibrability
     assert 1e6 < c["si"] < 4e6

@@ -1,4 +1,4 @@
-"""The weak-subspace stage (DESIGN.md 1.3; the paper, sections 4-5) through the Python API.
+"""The weak-subspace stage (docs/method.md; the paper, sections 4-5) through the Python API.
 
 The data are simulated with noise only (2 um probing noise on the 99-pin
 plate, no unmodelled errors), so the model explains them exactly and the

@@ -122,7 +122,7 @@ def prepare(path_or_dict, quiet: bool = True) -> Prepared:
     for key in ("selection", "validation"):
         if key in data:
             prov[f"{key}_source"], prov[f"{key}_sha256"] = data[key].source, data[key].sha256
-    run = Run(pipe, where, mech, data, reg, prov, quiet)
+    run = Run(pipe, where, mech, data, reg, prov, quiet, document=doc)
     stages = [cls(settings) for cls in stage_classes
               if (settings := cls.configured(pipe)) is not None]
     for stage in stages:

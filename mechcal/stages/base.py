@@ -73,10 +73,29 @@ class Run:
     provenance: dict = field(default_factory=dict)
     quiet: bool = True
     result: Any = None
+    document: Any = None
 
     def key(self, *parts) -> str:
         """``"pipeline.yaml: subspace"``: where a stage's messages point."""
         return ": ".join([self.source, ".".join(str(p) for p in parts)]) if parts else self.source
+
+    def locate(self, exc, prefix: str | None = None):
+        """A stage's :class:`~mechcal.errors.UserError` placed in the pipeline file.
+
+        Its key goes below ``prefix`` (the stage's block), and the file and the
+        line of that key are filled in; an error that names its own file
+        (a data file) is returned as it is.
+        """
+        if exc.where:
+            return exc
+        exc = exc.under(prefix) if prefix else exc
+        path = [int(p) if p.isdigit() else p for p in (exc.key or "").split(".") if p]
+        line = None
+        if self.document is not None and path:
+            while path and line is None:        # the deepest key the file has
+                line = self.document.line(path)
+                path = path[:-1]
+        return exc.located(self.source, line)
 
     @contextmanager
     def progress(self, total: int, desc: str, unit: str = "it"):

@@ -14,7 +14,7 @@ data:
   validation: validation.csv   # 357 held-out poses on a 21 x 17 grid
 
 parameters:
-  free: all                    # all 10 dimensions of DESIGN.md section 2
+  free: all                    # all 10 dimensions (docs/mechanisms.md, Trijoint 900H)
 
 weights:
   sigma: {xV: 0.002, yV: 0.002}   # probing noise, 1 sigma, in the data's length unit (mm)

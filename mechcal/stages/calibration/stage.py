@@ -45,7 +45,7 @@ class CalibrationStage(Stage):
             # 'identifiable' is resolved on the data when the stage runs; check the names only.
             mask = resolve_free(mech, None if free == "identifiable" else free, s.parameters.fixed)
         except UserError as exc:
-            raise exc.under("parameters").located(run.source) from None
+            raise run.locate(exc, "parameters") from None
         m = mech.shape["m"]
         if free != "identifiable" and cal.n * m <= mask.sum():
             raise UserError(f"{cal.n} poses give {cal.n * m} equations, but {int(mask.sum())} parameters "
@@ -53,7 +53,7 @@ class CalibrationStage(Stage):
         try:
             check_sigma(mech, s.sigma)
         except UserError as exc:
-            raise exc.under("weights").located(run.source) from None
+            raise run.locate(exc, "weights") from None
         # Every pose must lie in the model's domain at the start values.
         for data in run.data.values():
             check_domain(mech, mech.nominal, data)

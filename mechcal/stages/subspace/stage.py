@@ -94,7 +94,7 @@ class SubspaceStage(Stage):
             source = getattr(exc, "data_source", None)
             if source is not None:
                 raise UserError(exc.bare_message, f"{source} (from {run.key('subspace', exc.key)})") from None
-            raise exc.under("subspace").located(run.source) from None
+            raise run.locate(exc, "subspace") from None
 
     def run(self, run):
         s, solver = self.settings, run.pipeline.solver
