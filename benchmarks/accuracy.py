@@ -18,6 +18,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import mechcal  # noqa: E402
 from mechcal.simulation import grid, pin_plate  # noqa: E402
+from mechcal.testing import jacobian_errors  # noqa: E402
 
 NOISE = 0.002   # mm: 2 um probing noise
 
@@ -30,26 +31,6 @@ def positioning_rms(mech, d_cal, d_true, n=50):
     return float(np.sqrt(np.mean(err**2))), float(np.abs(err).max())
 
 
-def richardson(fun, x, j, h):
-    def central(step):
-        xp, xm = x.copy(), x.copy()
-        xp[..., j] += step
-        xm[..., j] -= step
-        return (fun(xp) - fun(xm)) / (2 * step)
-    return (4 * central(h / 2) - central(h)) / 3
-
-
-def jacobian_errors(mech, d, S, V):
-    f, Jd, Jv, Js = mech.jacobians(d, S, V)
-    out = {}
-    for label, J, x, kinds, call in (
-            ("df/dd", Jd, d, mech.parameter_kinds, lambda z: mech.f(z, S, V)),
-            ("df/dv", Jv, V, mech.output_kinds, lambda z: mech.f(d, S, z)),
-            ("df/ds", Js, S, mech.input_kinds, lambda z: mech.f(d, z, V))):
-        num = np.stack([richardson(call, x, j, 0.1 if k == "length" else 1e-4)
-                        for j, k in enumerate(kinds)], axis=-1)
-        out[label] = float((np.abs(J - num).max(axis=(0, 1)) / np.abs(J).max(axis=(0, 1))).max())
-    return out
 
 
 def main(argv=None):

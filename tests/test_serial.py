@@ -10,6 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mechcal.testing import central_differences
+
 # Parameter names, truth and a few poses copied from the UR10-like benchmark.
 BENCHMARK = Path(__file__).resolve().parent / "data" / "ur10_conventions.json"
 
@@ -89,18 +91,6 @@ def measured(mech, d, S, rng, noise=0.3):
         V[2, 3:] = np.array([1.0, 2.0, -2.0]) / 3 * np.sqrt(0.1)
         V[3, 3:] = np.array([0.0, 0.6, -0.8]) * (np.pi - 1e-6)
     return V
-
-
-def central_differences(fun, x, rel=1e-6):
-    """d fun / dx by central differences over the last axis of x."""
-    x = np.asarray(x, float)
-    cols = []
-    for k in range(x.shape[-1]):
-        step = np.zeros_like(x)
-        h = rel * max(1.0, float(np.abs(x[..., k]).max()))
-        step[..., k] = h
-        cols.append((fun(x + step) - fun(x - step)) / (2 * h))
-    return np.stack(cols, axis=-1)
 
 
 CASES = [("RRRRRR", "position", False), ("RRRRRR", "pose", False), ("RPRRPR", "pose", False),

@@ -33,6 +33,7 @@ from mechcal.mechanisms.yaml_mechanism import (
     read_mechanism_file,
     symbolic_mechanism_class,
 )
+from mechcal.testing import richardson
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "examples" / "trijoint_900h_symbolic.yaml"
@@ -162,16 +163,6 @@ domain:
 """
 
 
-def _richardson(fun, x, j, h):
-    def central(step):
-        xp, xm = x.copy(), x.copy()
-        xp[..., j] += step
-        xm[..., j] -= step
-        return (fun(xp) - fun(xm)) / (2.0 * step)
-
-    return (4.0 * central(h / 2.0) - central(h)) / 3.0
-
-
 def test_jacobians_against_finite_differences(tmp_path):
     mech = load_symbolic_mechanism(write(tmp_path, ALL_FUNCTIONS))
     assert not mech.explicit and mech.constraint_kinds == ("length", "length", "angle")
@@ -186,7 +177,7 @@ def test_jacobians_against_finite_differences(tmp_path):
             (Jd, d, mech.parameter_kinds, lambda x: mech.f(x, S, V)),
             (Jv, V, mech.output_kinds, lambda x: mech.f(d, S, x)),
             (Js, S, mech.input_kinds, lambda x: mech.f(d, x, V))):
-        numeric = np.stack([_richardson(fun, x.copy(), j, steps[k]) for j, k in enumerate(kinds)],
+        numeric = np.stack([richardson(fun, x.copy(), j, steps[k]) for j, k in enumerate(kinds)],
                            axis=-1)
         scale = np.abs(analytic).max(axis=(0, 1))
         assert (scale > 0).all()
