@@ -12,12 +12,13 @@ import warnings
 import numpy as np
 
 from ..errors import RankDeficiencyWarning, UserError
+from .common import column_norms
 from .data import Measurements, check_gross_errors, report_factors
-from .identifiability import identifiable_subset
+from .identifiability import analyse_linearization
 from .parameters import resolve_free, sigma_in_mechanism_units
-from .problem import CalibrationProblem
+from .problem import CalibrationProblem, restrict
 from .result import Result, ValidationResult
-from .solver import SolverOptions, gauss_newton
+from .solver import SolverOptions, decompose, gauss_newton
 from .uncertainty import analyse
 
 
@@ -45,33 +46,62 @@ def solve(mechanism, data: Measurements, *, free=None, fixed=None, sigma=None, d
     if not isinstance(data, Measurements):
         raise TypeError("data: expected Measurements (see mechcal.read_measurements)")
     d_start = start_values(mechanism, d0)
-    identifiability = None
-    if isinstance(free, str) and free == "identifiable":
-        try:
-            identifiability = identifiable_subset(mechanism, data, None, fixed=fixed, d=d_start,
-                                                  rcond=options.rcond, sigma=sigma,
-                                                  chunk_size=options.chunk_size)
-        except UserError as exc:
-            raise exc.located(data.source) from None
-        mask = identifiability.kept
-    else:
-        mask = resolve_free(mechanism, free, fixed)
+    identifiable = isinstance(free, str) and free == "identifiable"
+    mask = resolve_free(mechanism, None if identifiable else free, fixed)
     pf = int(mask.sum())
     m = mechanism.shape["m"]
-    if data.n * m <= pf:
+    if not identifiable and data.n * m <= pf:
         raise UserError(f"{data.n} poses give {data.n * m} equations, but {pf} parameters are free: "
                         f"need more than {pf} equations", data.source)
     sigma_mech = sigma_in_mechanism_units(mechanism, sigma, data)
-
     problem = CalibrationProblem(mechanism, data, mask, sigma_mech, options.chunk_size)
+    identifiability = None
     try:
         lin0 = problem.linearize(d_start)
         check_gross_errors(problem.residuals(d_start), data, options.outlier_factor, data.length_unit)
-        history, status, nfev = gauss_newton(problem, d_start, options, lin0=lin0, callback=callback)
+        structure = None
+        if identifiable:
+            # The candidates' first linearisation serves the analysis and the solve alike.
+            lin_all, kept_svd = lin0, {}
+
+            def kept_sigma(keep):
+                kept_svd["lin"] = lin = restrict(lin_all, keep)
+                kept_svd["svd"] = svd = decompose(lin, options.rcond, options.scaling)
+                if options.scaling != "columns":
+                    return np.linalg.svd(lin.R / column_norms(lin.R), compute_uv=False)
+                return svd.sigma
+
+            identifiability = analyse_linearization(mechanism, lin_all, mask, d_start, options.rcond,
+                                                    kept_sigma=kept_sigma)
+            kept_local = np.flatnonzero(identifiability.kept[mask])
+            problem.set_free(identifiability.kept)
+            if "lin" not in kept_svd:
+                kept_sigma(kept_local)
+            lin0 = kept_svd["lin"]
+            if np.array_equal(d_start, mechanism.nominal):
+                structure = kept_svd["svd"]
+        structure = structure or _structure(problem, d_start, lin0, options)
+        start = np.array_equal(d_start, mechanism.nominal)
+        history, status, nfev = gauss_newton(problem, d_start, options, lin0=lin0, callback=callback,
+                                             svd0=structure if start else None,
+                                             rank_cap=None if structure is None else structure.rank)
     except UserError as exc:
         raise exc.located(data.source) from None
     return make_result(mechanism, problem, history, status, nfev, d_start, validation, provenance,
-                       identifiability=identifiability)
+                       identifiability=identifiability, structure=structure)
+
+
+def _structure(problem, d_start, lin0, options):
+    """The SVD at the nominal design, whose rank caps the iterates' (None if it cannot be had)."""
+    nominal = problem.mechanism.nominal
+    if np.array_equal(d_start, nominal):
+        lin = lin0
+    else:
+        try:
+            lin = problem.linearize(nominal)
+        except UserError:          # the data do not fit the nominal design at all: no cap
+            return None
+    return decompose(lin, options.rcond, options.scaling)
 
 
 def validation_result(mechanism, d, d_start, validation) -> ValidationResult:
@@ -87,13 +117,13 @@ def validation_result(mechanism, d, d_start, validation) -> ValidationResult:
 
 
 def make_result(mechanism, problem, history, status, nfev, d_start, validation=None,
-                provenance=None, extra=None, identifiability=None) -> Result:
+                provenance=None, extra=None, identifiability=None, structure=None) -> Result:
     """Assemble a :class:`Result` from a finished iteration history."""
     data, mask = problem.data, problem.free
     last = history[-1]
     names = mechanism.parameter_names
     if last.svd.rank < int(mask.sum()):
-        unc = analyse(last.svd, last.lin.rss, problem.n_equations, mask, names)
+        unc = analyse(last.svd, last.lin.rss, problem.n_equations, mask, names, structure)
         warnings.warn(
             f"rank deficient: rank {last.svd.rank} of {int(mask.sum())} free parameters; "
             f"not determined by the data: {'; '.join(nd.text for nd in unc.null_space)}. "
@@ -114,4 +144,4 @@ def make_result(mechanism, problem, history, status, nfev, d_start, validation=N
         constraint_kinds=mechanism.constraint_kinds, length_unit=data.length_unit,
         angle_unit=data.angle_unit, weighted=problem.sigma is not None,
         identifiability=identifiability, validation=val,
-        provenance=prov, extra=dict(extra or {}))
+        provenance=prov, extra=dict(extra or {}), structure=structure)

@@ -6,12 +6,13 @@ the nominal design), scales the columns of the Jacobian to unit norm (so that
 mm and rad compare) and
 
 1. takes the numerical rank from the singular values of the scaled Jacobian
-   (those above ``rcond`` times the largest count), and checks it against the
-   diagonal of a QR factorisation with column pivoting;
-2. picks the parameters to keep by that pivoted QR: at each step the column with
-   the largest part not yet explained by the kept ones, ties (columns equal to
-   rounding, as for duplicated effects) going to the parameter that comes first
-   in ``priority`` (default: the mechanism's parameter order), so the choice is
+   (:func:`mechcal.core.rank.decide_rank`: rounding and gaps), and checks it
+   against the diagonal of a QR factorisation with column pivoting;
+2. picks the parameters to keep by that pivoted QR (LAPACK ``geqp3``): at each
+   step the column with the largest part not yet explained by the kept ones;
+   ties (norms equal to about 1e-8, as for duplicated effects and the unit
+   norms of the first step) go to the parameter that comes first in
+   ``priority`` (default: the mechanism's parameter order), so the choice is
    deterministic; the first ``rank`` pivots are kept;
 3. verifies that the kept columns have full rank (and says how well conditioned
    they are), falling back to subset selection from the singular vectors
@@ -42,41 +43,36 @@ import warnings
 import numpy as np
 
 from ..errors import RankDeficiencyWarning, UserError
-from .common import column_norms
+from .common import column_norms, lapack
 from .identifiability_report import FixedParameter, IdentifiabilityReport, RankInfo
 from .parameters import resolve_free, sigma_in_mechanism_units
 from .problem import CalibrationProblem
-from .uncertainty import combination_text
+from .rank import decide_rank
 
-#: Scaled columns whose norms agree to this relative tolerance are ties in the pivoting.
-TIE_TOLERANCE = 1e-9
+#: Remaining column norms equal to within about this (relative) are a tie in the pivoting.
+TIE_TOLERANCE = 1e-8
 #: A kept set whose scaled Jacobian is worse conditioned than this draws a warning.
 WEAK_CONDITION = 1e6
 #: Coefficients (in scaled coordinates) below this are printed as zero.
 COEFFICIENT_TOLERANCE = 1e-8
 
 
-def _free_mask(mechanism, free, fixed):
-    return resolve_free(mechanism, None if free is None else free, fixed)
+def _scale(R):
+    """Unit-norm columns of ``R`` (columns of no effect stay zero), the norms and the live mask."""
+    norms = column_norms(R)
+    top = norms.max(initial=0.0)
+    live = norms > 1e-14 * top if top > 0 else np.zeros(norms.shape, bool)
+    Rs = R / np.where(live, norms, np.inf)
+    return Rs, norms, live
 
 
-def _scaled_R(mechanism, data, mask, d, sigma, chunk_size):
+def _linearized(mechanism, data, mask, d, sigma, chunk_size):
     sigma_mech = sigma_in_mechanism_units(mechanism, sigma, data)
     problem = CalibrationProblem(mechanism, data, mask, sigma_mech, chunk_size)
     d = mechanism.nominal.copy() if d is None else np.asarray(d, dtype=float).copy()
     if d.shape != mechanism.nominal.shape or not np.isfinite(d).all():
-        raise UserError(f"d: expected {mechanism.nominal.size} finite values")
-    R = problem.linearize(d).R
-    norms = column_norms(R)
-    top = norms.max(initial=0.0)
-    live = norms > 1e-14 * top if top > 0 else np.zeros(norms.shape, bool)
-    Rs = np.zeros_like(R)
-    Rs[:, live] = R[:, live] / norms[live]
-    return Rs, norms, live, d
-
-
-def _svd_rank(sv, rcond):
-    return int(np.count_nonzero(sv > rcond * sv[0])) if sv.size and sv[0] > 0 else 0
+        raise UserError(f"expected {mechanism.nominal.size} finite values", key="d")
+    return problem.linearize(d), d
 
 
 def scaled_rank(mechanism, data, free=None, *, fixed=None, d=None, rcond=1e-10, sigma=None,
@@ -87,40 +83,141 @@ def scaled_rank(mechanism, data, free=None, *, fixed=None, d=None, rcond=1e-10, 
     rank equals the rank of all candidates (fixing one more parameter than needed
     lowers the rank).
     """
-    mask = _free_mask(mechanism, free, fixed)
-    Rs, _, _, _ = _scaled_R(mechanism, data, mask, d, sigma, chunk_size)
-    sv = np.linalg.svd(Rs, compute_uv=False)
-    rank = _svd_rank(sv, rcond)
+    mask = resolve_free(mechanism, free, fixed)
+    lin, _ = _linearized(mechanism, data, mask, d, sigma, chunk_size)
+    sv = np.linalg.svd(_scale(lin.R)[0], compute_uv=False)
+    rank = decide_rank(sv, rcond).rank
     cond = float(sv[0] / sv[rank - 1]) if rank else float("inf")
     if rank < sv.size:
         cond = float("inf")
     return RankInfo(rank, int(mask.sum()), sv, cond)
 
 
-def _pivoted_qr(A, priority_rank, tie=TIE_TOLERANCE):
-    """Householder QR with column pivoting: largest remaining column norm first, ties
-    (within ``tie`` relative) to the lowest ``priority_rank``.  Returns ``R, perm``."""
-    A = np.array(A, dtype=float, copy=True)
-    m, n = A.shape
-    perm = np.arange(n)
-    for k in range(min(m, n)):
-        norms = np.sqrt(np.einsum("ij,ij->j", A[k:, k:], A[k:, k:]))
-        top = norms.max()
-        cands = np.flatnonzero(norms >= (1 - tie) * top) if top > 0 else np.arange(norms.size)
-        j = k + int(cands[np.argmin(priority_rank[perm[k + cands]])])
-        if j != k:
-            A[:, [k, j]] = A[:, [j, k]]
-            perm[[k, j]] = perm[[j, k]]
-        x = A[k:, k]
-        alpha = np.sqrt(x @ x)
-        if alpha == 0:
-            continue
-        v = x.copy()
-        v[0] += np.copysign(alpha, x[0])
-        v /= np.sqrt(v @ v)
-        A[k:, k:] -= 2.0 * np.outer(v, v @ A[k:, k:])
-        A[k + 1:, k] = 0.0
-    return np.triu(A[:n]) if m >= n else np.triu(A), perm
+def _pivoted_qr(A, prio):
+    """QR with column pivoting (LAPACK geqp3): the diagonal of R and the pivots (indices into A).
+
+    Ties go to the column of lowest ``prio``: each column is scaled by
+    ``1 + TIE_TOLERANCE (n - k)`` for its place ``k`` in the priority order,
+    so that norms equal to within ``TIE_TOLERANCE`` (identical effects, the
+    unit norms of the first step) are decided by priority, never by rounding.
+    """
+    n = A.shape[1]
+    prio = np.asarray(prio)
+    if n < 2 or (np.diff(prio) > 0).all():
+        place = np.arange(n)                 # already in priority order
+    else:
+        place = np.empty(n)
+        place[np.argsort(prio, kind="stable")] = np.arange(n)
+    B = np.array(A * (1.0 + TIE_TOLERANCE * (n - place)), order="F")
+    qr, jpvt, _, _, info = lapack().dgeqp3(B, overwrite_a=True)
+    if info != 0:  # pragma: no cover - LAPACK reports only argument errors here
+        raise RuntimeError(f"geqp3 failed with info={info}")
+    return np.abs(np.diag(qr)), jpvt - 1
+
+
+def analyse_linearization(mechanism, lin, mask, d, rcond, priority=None,
+                          kept_sigma=None) -> IdentifiabilityReport:
+    """A maximal identifiable subset of the candidates ``mask`` from the linearisation ``lin``.
+
+    ``kept_sigma(keep)``, optional: the singular values of the kept columns
+    (unit-norm scaled) where the caller computes them anyway (the solver's
+    first decomposition of the restricted problem).
+    """
+    names = tuple(mechanism.parameter_names)
+    p = len(names)
+    idx = np.flatnonzero(mask)
+    Rs, norms, live = _scale(lin.R)
+    pf = idx.size
+    order = list(priority or ())
+    unknown = [n for n in order if n not in names]
+    if unknown:
+        raise UserError(f"unknown parameter {unknown[0]!r}", key="priority")
+    if order:
+        rank_of = {n: k for k, n in enumerate(order)}
+        prio = np.array([rank_of.get(names[j], len(order) + j) for j in idx])
+    else:
+        prio = idx                       # the parameter order
+
+    # The pivoted QR reveals the rank (its diagonal falls like the singular values, within a
+    # factor of the size); the singular values of all candidates are kept for the report,
+    # computed when first asked for.
+    diag, perm = _pivoted_qr(Rs, prio)
+    diag_rel = diag / diag[0] if diag.size and diag[0] > 0 else diag
+    decision = decide_rank(diag_rel, rcond)
+    rank = decision.rank
+    notes = []
+    method = "pivoted QR"
+    keep_local = np.sort(perm[:rank])
+    if not rank:
+        kept_sv = np.zeros(0)
+    elif kept_sigma is not None:
+        kept_sv = np.asarray(kept_sigma(keep_local))
+    else:
+        kept_sv = lapack().dgesdd(Rs[:, keep_local], compute_uv=0)[1]
+    if rank and decide_rank(kept_sv, rcond).rank < rank:
+        # The pivoted QR missed (rare): choose from the leading right singular vectors.
+        _, gks = _pivoted_qr(np.linalg.svd(Rs)[2][:rank], prio)
+        keep_local = np.sort(gks[:rank])
+        kept_sv = np.linalg.svd(Rs[:, keep_local], compute_uv=False)
+        method = "singular vectors"
+        perm = np.concatenate([gks[:rank], [j for j in perm if j not in set(gks[:rank])]])
+        if decide_rank(kept_sv, rcond).rank < rank:
+            raise RuntimeError("no full-rank subset of the identifiable size found")  # pragma: no cover
+    # Fixed ones in parameter order: the pivots among exact redundancies follow rounding.
+    is_kept = np.zeros(pf, bool)
+    is_kept[keep_local] = True
+    fixed_local = np.flatnonzero(~is_kept)
+    kept = np.zeros(p, bool)
+    kept[idx[keep_local]] = True
+
+    explain = _Explanations(Rs, norms, live, idx, keep_local, fixed_local, names)
+    cond = float(kept_sv[0] / kept_sv[-1]) if rank and kept_sv[-1] > 0 else float("inf")
+    cut = float(diag_rel[rank - 1] / diag_rel[rank]) if 0 < rank < pf and diag_rel[rank] > 0 \
+        else float("inf")
+    if rank and cond > WEAK_CONDITION:
+        msg = (f"the kept parameters are nearly redundant (condition {cond:.3g} of their scaled "
+               f"Jacobian, smallest singular value {kept_sv[-1] / kept_sv[0]:.2g} of the largest): "
+               f"near, not exact, redundancies count as identifiable at rcond {rcond:g}; "
+               f"linearise at the nominal design, where structural ones are exact, or raise rcond")
+        notes.append(msg)
+        warnings.warn(msg, RankDeficiencyWarning, stacklevel=3)
+    if rank < pf and np.isfinite(cut) and cut < 1e3:
+        msg = (f"the cut between identifiable and not is unclear (pivots {diag_rel[rank - 1]:.3g} "
+               f"and {diag_rel[rank]:.3g} of the largest either side of rcond {rcond:g}); "
+               f"linearise at the nominal design or adjust rcond")
+        notes.append(msg)
+        warnings.warn(msg, RankDeficiencyWarning, stacklevel=3)
+    return IdentifiabilityReport(
+        parameter_names=names, free=np.asarray(mask, bool).copy(), kept=kept, rank=rank,
+        fixed=tuple(names[idx[j]] for j in fixed_local), explain=explain, scaled_R=Rs,
+        pivots=idx[perm],
+        pivot_diagonal=diag_rel, kept_singular_values=kept_sv, kept_condition=cond,
+        rcond=float(rcond), d=np.asarray(d, float).copy(), method=method, notes=tuple(notes),
+        rank_text=decision.text)
+
+
+class _Explanations:
+    """Each fixed column as a combination of the kept ones, solved when first asked for."""
+
+    def __init__(self, Rs, norms, live, idx, keep_local, fixed_local, names):
+        self.args = (Rs, norms, live, idx, keep_local, fixed_local, names)
+
+    def __call__(self) -> tuple:
+        Rs, norms, live, idx, keep_local, fixed_local, names = self.args
+        if not fixed_local.size:
+            return ()
+        K = Rs[:, keep_local]
+        X = np.linalg.lstsq(K, Rs[:, fixed_local], rcond=None)[0] if keep_local.size else \
+            np.zeros((0, fixed_local.size))
+        resid = np.linalg.norm(K @ X - Rs[:, fixed_local], axis=0)
+        X[np.abs(X) < COEFFICIENT_TOLERANCE] = 0.0
+        out = []
+        for c, jl in enumerate(fixed_local):
+            coef = np.zeros(len(names))
+            if live[jl]:
+                coef[idx[keep_local]] = X[:, c] * norms[jl] / norms[keep_local]   # J_j = sum c_k J_k
+            out.append(FixedParameter(names[idx[jl]], coef, float(resid[c]), names, bool(live[jl])))
+        return tuple(out)
 
 
 def identifiable_subset(mechanism, data, free=None, *, fixed=None, d=None, rcond=1e-10, sigma=None,
@@ -141,7 +238,7 @@ def identifiable_subset(mechanism, data, free=None, *, fixed=None, d=None, rcond
         redundancies are exact).
     rcond : float
         Singular values of the scaled Jacobian below ``rcond`` times the largest
-        count as zero.
+        count as zero (with the gap rule of :mod:`mechcal.core.rank`).
     sigma : dict, optional
         Standard deviation per channel (data units), as for :func:`mechcal.calibrate`.
     priority : sequence of str, optional
@@ -152,107 +249,10 @@ def identifiable_subset(mechanism, data, free=None, *, fixed=None, d=None, rcond
     -------
     IdentifiabilityReport
     """
-    names = tuple(mechanism.parameter_names)
-    p = len(names)
-    mask = _free_mask(mechanism, free, fixed)
-    idx = np.flatnonzero(mask)
-    Rs, norms, live, d = _scaled_R(mechanism, data, mask, d, sigma, chunk_size)
-    pf = idx.size
-    order = list(priority or ())
-    unknown = [n for n in order if n not in names]
-    if unknown:
-        raise UserError(f"priority: unknown parameter {unknown[0]!r}")
-    rank_of = {n: k for k, n in enumerate(order)}
-    prio = np.array([rank_of.get(names[j], len(order) + j) for j in idx])
-
-    sv = np.linalg.svd(Rs, compute_uv=False)
-    rank = _svd_rank(sv, rcond)
-    Rq, perm = _pivoted_qr(Rs, prio)
-    diag = np.abs(np.diag(Rq))
-    diag_rel = diag / diag[0] if diag.size and diag[0] > 0 else diag
-    qr_rank = int(np.count_nonzero(diag_rel > rcond))
-    notes = []
-    if qr_rank != rank:
-        notes.append(f"the pivoted QR's diagonal suggests rank {qr_rank}, the singular values "
-                     f"rank {rank}; the singular values decide")
-    method = "pivoted QR"
-    keep_local = np.sort(perm[:rank])
-    kept_sv = np.linalg.svd(Rs[:, keep_local], compute_uv=False) if rank else np.zeros(0)
-    if rank and _svd_rank(kept_sv, rcond) < rank:
-        # The pivoted QR missed (rare): choose from the leading right singular vectors.
-        _, _, Vt = np.linalg.svd(Rs)
-        _, gks = _pivoted_qr(Vt[:rank], prio)
-        keep_local = np.sort(gks[:rank])
-        kept_sv = np.linalg.svd(Rs[:, keep_local], compute_uv=False)
-        method = "singular vectors"
-        perm = np.concatenate([gks[:rank], [j for j in perm if j not in set(gks[:rank])]])
-        if _svd_rank(kept_sv, rcond) < rank:
-            raise RuntimeError("no full-rank subset of the identifiable size found")  # pragma: no cover
-    # Fixed ones in parameter order: the pivots among exact redundancies follow rounding.
-    fixed_local = sorted(j for j in perm if j not in set(keep_local))
-    kept = np.zeros(p, bool)
-    kept[idx[keep_local]] = True
-
-    # Each fixed column as a combination of the kept ones (scaled): Rs_k x = Rs_j.
-    details = []
-    absorbed_terms = {int(idx[k]): {} for k in keep_local}
-    K = Rs[:, keep_local]
-    for jl in fixed_local:
-        j = int(idx[jl])
-        coef = np.zeros(p)
-        if not live[jl]:
-            details.append(FixedParameter(names[j], "no effect on the measurements", names[j],
-                                          coef, 0.0))
-            continue
-        x, *_ = np.linalg.lstsq(K, Rs[:, jl], rcond=None)
-        resid = float(np.linalg.norm(K @ x - Rs[:, jl]))
-        x[np.abs(x) < COEFFICIENT_TOLERANCE] = 0.0
-        own = x * norms[jl] / norms[keep_local]           # J_j = sum_k own_k J_k
-        coef[idx[keep_local]] = own
-        acts = f"{names[j]} ≡ {_terms(coef, names)}"
-        null = -coef                                      # e_j - sum_k c_k e_k, own units,
-        null[j] = 1.0                                     # largest coefficient 1, first positive
-        null /= np.abs(null).max()
-        null *= np.sign(null[np.flatnonzero(null)[0]])
-        details.append(FixedParameter(names[j], acts, _terms(null, names), coef, resid))
-        for kl, c in zip(keep_local, own):
-            if c != 0:
-                absorbed_terms[int(idx[kl])][j] = c
-    absorbed = {}
-    for k, terms in absorbed_terms.items():
-        if terms:
-            coef = np.zeros(p)
-            coef[k] = 1.0
-            for j, c in terms.items():
-                coef[j] = c
-            absorbed[names[k]] = _terms(coef, names)
-    cond = float(kept_sv[0] / kept_sv[-1]) if rank and kept_sv[-1] > 0 else float("inf")
-    gap = float(sv[rank - 1] / sv[rank]) if 0 < rank < pf and sv[rank] > 0 else float("inf")
-    if rank and cond > WEAK_CONDITION:
-        msg = (f"the kept parameters are nearly redundant (condition {cond:.3g} of their scaled "
-               f"Jacobian, smallest singular value {kept_sv[-1] / sv[0]:.2g} of the largest): "
-               f"near, not exact, redundancies count as identifiable at rcond {rcond:g}; "
-               f"linearise at the nominal design, where structural ones are exact, or raise rcond")
-        notes.append(msg)
-        warnings.warn(msg, RankDeficiencyWarning, stacklevel=2)
-    if rank < pf and np.isfinite(gap) and gap < 1e3:
-        msg = (f"the cut between identifiable and not is unclear (singular values "
-               f"{sv[rank - 1]:.3g} and {sv[rank]:.3g} relative to {sv[0]:.3g} either side of "
-               f"rcond {rcond:g}); linearise at the nominal design or adjust rcond")
-        notes.append(msg)
-        warnings.warn(msg, RankDeficiencyWarning, stacklevel=2)
-    return IdentifiabilityReport(
-        parameter_names=names, free=mask, kept=kept, rank=rank,
-        fixed=tuple(names[idx[j]] for j in fixed_local), details=tuple(details), absorbed=absorbed,
-        singular_values=sv, pivot_order=tuple(names[idx[j]] for j in perm),
-        pivot_diagonal=diag_rel, kept_singular_values=kept_sv, kept_condition=cond, gap=gap,
-        rcond=float(rcond), d=d, method=method, notes=tuple(notes))
+    mask = resolve_free(mechanism, free, fixed)
+    lin, d = _linearized(mechanism, data, mask, d, sigma, chunk_size)
+    return analyse_linearization(mechanism, lin, mask, d, rcond, priority)
 
 
-def _terms(coef, names) -> str:
-    """``combination_text`` with magnitude-aware rounding (coefficients may mix units)."""
-    c = np.where(np.abs(coef) > 0, coef, 0.0)
-    return combination_text(c, names, tol=1e-300)
-
-
-__all__ = ["identifiable_subset", "scaled_rank", "IdentifiabilityReport", "FixedParameter", "RankInfo"]
+__all__ = ["identifiable_subset", "analyse_linearization", "scaled_rank", "IdentifiabilityReport",
+           "FixedParameter", "RankInfo"]

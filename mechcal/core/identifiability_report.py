@@ -2,12 +2,21 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from .uncertainty import combination_text
 
-@dataclass(frozen=True)
+
+def terms(coef, names) -> str:
+    """``combination_text`` with magnitude-aware rounding (coefficients may mix units)."""
+    c = np.where(np.abs(coef) > 0, coef, 0.0)
+    return combination_text(c, names, tol=1e-300)
+
+
+@dataclass(frozen=True, eq=False)
 class FixedParameter:
     """Why one parameter was fixed.
 
@@ -31,13 +40,29 @@ class FixedParameter:
     """
 
     name: str
-    acts_as: str
-    null_direction: str
     coefficients: np.ndarray
     residual: float
+    names: tuple = ()
+    live: bool = True
+
+    @functools.cached_property
+    def acts_as(self) -> str:
+        if not self.live:
+            return "no effect on the measurements"
+        return f"{self.name} ≡ {terms(self.coefficients, self.names)}"
+
+    @functools.cached_property
+    def null_direction(self) -> str:
+        if not self.live:
+            return self.name
+        null = -self.coefficients                         # e_j - sum_k c_k e_k, own units,
+        null[self.names.index(self.name)] = 1.0           # largest coefficient 1, first positive
+        null = null / np.abs(null).max()
+        null *= np.sign(null[np.flatnonzero(null)[0]])
+        return terms(null, self.names)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class IdentifiabilityReport:
     """What :func:`identifiable_subset` found.
 
@@ -50,18 +75,22 @@ class IdentifiabilityReport:
     kept : ndarray of bool (p,)
         The maximal identifiable subset: calibrate these (``free=report.kept_names``).
     rank : int
-        Numerical rank of the scaled Jacobian of the candidates (= ``kept.sum()``).
+        Numerical rank of the scaled Jacobian of the candidates (= ``kept.sum()``), from the
+        diagonal of the pivoted QR by the rules of :mod:`mechcal.core.rank`.
     fixed : tuple of str
         Candidates fixed because the data do not determine them, in parameter order.
     details : tuple of FixedParameter
-        Why each was fixed (same order as ``fixed``).
+        Why each was fixed (same order as ``fixed``; solved when first asked for).
     absorbed : dict of str to str
         For each kept parameter that absorbs fixed ones, the combination it
         then estimates, e.g. ``{"d2": "d2 + d3 + d4"}``.
+    scaled_R : ndarray (n_free, n_free)
+        The triangular factor of the Jacobian of the candidates, columns of unit norm.
     singular_values : ndarray (n_free,)
-        Singular values of the scaled Jacobian of the candidates, descending.
-    pivot_order : tuple of str
-        Candidates in the order the pivoted QR took them.
+        Its singular values, descending (computed when first asked for).
+    pivots : ndarray of int
+        Indices (into all parameters) of the candidates in the order the pivoted QR took
+        them (``pivot_order``: their names).
     pivot_diagonal : ndarray (n_free,)
         ``|R_kk| / |R_00|`` of the pivoted QR, in pivot order.
     kept_singular_values : ndarray (rank,)
@@ -85,18 +114,53 @@ class IdentifiabilityReport:
     kept: np.ndarray
     rank: int
     fixed: tuple
-    details: tuple
-    absorbed: dict
-    singular_values: np.ndarray
-    pivot_order: tuple
+    explain: object
+    scaled_R: np.ndarray
+    pivots: np.ndarray
     pivot_diagonal: np.ndarray
     kept_singular_values: np.ndarray
     kept_condition: float
-    gap: float
     rcond: float
     d: np.ndarray
     method: str = "pivoted QR"
     notes: tuple = field(default_factory=tuple)
+    rank_text: str = ""
+
+    @property
+    def pivot_order(self) -> tuple:
+        """Candidates in the order the pivoted QR took them."""
+        return tuple(self.parameter_names[j] for j in self.pivots)
+
+    @functools.cached_property
+    def singular_values(self) -> np.ndarray:
+        """Singular values of the scaled Jacobian of the candidates, descending."""
+        return np.linalg.svd(self.scaled_R, compute_uv=False)
+
+    @functools.cached_property
+    def gap(self) -> float:
+        """``sigma[rank - 1] / sigma[rank]``: how clearly the identifiable part stands above the rest."""
+        sv, r = self.singular_values, self.rank
+        return float(sv[r - 1] / sv[r]) if 0 < r < sv.size and sv[r] > 0 else float("inf")
+
+    @functools.cached_property
+    def details(self) -> tuple:
+        """Why each fixed parameter was fixed (FixedParameter, in the order of ``fixed``)."""
+        return self.explain()
+
+    @functools.cached_property
+    def absorbed(self) -> dict:
+        """For each kept parameter that absorbs fixed ones, the combination it then estimates."""
+        names = self.parameter_names
+        out = {}
+        for k in np.flatnonzero(self.kept):
+            coef = np.zeros(len(names))
+            for f in self.details:
+                if f.live and f.coefficients[k] != 0:
+                    coef[names.index(f.name)] = f.coefficients[k]
+            if coef.any():
+                coef[k] = 1.0
+                out[names[k]] = terms(coef, names)
+        return out
 
     @property
     def kept_names(self) -> list:

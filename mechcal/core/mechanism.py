@@ -64,9 +64,14 @@ class _Declared:
 
     def __init__(self, attr: str, part: str):
         self.attr, self.part = attr, part
+        self.key = f"{attr}.{part}"
         self.__doc__ = f"The {part} of ``{attr}``, in order."
 
     def __get__(self, obj, owner):
+        if obj is not None:
+            cached = obj.__dict__.get("_declared")
+            if cached is not None:       # fixed once Mechanism.__init__ has checked them
+                return cached[self.key]
         target = owner if obj is None else obj
         value = getattr(target, self.attr)
         if value is None and self.attr == "constraints":
@@ -117,6 +122,8 @@ class Mechanism(ABC):
         if problems:
             raise TypeError(f"{type(self).__name__}: {problems[0]}")
         self.design = design
+        self._declared = None
+        self._declared = {d.key: d.__get__(self, type(self)) for d in _DECLARED}
         self.nominal = design.values(self.parameter_names, self.parameter_kinds,
                                      self.units_of(self.parameter_kinds))
 
@@ -368,3 +375,6 @@ class Mechanism(ABC):
     def __repr__(self):
         s = self.shape
         return f"<{type(self).__name__} {self.name!r}: p={s['p']}, r={s['r']}, q={s['q']}, m={s['m']}>"
+
+
+_DECLARED = tuple(v for v in vars(Mechanism).values() if isinstance(v, _Declared))

@@ -60,16 +60,20 @@ class CalibrationProblem:
     def __init__(self, mechanism, data: Measurements, free, sigma=None, chunk_size=50_000):
         self.mechanism = mechanism
         self.data = data
-        self.free = np.asarray(free, dtype=bool)
-        self._all_free = bool(self.free.all())
-        self._n_free = int(self.free.sum())
-        self._free_idx = None if self._all_free else np.flatnonzero(self.free)
-        self._work = None          # the QR work array, reused by every linearisation
+        self.set_free(free)        # also: no QR work array yet (it is reused by every linearisation)
         self.chunk_size = int(chunk_size)
         self.n_equations = data.n * mechanism.shape["m"]
         self._report = report_factors(mechanism.constraint_kinds, mechanism,
                                       data.length_unit, data.angle_unit)
         self._setup_weights(sigma)
+
+    def set_free(self, free) -> None:
+        """Free other parameters (weights and factors are kept; the next linearisation follows)."""
+        self.free = np.asarray(free, dtype=bool)
+        self._all_free = bool(self.free.all())
+        self._n_free = int(self.free.sum())
+        self._free_idx = None if self._all_free else np.flatnonzero(self.free)
+        self._work = None
 
     def _setup_weights(self, sigma):
         mech = self.mechanism
@@ -222,3 +226,20 @@ class CalibrationProblem:
         self._last_residuals = (d.tobytes(), raw_all)
         return Linearization(R[:pf, :pf], R[:pf, pf].copy(), rss,
                              float(np.sqrt(sq / self.n_equations)), mx)
+
+
+def restrict(lin: Linearization, columns) -> Linearization:
+    """The linearisation of the same problem with only ``columns`` of the parameters free.
+
+    ``J = Q R``, so ``J[:, cols] = Q R[:, cols]``: the triangular factor of the
+    subset is that of the small ``[R[:, cols] | Qᵀ F]`` (no pose is evaluated again).
+    """
+    columns = np.asarray(columns, dtype=int)
+    k = columns.size
+    A = np.empty((max(lin.R.shape[0], k + 1), k + 1), order="F")
+    A[:lin.R.shape[0], :k] = lin.R[:, columns]
+    A[:lin.R.shape[0], k] = lin.qtf
+    A[lin.R.shape[0]:] = 0.0
+    qr = lapack().dgeqrf(A, overwrite_a=True)[0]
+    R = qr[:k + 1] * upper_mask(k + 1, k + 1)
+    return Linearization(R[:k, :k].copy(), R[:k, k].copy(), lin.rss, lin.rms, lin.max_abs)

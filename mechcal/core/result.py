@@ -122,6 +122,9 @@ class Result:
         Gauss-Newton solution (``subspace.d_gauss_newton``).
     provenance : dict
         mechcal version, data hashes and sources (and the pipeline's hash when run from one).
+    structure : StepSVD or None
+        The SVD at the nominal design, which capped the rank (see
+        :mod:`mechcal.core.rank`) and names the null directions.
     """
 
     mechanism: str
@@ -146,6 +149,7 @@ class Result:
     validation: ValidationResult | None = None
     stages: dict = field(default_factory=dict)
     provenance: dict = field(default_factory=dict)
+    structure: object | None = None
     extra: dict = field(default_factory=dict)
 
     @property
@@ -155,7 +159,8 @@ class Result:
     @functools.cached_property
     def _uncertainty(self):
         last = self.history[-1]
-        return analyse(last.svd, last.lin.rss, self.residual.size, self.free, self.parameter_names)
+        return analyse(last.svd, last.lin.rss, self.residual.size, self.free, self.parameter_names,
+                       self.structure)
 
     @property
     def null_space(self) -> tuple:

@@ -22,6 +22,7 @@ import numpy as np
 from ..errors import DomainError
 from .common import column_scale, lapack, svd_of
 from .problem import CalibrationProblem, Linearization
+from .rank import decide_rank
 
 #: The ``mechcal`` logger's child for the solver: debug lines per Gauss-Newton iteration.
 log = logging.getLogger("mechcal.solver")
@@ -120,7 +121,8 @@ class StepSVD:
     R : ndarray (pf, pf)
         Triangular factor of ``J`` (own units); ``sigma_raw`` comes from it.
     rank : int
-        Number of singular values above ``rcond · sigma[0]``.
+        The numerical rank (:func:`mechcal.core.rank.decide_rank`: rounding,
+        gaps, and the structure at the nominal design).
     rhs : ndarray (pf,)
         ``Σ⁻¹ Uᵀ Jᵀ δr`` for the first ``rank`` components, zero for the rest:
         the least-squares (minimum-norm) step is ``y = rhs``.
@@ -132,6 +134,8 @@ class StepSVD:
     R: np.ndarray
     rank: int
     rhs: np.ndarray
+    rank_rule: str = "full"
+    rank_text: str = "full rank"
 
     @functools.cached_property
     def sigma_raw(self) -> np.ndarray:
@@ -156,16 +160,18 @@ class StepSVD:
         return self.rhs
 
 
-def decompose(lin: Linearization, rcond: float, scaling: str = "columns") -> StepSVD:
-    """SVD of the (scaled) linearised system."""
+def decompose(lin: Linearization, rcond: float, scaling: str = "columns",
+              rank_cap: int | None = None) -> StepSVD:
+    """SVD of the (scaled) linearised system; ``rank_cap``: the rank at the nominal design."""
     R = lin.R
     pf = R.shape[1]
     scale = column_scale(R, scaling)
     W, sigma, Vt = svd_of(R * scale)
-    rank = int(np.count_nonzero(sigma > rcond * sigma[0])) if pf and sigma[0] > 0 else 0
+    decision = decide_rank(sigma, rcond, rank_cap)
+    rank = decision.rank
     rhs = np.zeros(pf)
     rhs[:rank] = -(W[:, :rank].T @ lin.qtf) / sigma[:rank]
-    return StepSVD(scale, sigma, Vt.T, R, rank, rhs)
+    return StepSVD(scale, sigma, Vt.T, R, rank, rhs, decision.rule, decision.text)
 
 
 @dataclass(frozen=True)
@@ -187,7 +193,8 @@ def _report(callback, i, d, lin, svd, step_norm):
 
 
 def gauss_newton(problem: CalibrationProblem, d0, options: SolverOptions | None = None, *,
-                 steps=None, lin0=None, callback: Callable | None = None):
+                 steps=None, lin0=None, svd0: StepSVD | None = None, callback: Callable | None = None,
+                 rank_cap: int | None = None):
     """Iterate ``d_{i+1} = d_i + δd_i`` from ``d0`` while the deviations decrease.
 
     Parameters
@@ -198,12 +205,15 @@ def gauss_newton(problem: CalibrationProblem, d0, options: SolverOptions | None 
     steps : callable, optional
         ``steps(i, svd) -> y`` overrides the components of step ``i`` (used by the
         weak-subspace stage); by default the least-squares components.
-    lin0 : Linearization, optional
-        The linearisation at ``d0`` if the caller has it already.
+    lin0, svd0 : Linearization, StepSVD, optional
+        The linearisation at ``d0`` and its decomposition, if the caller has them already.
     callback : callable, optional
         Called with an :class:`IterationInfo` at the start values and after
         every accepted step (the ``mechcal.solver`` logger says the same at
         debug level).
+    rank_cap : int, optional
+        The rank at the nominal design: no iterate has a larger one (near
+        redundancies away from the design stay redundancies).
 
     Returns
     -------
@@ -219,7 +229,7 @@ def gauss_newton(problem: CalibrationProblem, d0, options: SolverOptions | None 
     free = problem.free
     d = np.array(d0, dtype=float)
     lin = problem.linearize(d) if lin0 is None else lin0
-    svd = decompose(lin, rcond, scaling)
+    svd = decompose(lin, rcond, scaling, rank_cap) if svd0 is None else svd0
     history = [Iterate(d, lin, svd)]
     _report(callback, 0, d, lin, svd, 0.0)
     nfev = 1
@@ -245,7 +255,7 @@ def gauss_newton(problem: CalibrationProblem, d0, options: SolverOptions | None 
         step_norm = float(np.sqrt(step_s @ step_s))
         small = step_norm <= xtol * (np.sqrt(d_s @ d_s) + xtol)
         d, lin = d_new, lin_new
-        svd = decompose(lin, rcond, scaling)
+        svd = decompose(lin, rcond, scaling, rank_cap)
         history.append(Iterate(d, lin, svd))
         _report(callback, len(history) - 1, d, lin, svd, step_norm)
         if small:

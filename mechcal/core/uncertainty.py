@@ -76,8 +76,15 @@ def _sparse_basis(N):
     return A
 
 
-def analyse(svd: StepSVD, rss: float, n_equations: int, free, names) -> Uncertainty:
-    """Covariance ``s² (JᵀJ)⁺`` with ``s² = rss / (N - rank)``, and what is not identifiable."""
+def analyse(svd: StepSVD, rss: float, n_equations: int, free, names, structure: StepSVD | None = None
+            ) -> Uncertainty:
+    """Covariance ``s² (JᵀJ)⁺`` with ``s² = rss / (N - rank)``, and what is not identifiable.
+
+    ``structure``: the SVD at the nominal design; where it has the same rank,
+    the null directions are named from it (there the model's redundancies are
+    exact, so their coefficients are the structural ones, not perturbed by the
+    iterate).
+    """
     p = len(free)
     pf = int(np.sum(free))
     rank = svd.rank
@@ -97,20 +104,23 @@ def analyse(svd: StepSVD, rss: float, n_equations: int, free, names) -> Uncertai
     notes = ["" if f else "fixed" for f in free]
     nulls = []
     if rank < pf:
-        N = svd.V[:, rank:] * svd.scale[:, None]        # own units
+        src = structure if structure is not None and structure.rank == rank else svd
+        N = src.V[:, rank:] * src.scale[:, None]        # own units
         basis = _sparse_basis(N / np.linalg.norm(N, axis=0))
+        rows = []
         for row in basis:
             row = row / np.abs(row).max()
             row = row * np.sign(row[np.flatnonzero(np.abs(row) > 1e-8)[0]])  # 'a - b', not '-a + b'
+            rows.append(row)
             full = np.zeros(p)
             full[idx] = row
             nulls.append(NullDirection(full, combination_text(full, names)))
-        involved = np.abs(svd.V[:, rank:]).max(axis=1) > 1e-8
+        rows = np.array(rows)
         for jf, j in enumerate(idx):
-            if involved[jf]:
+            k = int(np.argmax(np.abs(rows[:, jf])))
+            if abs(rows[k, jf]) > 1e-6:          # the parameter moves along a null direction
                 std[j] = np.nan
-                combo = next(nd.text for nd in nulls if abs(nd.coefficients[j]) > 1e-8)
-                notes[j] = f"not identifiable: moves along the null direction {combo}"
+                notes[j] = f"not identifiable: moves along the null direction {nulls[k].text}"
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(std, std)
     corr[~np.isfinite(corr)] = np.nan
