@@ -7,19 +7,23 @@ then hands the validated values to the engine or to a stage.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from ._version import __version__
 from .core.calibrate import solve
+from .core.data import Measurements
 from .core.mechanism import Mechanism
 from .core.solver import SolverOptions
-from .errors import UserError
+from .errors import DomainError, FitWarning, UserError
 from .io.measurements import read_measurements as _read_measurements
 from .io.models import check_keywords
 from .pipeline.run import run_pipeline as _run_pipeline
 from .plugins import load_mechanism as _load_mechanism
 from .plugins import registry
 from .simulation import simulate
+from .stages.calibration.diagnosis import every_pose_off, explain_error, with_causes
 from .stages.calibration.settings import Parameters, Solver, Weights
 from .stages.subspace import run_modified
 from .stages.subspace.optimizer import DEFAULT_EVALUATIONS, DEFAULT_POPULATION, DEFAULT_SEED
@@ -75,9 +79,13 @@ def read_measurements(path, mechanism: Mechanism, units=None):
     return _read_measurements(path, mechanism, units)
 
 
-def run_pipeline(path_or_dict, output=None, quiet=True):
-    """Run a pipeline (a YAML file or its content as a dict); write and return the result."""
-    return _run_pipeline(path_or_dict, output=output, quiet=quiet)
+def run_pipeline(path_or_dict, output=None, quiet=True, keep_failed=False):
+    """Run a pipeline (a YAML file or its content as a dict); write and return the result.
+
+    A calibration that fails its verdict raises :class:`~mechcal.errors.FitFailed`
+    (carrying the result) and writes nothing, unless ``keep_failed``.
+    """
+    return _run_pipeline(path_or_dict, output=output, quiet=quiet, keep_failed=keep_failed)
 
 
 def _free_names(mechanism, free):
@@ -91,7 +99,8 @@ def _free_names(mechanism, free):
 
 
 def calibrate(mechanism, data, *, free=None, fixed=None, sigma=None, d0=None,
-              max_iterations: int = _S.max_iterations, ftol: float = _S.ftol, xtol: float = _S.xtol,
+              loss: str = _S.loss, loss_scale=_S.loss_scale, max_iterations: int = _S.max_iterations,
+              ftol: float = _S.ftol, xtol: float = _S.xtol,
               rcond: float = _S.rcond, scaling: str = _S.scaling, chunk_size: int = _S.chunk_size,
               outlier_factor: float = _S.outlier_factor, validation=None, provenance=None,
               callback=None):
@@ -114,9 +123,11 @@ def calibrate(mechanism, data, *, free=None, fixed=None, sigma=None, d0=None,
         Standard deviation of each measured channel, in the data's units.
     d0 : array_like (p,), optional
         Start values (default: the nominal design).
-    max_iterations, ftol, xtol, rcond, scaling, chunk_size, outlier_factor
+    max_iterations, ftol, xtol, rcond, scaling, chunk_size, outlier_factor, loss, loss_scale
         The solver's settings, as in a pipeline's ``solver:`` block
-        (:class:`mechcal.core.solver.SolverOptions` says what each means).
+        (:class:`mechcal.core.solver.SolverOptions` says what each means;
+        ``loss``: ``linear``, ``huber``, ``soft_l1``, ``cauchy`` or ``tukey``,
+        see :mod:`mechcal.core.robust`).
     validation : Measurements, optional
         Held-out poses: residuals before and after are reported.
     provenance : dict, optional
@@ -128,6 +139,10 @@ def calibrate(mechanism, data, *, free=None, fixed=None, sigma=None, d0=None,
     Returns
     -------
     Result
+        With ``result.verdict``: whether the fit explains its data
+        (:mod:`mechcal.core.verdict`); a verdict other than ``explains`` is
+        also a :class:`~mechcal.errors.FitWarning`.  A failed fit is returned,
+        not raised: look at ``result.verdict.code``.
 
     Raises
     ------
@@ -140,10 +155,32 @@ def calibrate(mechanism, data, *, free=None, fixed=None, sigma=None, d0=None,
     if sigma is not None:
         check_keywords(Weights, sigma=sigma)
     solver = check_keywords(Solver, max_iterations=max_iterations, ftol=ftol, xtol=xtol, rcond=rcond,
-                            scaling=scaling, chunk_size=chunk_size, outlier_factor=outlier_factor)
+                            scaling=scaling, chunk_size=chunk_size, outlier_factor=outlier_factor,
+                            loss=loss, loss_scale=loss_scale)
     prov = {"mechcal_version": __version__, **(provenance or {})}
-    return solve(mechanism, data, free=params.free, fixed=params.fixed, sigma=sigma, d0=d0,
-                 options=solver.options(), validation=validation, provenance=prov, callback=callback)
+    _suspect_data(mechanism, data, d0)
+    result = solve(mechanism, data, free=params.free, fixed=params.fixed, sigma=sigma, d0=d0,
+                   options=solver.options(), validation=validation, provenance=prov, callback=callback)
+    result = with_causes(result, mechanism, data)
+    if result.verdict.code != "explains":
+        warnings.warn(result.verdict.text(), FitWarning, stacklevel=2)
+    return result
+
+
+def _suspect_data(mechanism, data, d0):
+    """Before a fit from the design: every pose far off for a reason found, or out of the domain."""
+    if d0 is not None or not isinstance(data, Measurements):
+        return
+    with np.errstate(all="ignore"):
+        f, outside = mechanism.evaluate_f(mechanism.nominal, data.S, data.V)
+    bad = mechanism._outside(f, outside)
+    if bad.sum() > data.n // 2:
+        try:
+            mechanism.raise_domain(bad)
+        except DomainError as exc:
+            raise explain_error(exc.located(data.source), mechanism, data) from None
+    if not bad.any():
+        every_pose_off(mechanism, data, f)
 
 
 def modified_calibration(mechanism: Mechanism, data, result, *, sigma=None,

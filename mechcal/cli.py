@@ -31,6 +31,9 @@ def _parser() -> argparse.ArgumentParser:
     src.add_argument("--example", choices=EXAMPLES, help="run a bundled example")
     run.add_argument("--output", "-o", help="output directory (overrides output.directory)")
     run.add_argument("--quiet", "-q", action="store_true", help="print no report")
+    run.add_argument("--keep-failed", action="store_true",
+                     help="write the results of a calibration that fails its verdict (marked failed; "
+                          "the exit status is still 2)")
 
     val = sub.add_parser("validate", help="check a pipeline, its mechanism and data, without running")
     val.add_argument("pipeline")
@@ -133,9 +136,9 @@ def _run(args) -> int:
         with resources.as_file(ref) as path:
             # The package folder may be read-only: results go below the current folder.
             output = args.output or Path.cwd() / f"{args.example}-results"
-            run_pipeline(path, output=output, quiet=args.quiet)
+            run_pipeline(path, output=output, quiet=args.quiet, keep_failed=args.keep_failed)
         return 0
-    run_pipeline(args.pipeline, output=args.output, quiet=args.quiet)
+    run_pipeline(args.pipeline, output=args.output, quiet=args.quiet, keep_failed=args.keep_failed)
     return 0
 
 

@@ -13,6 +13,8 @@ import copy
 __all__ = [
     "UserError",
     "DomainError",
+    "FitFailed",
+    "GrossError",
     "RankDeficiencyWarning",
     "PluginWarning",
     "FitWarning",
@@ -87,6 +89,38 @@ class DomainError(UserError):
 
     def __init__(self, message: str, poses=(), where: str | None = None):
         self.poses = tuple(int(p) for p in poses)
+        super().__init__(message, where)
+
+
+class GrossError(UserError):
+    """The data cannot be right at the design values (a pose, or every pose, far off).
+
+    Attributes
+    ----------
+    every : bool
+        True if every pose is off (units, column order, assembly mode), False
+        for a few poses (wrong rows).
+    """
+
+    def __init__(self, message: str, where: str | None = None, every: bool = False):
+        self.every = every
+        super().__init__(message, where)
+
+
+class FitFailed(UserError):
+    """A pipeline's calibration does not explain its data (``result.verdict.code == "fails"``).
+
+    Attributes
+    ----------
+    result : Result
+        The failed result (written only with ``keep_failed``).
+    written : list of Path
+        The files written (``keep_failed``), else empty.
+    """
+
+    def __init__(self, message: str, where: str | None = None, result=None, written=()):
+        self.result = result
+        self.written = list(written)
         super().__init__(message, where)
 
 

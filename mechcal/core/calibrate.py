@@ -13,13 +13,15 @@ import numpy as np
 
 from ..errors import RankDeficiencyWarning, UserError
 from .common import column_norms
-from .data import Measurements, check_gross_errors, report_factors
+from .data import Measurements, check_gross_errors, extent, report_factors
 from .identifiability import analyse_linearization
 from .parameters import resolve_free, sigma_in_mechanism_units
 from .problem import CalibrationProblem, restrict
 from .result import Result, ValidationResult
-from .solver import SolverOptions, decompose, gauss_newton
+from .robust import DEFAULT_K, Loss, robust_scale
+from .solver import SolverOptions, Status, decompose, gauss_newton
 from .uncertainty import analyse
+from .verdict import judge
 
 
 def start_values(mechanism, d0) -> np.ndarray:
@@ -56,9 +58,13 @@ def solve(mechanism, data: Measurements, *, free=None, fixed=None, sigma=None, d
     sigma_mech = sigma_in_mechanism_units(mechanism, sigma, data)
     problem = CalibrationProblem(mechanism, data, mask, sigma_mech, options.chunk_size)
     identifiability = None
+    robust = options.loss != "linear"
     try:
         lin0 = problem.linearize(d_start)
-        check_gross_errors(problem.residuals(d_start), data, options.outlier_factor, data.length_unit)
+        # With a robust loss the poses far off are what it fits around: only the check that
+        # every pose is off stays.
+        check_gross_errors(problem.residuals(d_start), data, 0.0 if robust else options.outlier_factor,
+                           data.length_unit)
         structure = None
         if identifiable:
             # The candidates' first linearisation serves the analysis and the solve alike.
@@ -82,13 +88,49 @@ def solve(mechanism, data: Measurements, *, free=None, fixed=None, sigma=None, d
                 structure = kept_svd["svd"]
         structure = structure or _structure(problem, d_start, lin0, options)
         start = np.array_equal(d_start, mechanism.nominal)
+        cap = None if structure is None else structure.rank
         history, status, nfev = gauss_newton(problem, d_start, options, lin0=lin0, callback=callback,
-                                             svd0=structure if start else None,
-                                             rank_cap=None if structure is None else structure.rank)
+                                             svd0=structure if start else None, rank_cap=cap)
+        if robust:
+            history, status, nfev = _robust_passes(problem, history, status, nfev, options, cap,
+                                                   callback)
     except UserError as exc:
         raise exc.located(data.source) from None
     return make_result(mechanism, problem, history, status, nfev, d_start, validation, provenance,
                        identifiability=identifiability, structure=structure)
+
+
+#: Passes of the robust fit whose loss scale is re-estimated (``loss_scale: auto``).
+ROBUST_PASSES = 3
+
+
+def _robust_passes(problem, history, status, nfev, options, cap, callback):
+    """Iteratively reweighted Gauss-Newton from the least-squares solution (see core/robust.py).
+
+    Started from the least-squares solution, not the design: far from the
+    solution every pose looks like an outlier (a redescending loss would give
+    them all zero weight).  With ``loss_scale: auto`` the scale is the robust
+    scale of the residuals, re-estimated after each pass until it settles.
+    """
+    auto = options.loss_scale == "auto"
+    c_prev = None
+    for _ in range(ROBUST_PASSES):
+        d = history[-1].d
+        if auto:
+            white, _ = problem.whitened(d)
+            dof = max(white.size - history[-1].svd.rank, 1)
+            c = DEFAULT_K[options.loss] * robust_scale(white) * np.sqrt(white.size / dof)
+        else:
+            c = float(options.loss_scale)
+        if not c > 0:          # an exact fit: nothing to reweight
+            break
+        problem.loss = Loss(options.loss, c)
+        more, status, n = gauss_newton(problem, d, options, callback=callback, rank_cap=cap)
+        history, nfev = history[:-1] + more, nfev + n
+        if not auto or (c_prev is not None and abs(c - c_prev) <= 0.02 * c_prev):
+            break
+        c_prev = c
+    return history, status, nfev
 
 
 def _structure(problem, d_start, lin0, options):
@@ -131,6 +173,15 @@ def make_result(mechanism, problem, history, status, nfev, d_start, validation=N
             f"coordinates) is returned.",
             RankDeficiencyWarning, stacklevel=3)
     val = None if validation is None else validation_result(mechanism, last.d, d_start, validation)
+    white, weights = problem.whitened(last.d)
+    converged = status in (Status.DEVIATIONS_STALLED, Status.SMALL_STEP)
+    raw = problem.residuals(last.d)
+    lengths = [j for j, k in enumerate(mechanism.constraint_kinds) if k == "length"]
+    verdict = judge(white, data.pose, weighted=problem.sigma is not None, rank=last.svd.rank,
+                    n_free=int(mask.sum()), cost=_ls_cost(white), cost_nominal=history[0].lin.rss,
+                    converged=converged, status_text=status.message, unit=data.length_unit,
+                    raw_scale=robust_scale(raw[:, lengths]) if lengths else 0.0,
+                    extent=extent(mechanism, data))
     prov = {"data_source": data.source, "data_sha256": data.sha256}
     if validation is not None:
         prov.update(validation_source=validation.source, validation_sha256=validation.sha256)
@@ -139,9 +190,15 @@ def make_result(mechanism, problem, history, status, nfev, d_start, validation=N
         mechanism=mechanism.name, parameter_names=names, parameter_units=mechanism.parameter_units,
         parameter_kinds=mechanism.parameter_kinds,
         free=mask, d_nominal=d_start, d=last.d, history=history, status=status, nfev=nfev,
-        rank=last.svd.rank, residual=problem.residuals(last.d), pose=data.pose,
+        rank=last.svd.rank, residual=raw, pose=data.pose,
         constraint_names=mechanism.constraint_names,
         constraint_kinds=mechanism.constraint_kinds, length_unit=data.length_unit,
         angle_unit=data.angle_unit, weighted=problem.sigma is not None,
         identifiability=identifiability, validation=val,
-        provenance=prov, extra=dict(extra or {}), structure=structure)
+        provenance=prov, extra=dict(extra or {}), structure=structure, verdict=verdict,
+        weights=weights, loss=problem.loss)
+
+
+def _ls_cost(white) -> float:
+    """The least-squares cost of whitened residuals (the same yardstick for every loss)."""
+    return float(np.einsum("ij,ij->", white, white))

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..errors import UserError, describe_rows
+from ..errors import GrossError, UserError, describe_rows
 from . import units as _units
 
 
@@ -31,6 +31,10 @@ class Measurements:
         Hash of the source file's bytes (or of the arrays).
     line : ndarray of str, shape (n,), optional
         Line labels for straightness tests, where the data has a ``line`` column.
+    unmeasured : tuple of str
+        Outputs the data do not measure (self-calibration: each pose's value is
+        an unknown estimated with the parameters); their columns of ``V`` hold
+        NaN.  Empty for an externally measured data set.
     """
 
     S: np.ndarray
@@ -41,6 +45,7 @@ class Measurements:
     source: str = "<array>"
     sha256: str = ""
     line: np.ndarray | None = field(default=None)
+    unmeasured: tuple = ()
 
     @property
     def n(self) -> int:
@@ -48,9 +53,8 @@ class Measurements:
 
     def subset(self, rows) -> "Measurements":
         rows = np.asarray(rows)
-        return Measurements(self.S[rows], self.V[rows], self.pose[rows], self.length_unit,
-                            self.angle_unit, self.source, self.sha256,
-                            None if self.line is None else self.line[rows])
+        return replace(self, S=self.S[rows], V=self.V[rows], pose=self.pose[rows],
+                       line=None if self.line is None else self.line[rows])
 
 
 def from_arrays(mechanism, S, V, *, units=None, pose=None, source="<array>") -> Measurements:
@@ -103,13 +107,34 @@ def check_finite(values, names, source, first_row=0):
                         f"{source}: row {rows[0] + first_row}")
 
 
+def extent(mechanism, data, kind="length", data_units=True) -> float:
+    """The largest spread (max - min) of the measured outputs (else inputs) of ``kind``.
+
+    The size of the workspace the data cover: a yardstick for residuals; in
+    the data's units (else the mechanism's).
+    """
+    for names, kinds, values in ((mechanism.output_names, mechanism.output_kinds, data.V),
+                                 (mechanism.input_names, mechanism.input_kinds, data.S)):
+        cols = [j for j, (n, k) in enumerate(zip(names, kinds)) if k == kind and n not in data.unmeasured]
+        if cols and values.shape[0] > 1:
+            v = values[:, cols]
+            if data_units:
+                v = v * report_factors([kinds[j] for j in cols], mechanism, data.length_unit,
+                                       data.angle_unit)
+            return float((v.max(axis=0) - v.min(axis=0)).max())
+    return float("inf")
+
+
 def check_gross_errors(residual, data: Measurements, factor: float, unit: str) -> None:
     """Raise naming the poses whose residual exceeds ``factor`` times the median pose residual.
 
     Run at the start values: a good row is off by the manufacturing errors,
-    a wrong row (a typo, a swapped column) by far more.  ``factor <= 0`` disables it.
+    a wrong row (a typo, a swapped row) by far more.  ``factor <= 0`` disables
+    it (a robust loss fits around such poses instead).  Data where *every*
+    pose is off are found by :func:`mechcal.stages.calibration.diagnosis.every_pose_off`
+    before the fit and by the verdict after it.
     """
-    if factor <= 0 or residual.size == 0:
+    if residual.size == 0 or factor <= 0:
         return
     per_pose = np.abs(residual).max(axis=1)
     half = (per_pose.size - 1) // 2
@@ -120,8 +145,8 @@ def check_gross_errors(residual, data: Measurements, factor: float, unit: str) -
     bad = np.flatnonzero(per_pose > factor * typical)
     if bad.size:
         worst = bad[np.argmax(per_pose[bad])]
-        raise UserError(
+        raise GrossError(
             f"gross error: {bad.size} pose(s) have residuals more than {factor:g} times the median "
             f"({typical:.4g} {unit}) at the design values, up to {per_pose[worst]:.4g} {unit} at "
-            f"pose {data.pose[worst]}: poses {describe_rows(data.pose[bad])} (a wrong row? "
-            f"set solver.outlier_factor: 0 to accept them)", data.source)
+            f"pose {data.pose[worst]}: poses {describe_rows(data.pose[bad])} (a wrong row? a robust "
+            f"loss (solver.loss) fits around them; solver.outlier_factor: 0 accepts them)", data.source)

@@ -15,6 +15,7 @@ import numpy as np
 from ..errors import DomainError, UserError, describe_rows
 from .common import lapack, upper_mask
 from .data import Measurements, report_factors
+from .robust import Loss
 
 
 @dataclass(frozen=True)
@@ -28,9 +29,12 @@ class Linearization:
     qtf : ndarray, shape (pf,)
         ``Qᵀ F`` (whitened): the least-squares step is ``-R⁻¹ qtf``.
     rss : float
-        Whitened residual sum of squares ``|F|²``.
+        Whitened residual sum of squares ``|F|²`` (with the loss's pose weights).
     rms, max_abs : float
         RMS and max of the raw constraint values, in the data's units.
+    cost : float
+        The objective the solver minimises: ``rss`` for least squares, the
+        robust loss's cost otherwise (:mod:`mechcal.core.robust`).
     """
 
     R: np.ndarray
@@ -38,6 +42,11 @@ class Linearization:
     rss: float
     rms: float
     max_abs: float
+    cost: float = float("nan")
+
+    def __post_init__(self):
+        if self.cost != self.cost:          # NaN: least squares, the cost is the rss
+            object.__setattr__(self, "cost", self.rss)
 
 
 class CalibrationProblem:
@@ -57,7 +66,9 @@ class CalibrationProblem:
         Poses per chunk when linearising.
     """
 
-    def __init__(self, mechanism, data: Measurements, free, sigma=None, chunk_size=50_000):
+    def __init__(self, mechanism, data: Measurements, free, sigma=None, chunk_size=50_000,
+                 loss: Loss | None = None):
+        self.loss = Loss() if loss is None else loss
         self.mechanism = mechanism
         self.data = data
         self.set_free(free)        # also: no QR work array yet (it is reused by every linearisation)
@@ -200,11 +211,21 @@ class CalibrationProblem:
         free_idx = self._free_idx
         sq = 0.0
         mx = 0.0
+        cost = 0.0
         raw_all = np.empty((self.data.n, m))
+        white_all = np.empty((self.data.n, m))
+        weights = np.ones(self.data.n)
         for sl in self._chunks():
             f, fw, Jw = self._in_chunk(self._whitened, d, sl)
             if not (np.isfinite(fw).all() and np.isfinite(Jw).all()):
                 self._raise_nonfinite(fw, Jw, sl)
+            white_all[sl] = fw
+            pose_cost, w = self.loss.pose_terms(fw)
+            cost += float(pose_cost.sum())
+            if not self.loss.linear:       # IRLS: each pose's rows scaled by the root of its weight
+                weights[sl] = w
+                root = np.sqrt(w)
+                fw, Jw = fw * root[:, None], Jw * root[:, None, None]
             nr = fw.size
             J2 = Jw.reshape(nr, -1)
             work[k:k + nr, :pf] = J2 if free_idx is None else J2[:, free_idx]
@@ -224,8 +245,18 @@ class CalibrationProblem:
         R = work[:k].copy()
         rss = float(R[:, pf] @ R[:, pf])
         self._last_residuals = (d.tobytes(), raw_all)
+        self._last_whitened = (d.tobytes(), white_all, weights)
         return Linearization(R[:pf, :pf], R[:pf, pf].copy(), rss,
-                             float(np.sqrt(sq / self.n_equations)), mx)
+                             float(np.sqrt(sq / self.n_equations)), mx,
+                             rss if self.loss.linear else cost)
+
+    def whitened(self, d):
+        """``(residuals, pose weights)`` at ``d``: whitened ``(n, m)`` (before the loss) and ``(n,)``."""
+        key, white, w = getattr(self, "_last_whitened", (None, None, None))
+        if key != np.asarray(d, dtype=float).tobytes():
+            self.linearize(np.asarray(d, dtype=float))
+            _, white, w = self._last_whitened
+        return white.copy(), w.copy()
 
 
 def restrict(lin: Linearization, columns) -> Linearization:

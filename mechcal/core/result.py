@@ -125,6 +125,15 @@ class Result:
     structure : StepSVD or None
         The SVD at the nominal design, which capped the rank (see
         :mod:`mechcal.core.rank`) and names the null directions.
+    verdict : Verdict
+        Whether the fit explains its data (:mod:`mechcal.core.verdict`):
+        ``verdict.code`` is ``explains``, ``warning`` or ``fails``, with the
+        reasons, the robust residual scale and the outlying poses.
+    weights : ndarray (n,)
+        The poses' weights in the last iteration (1 for least squares; a robust
+        loss's IRLS weights otherwise).
+    loss : Loss
+        The loss and its scale (``loss.name == "linear"``: least squares).
     """
 
     mechanism: str
@@ -150,7 +159,15 @@ class Result:
     stages: dict = field(default_factory=dict)
     provenance: dict = field(default_factory=dict)
     structure: object | None = None
+    verdict: object | None = None
+    weights: np.ndarray | None = None
+    loss: object | None = None
     extra: dict = field(default_factory=dict)
+
+    @property
+    def outlier(self) -> np.ndarray:
+        """Outlying poses ``(n,)`` (bool), by the post-fit check of every fit."""
+        return self.verdict.outliers
 
     @property
     def subspace(self):

@@ -50,7 +50,13 @@ class SolverOptions:
     chunk_size : int
         Poses linearised at a time (memory is proportional to it, not to n).
     outlier_factor : float
-        Gross-error check at the start values (0 disables it).
+        Gross-error check at the start values (0 disables it; not applied with
+        a robust loss, which fits around such poses).
+    loss : str
+        ``linear`` (least squares) or a robust loss of :mod:`mechcal.core.robust`.
+    loss_scale : 'auto' or float
+        The loss's scale: ``auto`` (k times the residuals' robust scale) or a
+        number in multiples of the stated sigma.
     """
 
     max_iterations: int = 20
@@ -60,6 +66,8 @@ class SolverOptions:
     scaling: str = "columns"
     chunk_size: int = 50_000
     outlier_factor: float = 100.0
+    loss: str = "linear"
+    loss_scale: float | str = "auto"
 
 
 @dataclass(frozen=True)
@@ -72,7 +80,7 @@ class IterationInfo:
         0 for the start values, k after k accepted steps.
     d : ndarray (p,)
     cost : float
-        Whitened residual sum of squares.
+        The objective: the whitened residual sum of squares, or a robust loss's cost.
     step_norm : float
         Norm of the scaled step that led here (0 at the start).
     rank : int
@@ -186,10 +194,10 @@ class Iterate:
 def _report(callback, i, d, lin, svd, step_norm):
     sig = svd.sigma
     cond = float(sig[0] / sig[-1]) if sig.size and sig[-1] > 0 else float("inf")
-    log.debug("iteration %d: cost %.6g, step %.3g, rank %d, condition %.3g", i, lin.rss,
+    log.debug("iteration %d: cost %.6g, step %.3g, rank %d, condition %.3g", i, lin.cost,
               step_norm, svd.rank, cond)
     if callback is not None:
-        callback(IterationInfo(i, d.copy(), float(lin.rss), float(step_norm), int(svd.rank), cond))
+        callback(IterationInfo(i, d.copy(), float(lin.cost), float(step_norm), int(svd.rank), cond))
 
 
 def gauss_newton(problem: CalibrationProblem, d0, options: SolverOptions | None = None, *,
@@ -245,9 +253,10 @@ def gauss_newton(problem: CalibrationProblem, d0, options: SolverOptions | None 
         nfev += tries
         # Relative change below ftol, or both at the level rounding alone produces (an
         # exact fit, where the relative change of rounding noise is O(1), not small).
-        stalled = (abs(lin.rss - lin_new.rss) <= ftol * max(lin_new.rss, 1e-300)
-                   or max(lin.rss, lin_new.rss) <= floor)
-        if steps is None and lin_new.rss > lin.rss:
+        # The cost: the residual sum of squares, or a robust loss's (the same for least squares).
+        stalled = (abs(lin.cost - lin_new.cost) <= ftol * max(lin_new.cost, 1e-300)
+                   or max(lin.cost, lin_new.cost) <= floor)
+        if steps is None and lin_new.cost > lin.cost:
             # Keep the better point; an increase within ftol is rounding at the optimum.
             status = Status.DEVIATIONS_STALLED if stalled else Status.DEVIATIONS_INCREASED
             break

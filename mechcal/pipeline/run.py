@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .._version import __version__
-from ..errors import UserError
+from ..errors import FitFailed, UserError
 from ..io import yamlfile
 from ..io.measurements import read_measurements
 from ..io.results import write_results
@@ -137,8 +137,13 @@ def output_directory(prep: Prepared, output=None, relative_to=None) -> Path:
     return out if out.is_absolute() else (relative_to or prep.base) / out
 
 
-def run_pipeline(path_or_dict, output=None, quiet=True, relative_to=None):
+def run_pipeline(path_or_dict, output=None, quiet=True, relative_to=None, keep_failed=False):
     """Run a pipeline; write ``results.nc`` and ``parameters.csv``; return the Result.
+
+    A calibration whose verdict is ``fails`` (:mod:`mechcal.core.verdict`)
+    stops the pipeline with :class:`~mechcal.errors.FitFailed` and writes
+    nothing, unless ``keep_failed``: then the results are written, marked
+    ``verdict = "fails"``, and FitFailed is raised after writing them.
 
     Parameters
     ----------
@@ -154,12 +159,24 @@ def run_pipeline(path_or_dict, output=None, quiet=True, relative_to=None):
     """
     prep = prepare(path_or_dict, quiet)
     run = prep.run
+    failed = None
     for stage in prep.stages:
         run.result = stage.run(run)
+        verdict = run.result.verdict
+        if verdict is not None and verdict.code == "fails":
+            failed = verdict          # no later stage runs on a failed fit
+            break
     result = run.result
+    cal = run.data["calibration"]
+    if failed is not None and not keep_failed:
+        raise FitFailed(f"{failed.text()} (nothing written; --keep-failed writes the failed results)",
+                        cal.source, result)
     out = output_directory(prep, output, relative_to)
     files = write_results(result, out)
     if not quiet:
         print(format_report(result, correlation_threshold=prep.pipeline.report.correlation_threshold))
         print("Wrote " + ", ".join(str(f) for f in files))
+    if failed is not None:
+        raise FitFailed(f"{failed.text()} (the results are written, marked failed)", cal.source,
+                        result, files)
     return result

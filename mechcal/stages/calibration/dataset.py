@@ -61,6 +61,15 @@ def dataset_part(result) -> DatasetPart:
         "residual_rms": (("iteration",), r.residual_rms, {"units": res_unit}),
         "residual_max": (("iteration",), r.residual_max, {"units": res_unit}),
     }
+    verdict = r.verdict
+    if verdict is not None:
+        data_vars["outlier"] = (("pose",), np.asarray(verdict.outliers, bool), {
+            "long_name": "outlying pose: largest whitened residual above outlier_threshold times "
+                         "the robust scale"})
+    if r.weights is not None:
+        data_vars["weight"] = (("pose",), np.asarray(r.weights, float), {
+            "long_name": "weight of the pose in the last iteration (1: least squares; a robust loss's "
+                         "IRLS weight otherwise)"})
     if r.validation is not None:
         v = r.validation
         coords["validation_pose"] = ("validation_pose", np.asarray(v.pose))
@@ -90,7 +99,22 @@ def dataset_part(result) -> DatasetPart:
         "length_unit": lu,
         "angle_unit": au,
         "parameter_units": json.dumps(dict(zip(names, units))),
+        "rank_rule": r.history[-1].svd.rank_text,
     }
+    if verdict is not None:
+        attrs.update(verdict=verdict.code, verdict_reasons="; ".join(verdict.reasons),
+                     verdict_causes="; ".join(verdict.causes), residual_scale=verdict.scale,
+                     residual_scale_note=("robust scale (MAD) of the whitened residuals, in multiples "
+                                          "of the stated sigma" if verdict.weighted else
+                                          f"robust scale (MAD) of the residuals, {lu} (no sigma given)"),
+                     outlier_threshold=verdict.threshold)
+    loss = r.loss
+    if loss is not None:
+        attrs["loss"] = loss.name
+        if not loss.linear:
+            attrs["loss_scale"] = loss.c
+            attrs["covariance_note"] = ("s^2 (J^T W J)^-1 with the weights W of the last iteration "
+                                        "held fixed (IRLS); s^2 from the weighted residuals")
     if r.identifiability is not None:
         ident = r.identifiability
         attrs["identifiable_rank"] = int(ident.rank)

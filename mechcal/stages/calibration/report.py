@@ -32,6 +32,11 @@ def report_lines(result, correlation_threshold: float = 0.9) -> list[str]:
     out.append(f"mechcal {r.provenance.get('mechcal_version', '')}: {r.mechanism}, "
                f"{r.provenance.get('data_source', '')} ({n} poses, {r.residual.size} equations), "
                f"{int(r.free.sum())} of {len(r.free)} parameters free")
+    if r.verdict is not None:
+        out.append(f"Verdict: {r.verdict.text()}")
+    if r.loss is not None and not r.loss.linear:
+        out.append(f"Robust fit: loss {r.loss.name}, scale {r.loss.c:.4g} (whitened units); "
+                   f"{int(np.sum(r.weights < 0.5))} pose(s) weighted below 0.5")
     if r.identifiability is not None:
         out.append("")
         out.append(r.identifiability.text())

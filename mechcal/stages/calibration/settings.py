@@ -9,8 +9,9 @@ from __future__ import annotations
 
 from typing import Literal, Union
 
-from pydantic import Field
+from pydantic import Field, PositiveFloat
 
+from ...core.robust import LOSSES
 from ...core.solver import SolverOptions
 from ...io.models import Model
 
@@ -44,6 +45,8 @@ class Solver(Model):
     scaling: Literal["columns", "none"] = _D.scaling
     chunk_size: int = Field(_D.chunk_size, ge=1, le=MAX_CHUNK)
     outlier_factor: float = Field(_D.outlier_factor, ge=0)
+    loss: Literal[LOSSES] = _D.loss
+    loss_scale: Union[Literal["auto"], PositiveFloat] = _D.loss_scale
 
     def options(self) -> SolverOptions:
         """The values as the engine takes them."""

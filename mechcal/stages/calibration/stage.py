@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 from ...core.calibrate import solve
 from ...core.data import check_gross_errors
 from ...core.parameters import check_sigma, resolve_free
-from ...errors import DomainError, UserError, describe_rows
+from ...errors import DomainError, FitWarning, UserError, describe_rows
 from ..base import Stage
 from . import dataset, report
+from .diagnosis import every_pose_off, explain_error, with_causes
 from .settings import Parameters, Solver, Weights
 
 
@@ -55,16 +57,27 @@ class CalibrationStage(Stage):
         except UserError as exc:
             raise run.locate(exc, "weights") from None
         # Every pose must lie in the model's domain at the start values.
+        factor = s.solver.outlier_factor if s.solver.loss == "linear" else 0.0
         for data in run.data.values():
-            check_domain(mech, mech.nominal, data)
+            try:
+                check_domain(mech, mech.nominal, data)
+            except DomainError as exc:
+                # Most poses outside: a data problem more likely than a few unreachable poses.
+                raise (explain_error(exc, mech, data) if len(exc.poses) > data.n // 2 else exc) from None
             residual = mech.f(mech.nominal, data.S, data.V)
-            check_gross_errors(residual, data, s.solver.outlier_factor, mech.length_unit)
+            every_pose_off(mech, data, residual)
+            check_gross_errors(residual, data, factor, mech.length_unit)
 
     def run(self, run):
         s = self.settings
-        return solve(run.mechanism, run.data["calibration"], free=s.parameters.free,
-                     fixed=s.parameters.fixed, sigma=s.sigma, options=s.solver.options(),
-                     validation=run.data.get("validation"), provenance=run.provenance)
+        cal = run.data["calibration"]
+        result = solve(run.mechanism, cal, free=s.parameters.free, fixed=s.parameters.fixed,
+                       sigma=s.sigma, options=s.solver.options(), validation=run.data.get("validation"),
+                       provenance=run.provenance)
+        result = with_causes(result, run.mechanism, cal)
+        if result.verdict.code == "warning":
+            warnings.warn(result.verdict.text(), FitWarning, stacklevel=2)
+        return result
 
     @classmethod
     def dataset_part(cls, outcome, result):
