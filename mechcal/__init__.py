@@ -9,23 +9,40 @@ The Python API mirrors the command line::
     result.dataset            # xarray.Dataset
     mechcal.run_pipeline("pipeline.yaml")
 
-Plugin authors import what they need from :mod:`mechcal.plugin`.
+Plugin authors import what they need from :mod:`mechcal.plugin`.  The names
+below are imported on first use (``import mechcal`` itself is light: the
+command line starts, and answers Ctrl-C, before the engine is loaded).
 """
 
 from __future__ import annotations
 
+import importlib
 import logging
 
-from . import dataset as _dataset  # noqa: F401  (provides Result.dataset)
 from ._version import __version__
-from .api import calibrate, load_mechanism, modified_calibration, read_measurements, run_pipeline, simulate
-from .errors import DomainError, RankDeficiencyWarning, UserError
-from .hookspecs import hookimpl
+from .errors import DomainError, FitFailed, FitWarning, RankDeficiencyWarning, UserError
 
 # A library logs, the application decides where to: nothing is printed unless configured.
 logging.getLogger("mechcal").addHandler(logging.NullHandler())
 
-__all__ = [
-    "__version__", "hookimpl", "load_mechanism", "read_measurements", "calibrate",
-    "run_pipeline", "simulate", "modified_calibration", "UserError", "DomainError", "RankDeficiencyWarning",
-]
+_API = ("load_mechanism", "read_measurements", "calibrate", "run_pipeline", "simulate",
+        "modified_calibration")
+_SUBMODULES = ("api", "cli", "core", "dataset", "errors", "hookspecs", "io", "mechanisms", "objectives",
+               "optimizers", "pipeline", "plugin", "plugins", "report", "simulation", "stages", "testing")
+
+__all__ = ["__version__", "hookimpl", *_API, "UserError", "DomainError", "RankDeficiencyWarning",
+           "FitWarning", "FitFailed"]
+
+
+def __getattr__(name):
+    if name in _API:
+        return getattr(importlib.import_module(".api", __name__), name)
+    if name == "hookimpl":
+        return importlib.import_module(".hookspecs", __name__).hookimpl
+    if name in _SUBMODULES:
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module 'mechcal' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_API) | set(_SUBMODULES) | {"hookimpl"})

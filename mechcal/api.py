@@ -11,6 +11,7 @@ import warnings
 
 import numpy as np
 
+from . import dataset as _dataset  # noqa: F401  (provides Result.dataset)
 from ._version import __version__
 from .core.calibrate import solve
 from .core.data import Measurements

@@ -9,6 +9,7 @@ error (status 1).
 from __future__ import annotations
 
 import copy
+import os
 
 __all__ = [
     "UserError",
@@ -145,3 +146,19 @@ def describe_rows(rows, limit: int = 8) -> str:
     rows = [int(r) for r in rows]
     head = ", ".join(str(r) for r in rows[:limit])
     return head + (f" (and {len(rows) - limit} more)" if len(rows) > limit else "")
+
+
+#: Environment variable naming a checkpoint at which to simulate Ctrl-C (tests of the command line).
+INTERRUPT_ENV = "MECHCAL_TEST_INTERRUPT_AT"
+
+
+def checkpoint(name: str) -> None:
+    """A named point where an interrupt is tested: raises KeyboardInterrupt if asked to.
+
+    The command line's promise is that Ctrl-C at any moment prints
+    ``mechcal: interrupted`` and exits 130 with nothing half-written; the tests
+    set ``MECHCAL_TEST_INTERRUPT_AT`` to ``start-up``, ``reading``, ``solving``
+    or ``writing`` to interrupt there deterministically.
+    """
+    if os.environ.get(INTERRUPT_ENV) == name:
+        raise KeyboardInterrupt(name)

@@ -19,10 +19,13 @@ from typing import Callable
 
 import numpy as np
 
-from ..errors import DomainError
+from ..errors import DomainError, checkpoint
 from .common import column_scale, lapack, svd_of
 from .problem import CalibrationProblem, Linearization
 from .rank import decide_rank
+
+#: A rejected step that predicted a decrease below this fraction of the cost was at the optimum.
+ATOP = 1e-8
 
 #: The ``mechcal`` logger's child for the solver: debug lines per Gauss-Newton iteration.
 log = logging.getLogger("mechcal.solver")
@@ -247,6 +250,7 @@ def gauss_newton(problem: CalibrationProblem, d0, options: SolverOptions | None 
         if steps is None and (svd.predicted_decrease <= ftol * lin.rss or lin.rss <= floor):
             status = Status.DEVIATIONS_STALLED     # at the optimum: no step would help
             break
+        checkpoint("solving")
         y = None if steps is None else steps(i, svd)
         delta = svd.step(y)
         d_new, lin_new, tries = _take_step(problem, d, delta, halve=steps is None)
@@ -257,8 +261,11 @@ def gauss_newton(problem: CalibrationProblem, d0, options: SolverOptions | None 
         stalled = (abs(lin.cost - lin_new.cost) <= ftol * max(lin_new.cost, 1e-300)
                    or max(lin.cost, lin_new.cost) <= floor)
         if steps is None and lin_new.cost > lin.cost:
-            # Keep the better point; an increase within ftol is rounding at the optimum.
-            status = Status.DEVIATIONS_STALLED if stalled else Status.DEVIATIONS_INCREASED
+            # Keep the better point.  An increase within ftol is rounding at the optimum; so is
+            # one after a step that could gain at most ATOP of the cost: the Gauss-Newton model
+            # is exact only to about that where the whitening depends on d (implicit constraints).
+            at_top = svd.predicted_decrease <= ATOP * lin.cost
+            status = Status.DEVIATIONS_STALLED if stalled or at_top else Status.DEVIATIONS_INCREASED
             break
         step_s, d_s = delta / svd.scale, d_new[free] / svd.scale
         step_norm = float(np.sqrt(step_s @ step_s))

@@ -26,7 +26,7 @@ import stat
 import tempfile
 from pathlib import Path
 
-from ..errors import UserError
+from ..errors import UserError, checkpoint
 
 __all__ = ["atomic_write", "atomic_files", "atomic_with", "replace_directory", "writable_target"]
 
@@ -166,6 +166,7 @@ def replace_directory(target, files: dict, owned=()) -> list[Path]:
             path = fresh / name
             path.parent.mkdir(parents=True, exist_ok=True)
             _fill(str(path), data)
+            checkpoint("writing")
         os.chmod(fresh, 0o777 & ~_umask())
         if not target.exists():
             os.rename(fresh, target)

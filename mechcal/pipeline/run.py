@@ -18,8 +18,9 @@ import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
+from .. import dataset as _dataset  # noqa: F401  (provides Result.dataset)
 from .._version import __version__
-from ..errors import FitFailed, UserError
+from ..errors import FitFailed, UserError, checkpoint
 from ..io import yamlfile
 from ..io.measurements import read_measurements
 from ..io.results import write_results
@@ -118,6 +119,7 @@ def prepare(path_or_dict, quiet: bool = True) -> Prepared:
         path = base / entry.path
         if not path.exists():
             raise UserError(f"data file not found: {path}", where, key=f"data.{key}")
+        checkpoint("reading")
         data[key] = read_measurements(path, mech, udict)
     for key in ("selection", "validation"):
         if key in data:

@@ -1,48 +1,13 @@
-"""The ``mechcal`` command line.
-
-Exit status: 0 success, 2 user error (one line on stderr, nothing written),
-1 internal error.
-"""
+"""``mechcal simulate``: a synthetic dataset and its truth file, written as a pair."""
 
 from __future__ import annotations
 
-import argparse
-import sys
-import warnings
-from importlib import resources
 from pathlib import Path
 
-from .errors import UserError
-
-EXAMPLES = ("trijoint_900h",)
+from ..errors import UserError
 
 
-def _parser() -> argparse.ArgumentParser:
-    from ._version import __version__
-
-    p = argparse.ArgumentParser(prog="mechcal", description="Kinematic calibration of mechanisms.")
-    p.add_argument("--version", action="version", version=f"mechcal {__version__}")
-    p.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
-    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-
-    run = sub.add_parser("run", help="run a calibration pipeline")
-    src = run.add_mutually_exclusive_group(required=True)
-    src.add_argument("pipeline", nargs="?", help="pipeline YAML file")
-    src.add_argument("--example", choices=EXAMPLES, help="run a bundled example")
-    run.add_argument("--output", "-o", help="output directory (overrides output.directory)")
-    run.add_argument("--quiet", "-q", action="store_true", help="print no report")
-    run.add_argument("--keep-failed", action="store_true",
-                     help="write the results of a calibration that fails its verdict (marked failed; "
-                          "the exit status is still 2)")
-
-    val = sub.add_parser("validate", help="check a pipeline, its mechanism and data, without running")
-    val.add_argument("pipeline")
-
-    plug = sub.add_parser("plugins", help="list the registered mechanisms, objectives and optimizers")
-    plug.add_argument("--check", metavar="NAME",
-                      help="also check the plugin NAME: shapes, and the Jacobians of a mechanism "
-                           "against central finite differences (exit status 2 if a check fails)")
-
+def add(sub) -> None:
     sim = sub.add_parser("simulate", help="write a synthetic dataset and its truth file")
     sim.add_argument("--mechanism", "-m", required=True)
     sim.add_argument("--design", help="design YAML (default: the mechanism's own)")
@@ -80,125 +45,19 @@ def _parser() -> argparse.ArgumentParser:
                     help="period of the drive error along the travel (default 25mm)")
     um.add_argument("--joint-play", default="0um", metavar="LENGTH",
                     help="radius of a random per-pose spindle displacement (e.g. 0.5um)")
-    return p
-
-
-def main(argv=None) -> int:
-    args = _parser().parse_args(argv)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        try:
-            status = _dispatch(args)
-        except UserError as exc:
-            _print_warnings(caught)
-            print(f"mechcal: error: {exc}", file=sys.stderr)
-            return 2
-        except KeyboardInterrupt:
-            print("mechcal: interrupted", file=sys.stderr)
-            return 130
-        except Exception as exc:
-            _print_warnings(caught)
-            if args.debug:
-                raise
-            print(f"mechcal: internal error: {type(exc).__name__}: {exc} (run with --debug for the "
-                  f"traceback, and please report it)", file=sys.stderr)
-            return 1
-    _print_warnings(caught)
-    return status
-
-
-def _print_warnings(caught):
-    seen = set()
-    for w in caught:
-        text = str(w.message)
-        if text not in seen and not issubclass(w.category, (DeprecationWarning, FutureWarning)):
-            seen.add(text)
-            print(f"mechcal: warning: {text}", file=sys.stderr)
-
-
-def _dispatch(args) -> int:
-    if args.command == "run":
-        return _run(args)
-    if args.command == "validate":
-        return _validate(args)
-    if args.command == "plugins":
-        return _plugins(args)
-    if args.command == "simulate":
-        return _simulate(args)
-    raise AssertionError(args.command)  # argparse allows no other
-
-
-def _run(args) -> int:
-    from .pipeline.run import run_pipeline
-
-    if args.example:
-        ref = resources.files("mechcal") / "examples" / args.example / "pipeline.yaml"
-        with resources.as_file(ref) as path:
-            # The package folder may be read-only: results go below the current folder.
-            output = args.output or Path.cwd() / f"{args.example}-results"
-            run_pipeline(path, output=output, quiet=args.quiet, keep_failed=args.keep_failed)
-        return 0
-    run_pipeline(args.pipeline, output=args.output, quiet=args.quiet, keep_failed=args.keep_failed)
-    return 0
-
-
-def _validate(args) -> int:
-    from .pipeline.run import output_directory, prepare
-
-    prep = prepare(args.pipeline)
-    mech, cal, val = prep.mechanism, prep.calibration, prep.validation
-    print(f"{prep.source}: OK: {mech.name} with {len(mech.parameter_names)} parameters; "
-          f"calibration {cal.source} ({cal.n} poses)"
-          + (f"; validation {val.source} ({val.n} poses)" if val is not None else "")
-          + f"; results would go to {output_directory(prep)}")
-    return 0
-
-
-def _plugins(args) -> int:
-    """``mechcal plugins [--check NAME]``: the table of what the plugins register; with
-    ``--check``, the report of :func:`mechcal.plugins.check_plugin` (status 2 if a check fails)."""
-    from .hookspecs import DISABLE_ENV
-    from .plugins import check_plugin, registry
-
-    check = args.check
-    reg = registry()
-    rows = [("name", "kind", "distribution", "version", "description")]
-    for kind, table in reg.by_kind.items():
-        for info in sorted(table.values(), key=lambda i: i.name):
-            rows.append((info.name, kind, info.distribution, info.version,
-                         " ".join(str(getattr(info.cls, "description", "")).split())))
-    widths = [max(len(r[k]) for r in rows) for k in range(4)]
-    rows.insert(1, tuple("-" * max(w, 1) for w in widths) + ("-" * len(rows[0][4]),))
-    for r in rows:
-        print("  ".join(c.ljust(w) for c, w in zip(r[:4], widths)) + "  " + r[4])
-    if not reg.autoload:
-        print(f"(third-party plugins not loaded: {DISABLE_ENV} is set)")
-    if check is None:
-        return 0
-    failed = []
-    for report in check_plugin(check):
-        print(f"\ncheck of {report.kind} {report.name!r}: {report.where}")
-        width = max(len(what) for what, _, _ in report.rows)
-        for what, result, ok in report.rows:
-            mark = {True: "OK", False: "FAILED", None: ""}[ok]
-            print(f"  {what.ljust(width)}  {mark:<6}  {result}")
-        print(f"{report.name}: {'OK' if report.ok else 'FAILED'}")
-        if not report.ok:
-            failed.append(f"{report.kind} {report.name!r} ({', '.join(report.failed)})")
-    if failed:
-        raise UserError(f"plugin check failed: {'; '.join(failed)}")
-    return 0
+    sim.set_defaults(handler=_simulate)
 
 
 def _simulate(args) -> int:
     import numpy as np
     import yaml
 
-    from . import simulation as simmod
-    from .api import load_mechanism
-    from .io.atomic import atomic_files
-    from .io.measurements import measurements_csv
+    from .. import simulation as simmod
+    from ..api import load_mechanism
+    from ..io.atomic import atomic_files
+    from ..io.measurements import measurements_csv
 
+    _check_counts(args)
     mech = load_mechanism(args.mechanism, args.design)
     L = mech.length_unit
     noise = simmod.parse_quantity(args.noise, "length", L, "--noise")
@@ -264,9 +123,30 @@ def _simulate(args) -> int:
     return 0
 
 
+#: The most poses one simulation may make (a bound on what the command line can be asked to compute).
+MAX_POSES = 10_000_000
+
+
+def _check_counts(args) -> None:
+    """Seeds are non-negative integers; pose counts positive and bounded; ranges finite."""
+    for flag in ("machine_seed", "seed"):
+        if getattr(args, flag) < 0:
+            raise UserError(f"must be an integer >= 0, got {getattr(args, flag)}",
+                            f"--{flag.replace('_', '-')}")
+    counts = {"grid": args.nx * args.ny, "random": args.n,
+              "lines": (args.lines_h + args.lines_v) * args.line_points}
+    n = counts.get(args.targets, 0)
+    if n > MAX_POSES:
+        raise UserError(f"{n} poses asked for; at most {MAX_POSES}", f"--targets {args.targets}")
+    for flag in ("x", "y"):
+        rng = getattr(args, flag)
+        if rng is not None and not all(abs(v) < 1e300 for v in rng):
+            raise UserError(f"must be finite numbers, got {rng}", f"--{flag}")
+
+
 def _input_noise(mech, text):
     """``--encoder-noise`` in the unit of the mechanism's inputs (all of one kind)."""
-    from . import simulation as simmod
+    from .. import simulation as simmod
 
     kinds = set(mech.input_kinds)
     if len(kinds) != 1:
@@ -280,5 +160,3 @@ def _input_noise(mech, text):
     return simmod.parse_quantity(text, kind, unit, "--encoder-noise"), unit
 
 
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())

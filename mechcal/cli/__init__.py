@@ -1,0 +1,94 @@
+"""The ``mechcal`` command line.
+
+Exit status: 0 success, 2 user error (one line on stderr, nothing written),
+1 internal error, 130 interrupted (Ctrl-C).  This module imports nothing
+heavy: the engine is loaded inside :func:`main`, where Ctrl-C at any moment
+(also while it loads) is answered the same way.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import warnings
+
+from ..errors import UserError, checkpoint
+
+#: command -> (module of mechcal.cli, its function ``add(subparsers)`` registers it)
+COMMANDS = {"run": "run", "validate": "run", "plugins": "plugins", "simulate": "simulate"}
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors as the one line every mechcal error is."""
+
+    def error(self, message):
+        print(f"mechcal: error: {self.prog}: {message} (see {self.prog} --help)", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def _parser() -> argparse.ArgumentParser:
+    from .._version import __version__
+
+    p = _Parser(prog="mechcal", description="Kinematic calibration of mechanisms.")
+    p.add_argument("--version", action="version", version=f"mechcal {__version__}")
+    p.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
+    for module in dict.fromkeys(COMMANDS.values()):
+        importlib.import_module(f".{module}", __name__).add(sub)
+    return p
+
+
+def main(argv=None) -> int:
+    try:
+        args = _parser().parse_args(argv)
+    except KeyboardInterrupt:
+        print("mechcal: interrupted", file=sys.stderr)
+        return 130
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            checkpoint("start-up")
+            status = args.handler(args)
+        except UserError as exc:
+            _print_warnings(caught, skip_fit=True)
+            print(f"mechcal: error: {_one_line(str(exc))}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            print("mechcal: interrupted", file=sys.stderr)
+            return 130
+        except SystemExit as exc:       # the parser is done: this comes from a plugin's code
+            _print_warnings(caught)
+            print(f"mechcal: error: a plugin or hook called sys.exit({exc.code!r}); stopped, nothing "
+                  f"written", file=sys.stderr)
+            return 2
+        except MemoryError:
+            print("mechcal: error: out of memory (the input asks for more than this machine has)",
+                  file=sys.stderr)
+            return 2
+        except Exception as exc:
+            _print_warnings(caught)
+            if args.debug:
+                raise
+            print(f"mechcal: internal error: {type(exc).__name__}: {_one_line(str(exc))} (run with "
+                  f"--debug for the traceback, and please report it)", file=sys.stderr)
+            return 1
+    _print_warnings(caught)
+    return status
+
+
+def _one_line(text: str) -> str:
+    return " ".join(text.split())
+
+
+def _print_warnings(caught, skip_fit=False):
+    from ..errors import FitWarning
+
+    seen = set()
+    for w in caught:
+        text = _one_line(str(w.message))
+        if skip_fit and issubclass(w.category, FitWarning):
+            continue            # the error line says it (a failed fit)
+        if text not in seen and not issubclass(w.category, (DeprecationWarning, FutureWarning)):
+            seen.add(text)
+            print(f"mechcal: warning: {text}", file=sys.stderr)
