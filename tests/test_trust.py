@@ -206,6 +206,34 @@ def test_cli_fit_that_fails_exits_2_and_writes_nothing_unless_asked(cli, tmp_pat
         assert ds.attrs["verdict"] == "fails" and "grossly inconsistent" in ds.attrs["verdict_reasons"]
 
 
+@pytest.mark.parametrize("sigma, needle", [
+    ("{xV: 0, yV: 0.002}", "weights.sigma.xV: 0 leaves the residuals of 'xV' without a weight"),
+    ("{xV: -1, yV: 0.002}", "weights.sigma.xV: must be 0 (known exactly) or a finite number"),
+    ("{xV: .nan, yV: 0.002}", "weights.sigma.xV: must be 0"),
+    ("{xV: 1.0e-300, yV: 0.002}", "weights.sigma.xV: must be 0"),
+])
+def test_validate_refuses_the_sigma_run_refuses(cli, tmp_path, sigma, needle):
+    """One rule of usable weights, checked by validate as by run, naming file, key and line."""
+    d = copy_example(tmp_path / "work")
+    replace_text(d / "pipeline.yaml", "sigma: {xV: 0.002, yV: 0.002}", f"sigma: {sigma}")
+    before = snapshot(d)
+    for command in (("validate", "pipeline.yaml"), ("run", "pipeline.yaml", "--output", "out")):
+        proc = cli(*command, cwd=d)
+        assert proc.returncode == 2 and len(proc.stderr.splitlines()) == 1, proc.stderr
+        assert f"pipeline.yaml: {needle}" in proc.stderr and "(line " in proc.stderr, proc.stderr
+    assert snapshot(d) == before
+
+
+def test_weights_that_leave_the_covariance_singular_are_refused():
+    from test_rank_deficiency import LinearSum, build
+
+    from mechcal.core.parameters import check_sigma
+    mech = build(LinearSum, dict(a=1.0, b=2.0, c=0.0))
+    with pytest.raises(mechcal.UserError, match="sigma.v: 0 leaves the residuals"):
+        check_sigma(mech, {"v": 0.0})
+    assert check_sigma(mech, {"v": 0.0, "s": 0.1}) == {"v": 0.0, "s": 0.1}   # uncertain input: regular
+
+
 # --------------------------------------------------------------------------- rank
 def test_rank_rules():
     sv = np.array([1.0, 0.3, 0.046, 8e-7, 2e-9, 1e-16])

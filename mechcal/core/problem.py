@@ -15,6 +15,7 @@ import numpy as np
 from ..errors import DomainError, UserError, describe_rows
 from .common import lapack, upper_mask
 from .data import Measurements, report_factors
+from .parameters import sigma_vectors
 from .robust import Loss
 
 
@@ -93,13 +94,8 @@ class CalibrationProblem:
         self._sigma_v = self._sigma_s = None
         if sigma is None:
             return
-        sv = np.array([sigma.get(n, 1.0) for n in mech.output_names], dtype=float)
-        ss = np.array([sigma.get(n, 0.0) for n in mech.input_names], dtype=float)
-        if (sv < 0).any() or (ss < 0).any():
-            raise UserError("sigma: standard deviations must be >= 0")
+        sv, ss = sigma_vectors(mech, sigma)
         if mech.explicit and not ss.any():
-            if (sv <= 0).any():
-                raise UserError("sigma: every measured output needs a positive standard deviation")
             self._diag_weight = 1.0 / sv             # f = v - g(d, s): cov(f) = diag(sigma_v^2)
         else:
             self._sigma_v, self._sigma_s = sv, ss

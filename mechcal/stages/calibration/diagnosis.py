@@ -133,9 +133,13 @@ def _option_variants(mechanism):
             if value == mechanism.design.options.get(name):
                 continue
             try:
-                yield name, value, cls(check_options(cls, mechanism.design, {name: value}))
+                other = cls(check_options(cls, mechanism.design, {name: value}))
             except Exception:  # noqa: BLE001 - a variant that does not build is no cause
                 continue
+            # An option that changes what is measured (an arm's ``measure``) reads other data.
+            if (other.input_names, other.output_names) == (mechanism.input_names,
+                                                           mechanism.output_names):
+                yield name, value, other
 
 
 #: A median pose residual at the design values above this fraction of the extent of the
@@ -152,7 +156,7 @@ def every_pose_off(mechanism, data, residual) -> None:
     fit: a design merely far from the machine is the fit's to correct.
     """
     lengths = [j for j, k in enumerate(mechanism.constraint_kinds) if k == "length"]
-    size = extent(mechanism, data)
+    size = extent(mechanism, data, data_units=False)     # the residual is in the mechanism's units
     if not lengths or residual.shape[0] < 3 or not (np.isfinite(size) and size > 0):
         return
     med = float(np.median(np.abs(residual[:, lengths]).max(axis=1)))
