@@ -14,7 +14,7 @@ import numpy as np
 from . import dataset as _dataset  # noqa: F401  (provides Result.dataset)
 from ._version import __version__
 from .core.calibrate import solve
-from .core.data import Measurements
+from .core.data import Measurements, combine
 from .core.mechanism import Mechanism
 from .core.solver import SolverOptions
 from .errors import DomainError, FitWarning, UserError
@@ -66,7 +66,7 @@ def load_mechanism(name: str | None = None, design=None, *, symbolic=None, **opt
     return _load_mechanism(name, design, symbolic=symbolic, **options)
 
 
-def read_measurements(path, mechanism: Mechanism, units=None):
+def read_measurements(path, mechanism: Mechanism, units=None, unmeasured=None):
     """Read measurements from CSV or netCDF (see docs/data.md).
 
     Parameters
@@ -76,8 +76,13 @@ def read_measurements(path, mechanism: Mechanism, units=None):
     units : dict, optional
         ``{"length": "mm", "angle": "rad"}`` of the file, where the file does
         not declare them (a file that does must agree).
+    unmeasured : 'outputs' or list of str, optional
+        Self-calibration data: ``'outputs'`` for every output the file has no
+        column for, or the names of the outputs it does not measure.  Their
+        values are estimated per pose with the parameters (docs/selfcal.md).
+        Without it a missing column is an error.
     """
-    return _read_measurements(path, mechanism, units)
+    return _read_measurements(path, mechanism, units, unmeasured=unmeasured)
 
 
 def run_pipeline(path_or_dict, output=None, quiet=True, keep_failed=False):
@@ -111,8 +116,10 @@ def calibrate(mechanism, data, *, free=None, fixed=None, sigma=None, d0=None,
     ----------
     mechanism : Mechanism
         The mechanism, with its nominal design (the start values unless ``d0``).
-    data : Measurements
-        Calibration measurements (see :func:`mechcal.read_measurements`).
+    data : Measurements or list of Measurements
+        Calibration measurements (see :func:`mechcal.read_measurements`); a
+        list is combined (e.g. a few externally measured poses and many
+        self-measured ones: mixed calibration; pose labels unique across them).
     free : 'all', 'identifiable' or list of str, optional
         Parameters to calibrate (default all).  ``'identifiable'``: a maximal
         identifiable subset of all parameters (less ``fixed``), chosen by QR
@@ -129,7 +136,7 @@ def calibrate(mechanism, data, *, free=None, fixed=None, sigma=None, d0=None,
         (:class:`mechcal.core.solver.SolverOptions` says what each means;
         ``loss``: ``linear``, ``huber``, ``soft_l1``, ``cauchy`` or ``tukey``,
         see :mod:`mechcal.core.robust`).
-    validation : Measurements, optional
+    validation : Measurements or list of Measurements, optional
         Held-out poses: residuals before and after are reported.
     provenance : dict, optional
         Extra provenance (pipeline hash) recorded in the result.
@@ -159,6 +166,8 @@ def calibrate(mechanism, data, *, free=None, fixed=None, sigma=None, d0=None,
                             scaling=scaling, chunk_size=chunk_size, outlier_factor=outlier_factor,
                             loss=loss, loss_scale=loss_scale)
     prov = {"mechcal_version": __version__, **(provenance or {})}
+    data = _combined(data)
+    validation = None if validation is None else _combined(validation)
     _suspect_data(mechanism, data, d0)
     result = solve(mechanism, data, free=params.free, fixed=params.fixed, sigma=sigma, d0=d0,
                    options=solver.options(), validation=validation, provenance=prov, callback=callback)
@@ -168,10 +177,20 @@ def calibrate(mechanism, data, *, free=None, fixed=None, sigma=None, d0=None,
     return result
 
 
+def _combined(data):
+    """One data set from a list of them (each keeps what it measures)."""
+    if isinstance(data, (list, tuple)):
+        if not all(isinstance(x, Measurements) for x in data):
+            raise UserError("expected Measurements or a list of them (see mechcal.read_measurements)",
+                            key="data")
+        return combine(data)
+    return data
+
+
 def _suspect_data(mechanism, data, d0):
     """Before a fit from the design: every pose far off for a reason found, or out of the domain."""
-    if d0 is not None or not isinstance(data, Measurements):
-        return
+    if d0 is not None or not isinstance(data, Measurements) or data.self_calibration:
+        return          # (unmeasured outputs: the poses are solved, and reported, in the fit)
     with np.errstate(all="ignore"):
         f, outside = mechanism.evaluate_f(mechanism.nominal, data.S, data.V)
     bad = mechanism._outside(f, outside)

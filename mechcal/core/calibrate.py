@@ -8,19 +8,21 @@ validated values to :func:`solve` here.
 from __future__ import annotations
 
 import warnings
+from dataclasses import replace
 
 import numpy as np
 
 from ..errors import RankDeficiencyWarning, UserError
 from .common import column_norms
 from .data import Measurements, check_gross_errors, extent, report_factors
+from .gauge import gauge_motions, invariants
 from .identifiability import analyse_linearization
 from .parameters import resolve_free, sigma_in_mechanism_units
 from .problem import CalibrationProblem, restrict
-from .result import Result, ValidationResult
+from .result import EstimatedOutputs, Result, ValidationResult
 from .robust import DEFAULT_K, Loss, robust_scale
 from .solver import SolverOptions, Status, decompose, gauss_newton
-from .uncertainty import analyse
+from .uncertainty import analyse, null_space_text
 from .verdict import judge
 
 
@@ -50,13 +52,7 @@ def solve(mechanism, data: Measurements, *, free=None, fixed=None, sigma=None, d
     d_start = start_values(mechanism, d0)
     identifiable = isinstance(free, str) and free == "identifiable"
     mask = resolve_free(mechanism, None if identifiable else free, fixed)
-    pf = int(mask.sum())
-    m = mechanism.shape["m"]
-    if not identifiable and data.n * m <= pf:
-        raise UserError(f"{data.n} poses give {data.n * m} equations, but {pf} parameters are free: "
-                        f"need more than {pf} equations", data.source)
-    sigma_mech = sigma_in_mechanism_units(mechanism, sigma, data)
-    problem = CalibrationProblem(mechanism, data, mask, sigma_mech, options.chunk_size)
+    problem = make_problem(mechanism, data, mask, sigma, options.chunk_size, count=not identifiable)
     identifiability = None
     robust = options.loss != "linear"
     try:
@@ -100,6 +96,24 @@ def solve(mechanism, data: Measurements, *, free=None, fixed=None, sigma=None, d
                        identifiability=identifiability, structure=structure)
 
 
+def make_problem(mechanism, data, mask, sigma, chunk_size=_DEFAULTS.chunk_size, count=True):
+    """The checked problem: weights usable for every block, more equations than free parameters.
+
+    ``sigma`` in the data's units; ``count``: check the equations against ``mask``.
+    """
+    sigma_mech = sigma_in_mechanism_units(mechanism, sigma, data)
+    try:
+        problem = CalibrationProblem(mechanism, data, mask, sigma_mech, chunk_size)
+    except UserError as exc:
+        raise exc.located(data.source) from None
+    pf = int(np.sum(mask))
+    if count and problem.n_equations <= pf:
+        unknowns = " (after the unmeasured outputs)" if problem.self_calibration else ""
+        raise UserError(f"{data.n} poses give {problem.n_equations} equations{unknowns}, but {pf} "
+                        f"parameters are free: need more than {pf} equations", data.source)
+    return problem
+
+
 #: Passes of the robust fit whose loss scale is re-estimated (``loss_scale: auto``).
 ROBUST_PASSES = 3
 
@@ -118,8 +132,9 @@ def _robust_passes(problem, history, status, nfev, options, cap, callback):
         d = history[-1].d
         if auto:
             white, _ = problem.whitened(d)
-            dof = max(white.size - history[-1].svd.rank, 1)
-            c = DEFAULT_K[options.loss] * robust_scale(white) * np.sqrt(white.size / dof)
+            n_res = int(np.isfinite(white).sum())
+            dof = max(n_res - history[-1].svd.rank, 1)
+            c = DEFAULT_K[options.loss] * robust_scale(white) * np.sqrt(n_res / dof)
         else:
             c = float(options.loss_scale)
         if not c > 0:          # an exact fit: nothing to reweight
@@ -146,13 +161,21 @@ def _structure(problem, d_start, lin0, options):
     return decompose(lin, options.rcond, options.scaling)
 
 
-def validation_result(mechanism, d, d_start, validation) -> ValidationResult:
-    """Residuals of held-out poses at ``d`` and at the start values, in their data's units."""
+def validation_result(mechanism, d, d_start, validation, sigma=None) -> ValidationResult:
+    """Residuals of held-out poses at ``d`` and at the start values, in their data's units.
+
+    Held-out self-calibration poses are solved for their unmeasured outputs
+    (weighted by ``sigma``, mechanism units) at each ``d``.
+    """
     fac = report_factors(mechanism.constraint_kinds, mechanism,
                          validation.length_unit, validation.angle_unit)
     try:
-        r_after = mechanism.f(d, validation.S, validation.V) * fac
-        r_before = mechanism.f(d_start, validation.S, validation.V) * fac
+        if validation.self_calibration:
+            held_out = CalibrationProblem(mechanism, validation, np.ones(len(d), bool), sigma)
+            r_after, r_before = held_out.residuals(d), held_out.residuals(d_start)
+        else:
+            r_after = mechanism.f(d, validation.S, validation.V) * fac
+            r_before = mechanism.f(d_start, validation.S, validation.V) * fac
     except UserError as exc:
         raise exc.located(validation.source) from None
     return ValidationResult(r_after, r_before, validation.pose, validation.source, validation.sha256)
@@ -164,15 +187,17 @@ def make_result(mechanism, problem, history, status, nfev, d_start, validation=N
     data, mask = problem.data, problem.free
     last = history[-1]
     names = mechanism.parameter_names
+    gauge = _gauge(mechanism, history, structure) if last.svd.rank < int(mask.sum()) else None
     if last.svd.rank < int(mask.sum()):
-        unc = analyse(last.svd, last.lin.rss, problem.n_equations, mask, names, structure)
+        unc = analyse(last.svd, last.lin.rss, problem.n_equations, mask, names, structure, gauge)
         warnings.warn(
             f"rank deficient: rank {last.svd.rank} of {int(mask.sum())} free parameters; "
-            f"not determined by the data: {'; '.join(nd.text for nd in unc.null_space)}. "
+            f"not determined by the data: {null_space_text(unc.null_space)}. "
             f"The minimum-norm change from the start values (in the solver's scaled "
             f"coordinates) is returned.",
             RankDeficiencyWarning, stacklevel=3)
-    val = None if validation is None else validation_result(mechanism, last.d, d_start, validation)
+    val = None if validation is None else validation_result(mechanism, last.d, d_start, validation,
+                                                             problem.sigma)
     white, weights = problem.whitened(last.d)
     converged = status in (Status.DEVIATIONS_STALLED, Status.SMALL_STEP)
     raw = problem.residuals(last.d)
@@ -186,7 +211,7 @@ def make_result(mechanism, problem, history, status, nfev, d_start, validation=N
     if validation is not None:
         prov.update(validation_source=validation.source, validation_sha256=validation.sha256)
     prov.update(provenance or {})
-    return Result(
+    result = Result(
         mechanism=mechanism.name, parameter_names=names, parameter_units=mechanism.parameter_units,
         parameter_kinds=mechanism.parameter_kinds,
         free=mask, d_nominal=d_start, d=last.d, history=history, status=status, nfev=nfev,
@@ -196,9 +221,45 @@ def make_result(mechanism, problem, history, status, nfev, d_start, validation=N
         angle_unit=data.angle_unit, weighted=problem.sigma is not None,
         identifiability=identifiability, validation=val,
         provenance=prov, extra=dict(extra or {}), structure=structure, verdict=verdict,
-        weights=weights, loss=problem.loss)
+        weights=weights, loss=problem.loss, n_equations=problem.n_equations, gauge=gauge)
+    return replace(result, outputs=_estimated_outputs(problem, result),
+                   invariants=_invariants(mechanism, result))
+
+
+def _gauge(mechanism, history, structure):
+    """The mechanism's named gauge motions at the nominal design and at the solution."""
+    at_solution = gauge_motions(mechanism, history[-1].d)
+    if at_solution is None:
+        return None
+    return {"structure": gauge_motions(mechanism, mechanism.nominal) if structure is not None else None,
+            "solution": at_solution}
+
+
+def _estimated_outputs(problem, result):
+    """Self-calibration: the unmeasured outputs per pose and their standard errors (data units)."""
+    if not problem.self_calibration:
+        return None
+    free = result.free
+    cov_free = result.covariance[np.ix_(free, free)]
+    s2 = result.sigma_hat ** 2 if np.isfinite(result.sigma_hat) else np.nan
+    V, se = problem.output_estimates(result.d, cov_free, s2)
+    mech, data = problem.mechanism, problem.data
+    fac = report_factors(mech.output_kinds, mech, data.length_unit, data.angle_unit)
+    units = tuple(data.length_unit if k == "length" else data.angle_unit for k in mech.output_kinds)
+    return EstimatedOutputs(mech.output_names, units, V * fac, se * fac)
+
+
+def _invariants(mechanism, result):
+    """The mechanism's gauge-invariant quantities at the solution, with standard errors."""
+    N = np.column_stack([nd.coefficients for nd in result.null_space]) if result.null_space else None
+    if N is not None:       # the null directions at the solution decide what is invariant there
+        svd = result.history[-1].svd
+        Nf = svd.V[:, svd.rank:] * svd.scale[:, None]
+        N = np.zeros((result.d.size, Nf.shape[1]))
+        N[result.free] = Nf
+    return invariants(mechanism, result.d, result.covariance, N)
 
 
 def _ls_cost(white) -> float:
     """The least-squares cost of whitened residuals (the same yardstick for every loss)."""
-    return float(np.einsum("ij,ij->", white, white))
+    return float(np.nansum(white * white))

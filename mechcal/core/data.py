@@ -34,7 +34,11 @@ class Measurements:
     unmeasured : tuple of str
         Outputs the data do not measure (self-calibration: each pose's value is
         an unknown estimated with the parameters); their columns of ``V`` hold
-        NaN.  Empty for an externally measured data set.
+        NaN.  Empty for an externally measured data set.  For data combined
+        from several files (:func:`combine`): the outputs some file lacks.
+    blocks : tuple of Block
+        The poses of each source file, with what each measures (empty: one
+        block, the whole data set; see :attr:`parts`).
     """
 
     S: np.ndarray
@@ -46,15 +50,89 @@ class Measurements:
     sha256: str = ""
     line: np.ndarray | None = field(default=None)
     unmeasured: tuple = ()
+    blocks: tuple = ()
 
     @property
     def n(self) -> int:
         return self.S.shape[0]
 
+    @property
+    def parts(self) -> tuple:
+        """The blocks of poses that measure the same channels (one block for one file)."""
+        return self.blocks or (Block(0, self.n, tuple(self.unmeasured), self.source, self.sha256),)
+
+    @property
+    def self_calibration(self) -> bool:
+        """Whether some poses have unmeasured outputs (estimated with the parameters)."""
+        return any(b.unmeasured for b in self.parts)
+
     def subset(self, rows) -> "Measurements":
         rows = np.asarray(rows)
+        if rows.dtype == bool:
+            rows = np.flatnonzero(rows)
+        blocks = ()
+        if self.blocks:
+            owner = np.empty(self.n, int)
+            for k, b in enumerate(self.blocks):
+                owner[b.start:b.stop] = k
+            ids = owner[rows]
+            cuts = np.flatnonzero(np.diff(ids)) + 1
+            starts, stops = np.r_[0, cuts], np.r_[cuts, ids.size]
+            blocks = tuple(replace(self.blocks[ids[a]], start=int(a), stop=int(b))
+                           for a, b in zip(starts, stops) if b > a)
         return replace(self, S=self.S[rows], V=self.V[rows], pose=self.pose[rows],
-                       line=None if self.line is None else self.line[rows])
+                       line=None if self.line is None else self.line[rows], blocks=blocks)
+
+
+@dataclass(frozen=True)
+class Block:
+    """Consecutive poses ``start:stop`` from one source that measure the same channels."""
+
+    start: int
+    stop: int
+    unmeasured: tuple
+    source: str
+    sha256: str
+
+    @property
+    def slice(self) -> slice:
+        return slice(self.start, self.stop)
+
+
+def combine(datasets) -> Measurements:
+    """One data set from several (e.g. externally measured poses and self-measured ones).
+
+    Each keeps the channels it measures (a :class:`Block`); residuals are
+    reported in the first one's units.  Pose labels must be unique across them.
+    """
+    datasets = list(datasets)
+    if not datasets:
+        raise UserError("no data given", key="data")
+    if len(datasets) == 1:
+        return datasets[0]
+    first = datasets[0]
+    blocks, start = [], 0
+    for data in datasets:
+        for b in data.parts:
+            blocks.append(replace(b, start=b.start + start, stop=b.stop + start))
+        start += data.n
+    pose = np.concatenate([np.asarray(d.pose) for d in datasets])
+    order = np.argsort(pose, kind="stable")
+    dup = np.flatnonzero(pose[order][1:] == pose[order][:-1])
+    if dup.size:
+        a, b = order[dup[0]], order[dup[0] + 1]
+        src = [b_.source for b_ in blocks for i in (a, b) if b_.start <= i < b_.stop]
+        raise UserError(f"pose label {pose[a]} is in {src[0]} and in {src[1]}: pose labels must be "
+                        f"unique across the data files", key="data")
+    lines = [d.line for d in datasets]
+    line = None if all(x is None for x in lines) else np.concatenate(
+        [np.full(d.n, "", dtype=object) if d.line is None else np.asarray(d.line, dtype=object)
+         for d in datasets])
+    unmeasured = tuple(dict.fromkeys(n for d in datasets for n in d.unmeasured))
+    sha = hashlib.sha256("".join(b.sha256 for b in blocks).encode()).hexdigest()
+    return Measurements(np.vstack([d.S for d in datasets]), np.vstack([d.V for d in datasets]), pose,
+                        first.length_unit, first.angle_unit, " + ".join(b.source for b in blocks), sha,
+                        line, unmeasured, tuple(blocks))
 
 
 def from_arrays(mechanism, S, V, *, units=None, pose=None, source="<array>") -> Measurements:
@@ -115,13 +193,14 @@ def extent(mechanism, data, kind="length", data_units=True) -> float:
     """
     for names, kinds, values in ((mechanism.output_names, mechanism.output_kinds, data.V),
                                  (mechanism.input_names, mechanism.input_kinds, data.S)):
-        cols = [j for j, (n, k) in enumerate(zip(names, kinds)) if k == kind and n not in data.unmeasured]
-        if cols and values.shape[0] > 1:
+        cols = [j for j, (n, k) in enumerate(zip(names, kinds))
+                if k == kind and np.isfinite(values[:, j]).sum() > 1]
+        if cols:
             v = values[:, cols]
             if data_units:
                 v = v * report_factors([kinds[j] for j in cols], mechanism, data.length_unit,
                                        data.angle_unit)
-            return float((v.max(axis=0) - v.min(axis=0)).max())
+            return float((np.nanmax(v, axis=0) - np.nanmin(v, axis=0)).max())
     return float("inf")
 
 

@@ -205,6 +205,11 @@ class Mechanism(ABC):
         f, Jd = self.evaluate(d, S, V)[:2]
         return f, Jd, self.outside_domain(d, S, V)
 
+    def evaluate_poses(self, d, S, V):
+        """``(f, df/dS, df/dV)``: what estimating unmeasured outputs per pose needs (no ``df/dd``)."""
+        f, _, Js, Jv = self.evaluate(d, S, V)
+        return f, Js, Jv
+
     def outside_domain(self, d, S, V):
         """Boolean mask ``(..., n)`` of poses outside the model's domain, or None."""
         return None

@@ -87,26 +87,31 @@ def check_sigma(mechanism, sigma) -> dict:
     return out
 
 
-def sigma_vectors(mechanism, sigma) -> tuple[np.ndarray, np.ndarray]:
+def sigma_vectors(mechanism, sigma, unmeasured=()) -> tuple[np.ndarray, np.ndarray]:
     """Standard deviations of the outputs and inputs (defaults 1 and 0), if they weight every pose.
 
     The one rule of regular weights: an explicit mechanism's residual is its
-    outputs (``f = V - g(d, S)``), so with exact inputs every output needs a
-    positive standard deviation; an implicit one needs at least as many
-    uncertain channels as constraints, or ``cov(f)`` is singular at every pose.
+    outputs (``f = V - g(d, S)``), so with exact inputs every measured output
+    needs a positive standard deviation; an implicit one needs at least as
+    many uncertain measured channels as constraints not absorbed by the
+    ``unmeasured`` outputs, or ``cov(f)`` is singular at every pose.
     """
     sv = np.array([sigma.get(n, 1.0) for n in mechanism.output_names], dtype=float)
     ss = np.array([sigma.get(n, 0.0) for n in mechanism.input_names], dtype=float)
+    measured = np.array([n not in unmeasured for n in mechanism.output_names])
     if mechanism.explicit and not ss.any():
-        zero = [n for n, v in zip(mechanism.output_names, sv) if v <= 0]
+        zero = [n for n, v, m in zip(mechanism.output_names, sv, measured) if v <= 0 and m]
         if zero:
             raise UserError(f"0 leaves the residuals of {zero[0]!r} without a weight (with exact "
                             f"inputs every output needs a positive standard deviation)",
                             key=f"sigma.{zero[0]}")
-    elif int((sv > 0).sum() + (ss > 0).sum()) < len(mechanism.constraint_names):
-        raise UserError(f"{int((sv > 0).sum() + (ss > 0).sum())} channel(s) with a positive standard "
-                        f"deviation for {len(mechanism.constraint_names)} constraints: the residuals' "
-                        f"covariance would be singular at every pose", key="sigma")
+        return sv, ss
+    positive = int((sv[measured] > 0).sum() + (ss > 0).sum())
+    needed = len(mechanism.constraint_names) - int((~measured).sum())
+    if positive < needed:
+        raise UserError(f"{positive} measured channel(s) with a positive standard deviation for "
+                        f"{needed} constraints: the residuals' covariance would be singular at every "
+                        f"pose", key="sigma")
     return sv, ss
 
 

@@ -16,6 +16,7 @@ from ..errors import DomainError, UserError, describe_rows
 from .common import lapack, upper_mask
 from .data import Measurements, report_factors
 from .parameters import sigma_vectors
+from .poses import output_covariance, project, solve_outputs
 from .robust import Loss
 
 
@@ -74,10 +75,30 @@ class CalibrationProblem:
         self.data = data
         self.set_free(free)        # also: no QR work array yet (it is reused by every linearisation)
         self.chunk_size = int(chunk_size)
-        self.n_equations = data.n * mechanism.shape["m"]
+        self._setup_blocks()
         self._report = report_factors(mechanism.constraint_kinds, mechanism,
                                       data.length_unit, data.angle_unit)
         self._setup_weights(sigma)
+
+    def _setup_blocks(self):
+        """Per block of poses the columns of its unmeasured outputs; equations left per pose."""
+        mech, m = self.mechanism, self.mechanism.shape["m"]
+        self.blocks = self.data.parts
+        self._unknown = []
+        self.n_equations = 0
+        for b in self.blocks:
+            unknown = [mech.output_names.index(n) for n in b.unmeasured]
+            if b.stop > b.start and len(unknown) >= m:
+                raise UserError(f"{len(unknown)} unmeasured output(s) and {m} constraint(s) per pose: "
+                                f"these poses say nothing about the parameters (self-calibration "
+                                f"needs redundant sensors: more constraints than unmeasured outputs)",
+                                b.source)
+            self._unknown.append(np.array(unknown, dtype=int))
+            self.n_equations += (m - len(unknown)) * (b.stop - b.start)
+        self.self_calibration = any(len(u) for u in self._unknown)
+        #: The outputs of every pose: measured, or the current estimates of the unmeasured ones.
+        self.outputs = self.data.V.copy() if self.self_calibration else self.data.V
+        self._estimated = False
 
     def set_free(self, free) -> None:
         """Free other parameters (weights and factors are kept; the next linearisation follows)."""
@@ -94,8 +115,10 @@ class CalibrationProblem:
         self._sigma_v = self._sigma_s = None
         if sigma is None:
             return
-        sv, ss = sigma_vectors(mech, sigma)
-        if mech.explicit and not ss.any():
+        for b in self.blocks:
+            sv, ss = sigma_vectors(mech, sigma, b.unmeasured)
+        self._sigma_vectors = (sv, ss)
+        if mech.explicit and not ss.any() and not self.self_calibration:
             self._diag_weight = 1.0 / sv             # f = v - g(d, s): cov(f) = diag(sigma_v^2)
         else:
             self._sigma_v, self._sigma_s = sv, ss
@@ -108,7 +131,7 @@ class CalibrationProblem:
         and carries a rounding error of some ulps of that size; weights scale it.
         """
         if getattr(self, "_rss_floor", None) is None:
-            size = max(1.0, float(np.abs(self.data.V).max(initial=0.0)),
+            size = max(1.0, float(np.nanmax(np.abs(self.data.V), initial=0.0)),
                        float(np.abs(self.data.S).max(initial=0.0)))
             w = 1.0 if self._diag_weight is None else float(np.max(self._diag_weight))
             if self._sigma_v is not None:
@@ -120,13 +143,43 @@ class CalibrationProblem:
 
     # ------------------------------------------------------------------ evaluation
     def _chunks(self):
-        n = self.data.n
-        for start in range(0, n, self.chunk_size):
-            yield slice(start, min(start + self.chunk_size, n))
+        """``(slice, unknown output columns)`` of at most ``chunk_size`` poses, within blocks."""
+        for b, unknown in zip(self.blocks, self._unknown):
+            for start in range(b.start, b.stop, self.chunk_size):
+                yield slice(start, min(start + self.chunk_size, b.stop)), unknown
 
-    def _whitened(self, d, sl):
-        S, V = self.data.S[sl], self.data.V[sl]
+    def _sigma(self):
+        return (None, None) if self.sigma is None else self._sigma_vectors
+
+    def estimate_outputs(self, d, sl, unknown):
+        """Solve the poses of ``sl`` for their unmeasured outputs at ``d`` (kept in ``outputs``)."""
+        V = self.outputs[sl]
+        if not self._estimated:
+            V = V.copy()
+            V[:, unknown] = self._start_outputs(d, self.data.S[sl])[:, unknown]
+        self.outputs[sl] = solve_outputs(self.mechanism, d, self.data.S[sl], V, unknown,
+                                         *self._sigma(), what=self.mechanism.name)
+        return self.outputs[sl]
+
+    def _start_outputs(self, d, S):
         mech = self.mechanism
+        V = mech.forward_kinematics(d, S)
+        if V is None:
+            V = mech.initial_outputs(d, S)
+        if V is None:
+            raise UserError(f"{mech.name} has neither forward kinematics nor initial outputs: "
+                            f"its unmeasured outputs have no start values")
+        return np.asarray(V, dtype=float)
+
+    def _whitened(self, d, sl, unknown=()):
+        mech = self.mechanism
+        if len(unknown):
+            S, V = self.data.S[sl], self.estimate_outputs(d, sl, unknown)
+            f, Jd, Js, Jv = mech.evaluate(d, S, V)
+            mech.raise_domain(mech._outside(f, mech.outside_domain(d, S, V)))
+            r, J, _ = project(f, Jd, Js, Jv, unknown, *self._sigma(), what=mech.name)
+            return f, r, J
+        S, V = self.data.S[sl], self.data.V[sl]
         if self._sigma_v is None:
             # Shapes were checked when the mechanism was built: call the implementation.
             f, Jd, outside = mech.evaluate_f_dd(d, S, V)
@@ -151,6 +204,9 @@ class CalibrationProblem:
 
     def whiten_batch(self, f, J, D):
         """Whiten ``f (P, n, m)`` and ``df/dd (P, n, m, p)`` of a population as :meth:`linearize` does."""
+        if self.self_calibration:
+            raise UserError("the subspace stage needs every output measured (these data have "
+                            "unmeasured outputs: self-calibration)")
         if self._sigma_v is not None:
             raise UserError("the subspace stage supports unit weights or per-output sigma of an "
                             "explicit mechanism, not input sigma or implicit constraints")
@@ -183,9 +239,11 @@ class CalibrationProblem:
         if key == np.asarray(d, dtype=float).tobytes():
             return cached.copy()       # from the last linearisation at this very d
         out = np.empty((self.data.n, self.mechanism.shape["m"]))
-        for sl in self._chunks():
-            out[sl] = self._in_chunk(
-                lambda d, sl: self.mechanism.f(d, self.data.S[sl], self.data.V[sl]), d, sl)
+        for sl, unknown in self._chunks():
+            def f(d, sl, unknown=unknown):
+                V = self.estimate_outputs(d, sl, unknown) if len(unknown) else self.data.V[sl]
+                return self.mechanism.f(d, self.data.S[sl], V)
+            out[sl] = self._in_chunk(f, d, sl)
         return out * self._report
 
     def linearize(self, d) -> Linearization:
@@ -209,13 +267,13 @@ class CalibrationProblem:
         mx = 0.0
         cost = 0.0
         raw_all = np.empty((self.data.n, m))
-        white_all = np.empty((self.data.n, m))
+        white_all = np.full((self.data.n, m), np.nan)   # a pose's m - u reduced residuals, then NaN
         weights = np.ones(self.data.n)
-        for sl in self._chunks():
-            f, fw, Jw = self._in_chunk(self._whitened, d, sl)
+        for sl, unknown in self._chunks():
+            f, fw, Jw = self._in_chunk(lambda d, sl, u=unknown: self._whitened(d, sl, u), d, sl)
             if not (np.isfinite(fw).all() and np.isfinite(Jw).all()):
                 self._raise_nonfinite(fw, Jw, sl)
-            white_all[sl] = fw
+            white_all[sl, :fw.shape[1]] = fw
             pose_cost, w = self.loss.pose_terms(fw)
             cost += float(pose_cost.sum())
             if not self.loss.linear:       # IRLS: each pose's rows scaled by the root of its weight
@@ -239,12 +297,33 @@ class CalibrationProblem:
             sq += float(np.einsum("i,i->", flat, flat))
             mx = max(mx, float(np.abs(flat).max()))
         R = work[:k].copy()
+        self._estimated = True
         rss = float(R[:, pf] @ R[:, pf])
         self._last_residuals = (d.tobytes(), raw_all)
         self._last_whitened = (d.tobytes(), white_all, weights)
         return Linearization(R[:pf, :pf], R[:pf, pf].copy(), rss,
-                             float(np.sqrt(sq / self.n_equations)), mx,
+                             float(np.sqrt(sq / raw_all.size)) if raw_all.size else 0.0, mx,
                              rss if self.loss.linear else cost)
+
+    def output_estimates(self, d, cov_free, s2):
+        """``(V, std_error)`` ``(n, q)`` of the unmeasured outputs at ``d`` (NaN where measured).
+
+        ``cov_free``: the covariance of the free parameters; ``s2`` the residual variance.
+        """
+        V = np.full(self.data.V.shape, np.nan)
+        se = np.full(self.data.V.shape, np.nan)
+        mech = self.mechanism
+        free = self.free
+        for sl, unknown in self._chunks():
+            if not len(unknown):
+                continue
+            Vs = self.estimate_outputs(d, sl, unknown)
+            f, Jd, Js, Jv = mech.evaluate(d, self.data.S[sl], Vs)
+            _, _, (Aw, Jw, _) = project(f, Jd, Js, Jv, unknown, *self._sigma(), what=mech.name)
+            cov = output_covariance(Aw, Jw, free, cov_free, s2)
+            V[sl, unknown] = Vs[:, unknown]
+            se[sl, unknown] = np.sqrt(np.maximum(np.diagonal(cov, axis1=1, axis2=2), 0.0))
+        return V, se
 
     def whitened(self, d):
         """``(residuals, pose weights)`` at ``d``: whitened ``(n, m)`` (before the loss) and ``(n,)``."""

@@ -55,6 +55,26 @@ class ValidationResult:
         return self._stats(self.residual)
 
 
+@dataclass(frozen=True)
+class EstimatedOutputs:
+    """The unmeasured outputs of every pose, estimated with the parameters (self-calibration).
+
+    Attributes
+    ----------
+    names, units : tuple of str
+        The mechanism's outputs and their units (the data's).
+    value, std_error : ndarray (n, q)
+        In the data's units; NaN where the output was measured.  The standard
+        error is the pose's own (given ``d``) and that of the parameters
+        propagated, in the gauge of the solution.
+    """
+
+    names: tuple
+    units: tuple
+    value: np.ndarray
+    std_error: np.ndarray
+
+
 @dataclass(frozen=True, eq=False)
 class Result:
     """What :func:`mechcal.calibrate` returns.
@@ -134,6 +154,17 @@ class Result:
         loss's IRLS weights otherwise).
     loss : Loss
         The loss and its scale (``loss.name == "linear"``: least squares).
+    n_equations : int
+        Equations the parameters were fitted to: ``m`` per pose, less one per
+        unmeasured output of the pose (0: ``residual.size``).
+    gauge : dict or None
+        The mechanism's named gauge motions at the nominal design and at the
+        solution (:mod:`mechcal.core.gauge`), where it names them.
+    outputs : EstimatedOutputs or None
+        Self-calibration: every pose's estimated unmeasured outputs and their
+        standard errors.
+    invariants : Invariants or None
+        The gauge-invariant quantities the mechanism names, with standard errors.
     """
 
     mechanism: str
@@ -163,6 +194,10 @@ class Result:
     weights: np.ndarray | None = None
     loss: object | None = None
     extra: dict = field(default_factory=dict)
+    n_equations: int = 0
+    gauge: dict | None = None
+    outputs: object | None = None
+    invariants: object | None = None
 
     @property
     def outlier(self) -> np.ndarray:
@@ -176,8 +211,8 @@ class Result:
     @functools.cached_property
     def _uncertainty(self):
         last = self.history[-1]
-        return analyse(last.svd, last.lin.rss, self.residual.size, self.free, self.parameter_names,
-                       self.structure)
+        return analyse(last.svd, last.lin.rss, self.n_equations or self.residual.size, self.free,
+                       self.parameter_names, self.structure, self.gauge)
 
     @property
     def null_space(self) -> tuple:

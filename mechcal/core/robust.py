@@ -72,6 +72,7 @@ def weight(name: str, z):
 def robust_scale(r) -> float:
     """``1.4826 · median |r|``: the standard deviation of Gaussian residuals, untouched by outliers."""
     r = np.asarray(r, float).ravel()
+    r = r[np.isfinite(r)]          # NaN: no residual there (a pose's reduced equations are fewer)
     return float(MAD_TO_SIGMA * np.median(np.abs(r))) if r.size else float("nan")
 
 

@@ -24,8 +24,11 @@ from .common import column_scale, lapack, svd_of
 from .problem import CalibrationProblem, Linearization
 from .rank import decide_rank
 
-#: A rejected step that predicted a decrease below this fraction of the cost was at the optimum.
+#: A rejected step that predicted a decrease below this fraction of the cost was at the optimum ...
 ATOP = 1e-8
+#: ... or below this fraction of what moving the parameters by one standard error costs
+#: (``cost / dof``): the solution is then within a few per cent of a standard error of it.
+ATOP_STATISTICAL = 1e-3
 
 #: The ``mechcal`` logger's child for the solver: debug lines per Gauss-Newton iteration.
 log = logging.getLogger("mechcal.solver")
@@ -262,9 +265,12 @@ def gauss_newton(problem: CalibrationProblem, d0, options: SolverOptions | None 
                    or max(lin.cost, lin_new.cost) <= floor)
         if steps is None and lin_new.cost > lin.cost:
             # Keep the better point.  An increase within ftol is rounding at the optimum; so is
-            # one after a step that could gain at most ATOP of the cost: the Gauss-Newton model
-            # is exact only to about that where the whitening depends on d (implicit constraints).
-            at_top = svd.predicted_decrease <= ATOP * lin.cost
+            # one after a step that could gain at most ATOP of the cost, or a thousandth of a
+            # standard error's worth: the Gauss-Newton model is exact only to about that where
+            # the whitening depends on d (implicit constraints) or the poses are re-solved
+            # (unmeasured outputs).
+            dof = max(problem.n_equations - svd.rank, 1)
+            at_top = svd.predicted_decrease <= max(ATOP, ATOP_STATISTICAL / dof) * lin.cost
             status = Status.DEVIATIONS_STALLED if stalled or at_top else Status.DEVIATIONS_INCREASED
             break
         step_s, d_s = delta / svd.scale, d_new[free] / svd.scale

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import units as _units
+from .gauge import split_null_space
 from .solver import StepSVD
 
 
@@ -56,6 +57,14 @@ def combination_text(coefficients, names, tol=1e-3) -> str:
     return " ".join([first] + [f"{s} {t}" for s, t in parts[1:]])
 
 
+def null_space_text(null_space) -> str:
+    """The null directions in words: the gauge motions together, then the other combinations."""
+    gauge = [nd.text[len("gauge: "):] for nd in null_space if nd.text.startswith("gauge: ")]
+    other = [nd.text for nd in null_space if not nd.text.startswith("gauge: ")]
+    parts = [f"the gauge ({len(gauge)} motions: {', '.join(gauge)})"] if gauge else []
+    return "; ".join(parts + other)
+
+
 def _sparse_basis(N):
     """Rows of ``Nᵀ`` brought to reduced row-echelon form (column pivoting): a sparse basis."""
     A = N.T.copy()
@@ -76,14 +85,17 @@ def _sparse_basis(N):
     return A
 
 
-def analyse(svd: StepSVD, rss: float, n_equations: int, free, names, structure: StepSVD | None = None
-            ) -> Uncertainty:
+def analyse(svd: StepSVD, rss: float, n_equations: int, free, names, structure: StepSVD | None = None,
+            gauge=None) -> Uncertainty:
     """Covariance ``s² (JᵀJ)⁺`` with ``s² = rss / (N - rank)``, and what is not identifiable.
 
     ``structure``: the SVD at the nominal design; where it has the same rank,
     the null directions are named from it (there the model's redundancies are
     exact, so their coefficients are the structural ones, not perturbed by the
-    iterate).
+    iterate).  ``gauge``: ``{"structure": (names, G), "solution": (names, G)}``,
+    the mechanism's named gauge motions ``G (p, g)`` at the nominal design and
+    at the solution (:mod:`mechcal.core.gauge`); those in the null space are
+    named as such.
     """
     p = len(free)
     pf = int(np.sum(free))
@@ -104,23 +116,43 @@ def analyse(svd: StepSVD, rss: float, n_equations: int, free, names, structure: 
     notes = ["" if f else "fixed" for f in free]
     nulls = []
     if rank < pf:
-        src = structure if structure is not None and structure.rank == rank else svd
+        use_structure = structure is not None and structure.rank == rank
+        src = structure if use_structure else svd
         N = src.V[:, rank:] * src.scale[:, None]        # own units
-        basis = _sparse_basis(N / np.linalg.norm(N, axis=0))
-        rows = []
-        for row in basis:
-            row = row / np.abs(row).max()
-            row = row * np.sign(row[np.flatnonzero(np.abs(row) > 1e-8)[0]])  # 'a - b', not '-a + b'
-            rows.append(row)
+        gauge_names, G = (), None
+        motions = (gauge or {}).get("structure" if use_structure else "solution")
+        if motions is not None:
+            gauge_names, G, N = split_null_space(N, motions[1][idx], motions[0], src.scale)
+        for name, g in zip(gauge_names, G.T if G is not None else ()):
             full = np.zeros(p)
-            full[idx] = row
-            nulls.append(NullDirection(full, combination_text(full, names)))
-        rows = np.array(rows)
+            full[idx] = g / np.abs(g).max()
+            nulls.append(NullDirection(full, f"gauge: {name}"))
+        rows = []
+        if N.shape[1]:
+            basis = _sparse_basis(N / np.linalg.norm(N, axis=0))
+            for row in basis:
+                row = row / np.abs(row).max()
+                row = row * np.sign(row[np.flatnonzero(np.abs(row) > 1e-8)[0]])  # 'a - b', not '-a + b'
+                rows.append(row)
+                full = np.zeros(p)
+                full[idx] = row
+                nulls.append(NullDirection(full, combination_text(full, names)))
+        rows = np.array(rows).reshape(len(rows), pf)
+        moving = [] if G is None else np.abs(G / np.abs(G).max(axis=0)) > 1e-6
         for jf, j in enumerate(idx):
+            if len(moving) and moving[jf].any():
+                std[j] = np.nan
+                notes[j] = ("not identifiable alone: moves with the gauge ("
+                            + ", ".join(n for n, m in zip(gauge_names, moving[jf]) if m)
+                            + "): see the invariants")
+                continue
+            if not len(rows):
+                continue
             k = int(np.argmax(np.abs(rows[:, jf])))
             if abs(rows[k, jf]) > 1e-6:          # the parameter moves along a null direction
                 std[j] = np.nan
-                notes[j] = f"not identifiable: moves along the null direction {nulls[k].text}"
+                along = nulls[len(gauge_names) + k].text
+                notes[j] = f"not identifiable: moves along the null direction {along}"
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(std, std)
     corr[~np.isfinite(corr)] = np.nan

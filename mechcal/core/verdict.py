@@ -125,12 +125,12 @@ def judge(white, pose, *, weighted: bool, rank: int, n_free: int, cost, cost_nom
         measured lengths (data units).
     """
     white = np.asarray(white, float)
-    N = white.size
+    N = int(np.isfinite(white).sum())            # NaN pads poses with fewer (projected) equations
     dof = N - rank
     s_raw = robust_scale(white)
     s = s_raw * math.sqrt(N / dof) if dof > 0 else float("inf")
     t = outlier_threshold(N)
-    per_pose = np.abs(white).max(axis=1) if white.size else np.zeros(0)
+    per_pose = np.abs(np.nan_to_num(white)).max(axis=1) if white.size else np.zeros(0)
     outliers = per_pose > t * s if np.isfinite(s) and s > 0 else np.zeros(per_pose.shape, bool)
     reasons, code = [], "explains"
     scale_text = (f"residuals {s:.3g} times the stated sigma (robust scale)" if weighted

@@ -1,21 +1,26 @@
-"""Reading measurements from CSV and netCDF.
+"""Reading measurements from CSV and netCDF (see docs/data.md).
 
 CSV: one header row naming the mechanism's inputs and outputs (any order),
 optionally a ``pose`` column (integer labels) and a ``line`` column (labels
 of straight lines for straightness tests); lines starting with ``#`` are
 comments, and a comment ``# units: length=mm, angle=rad`` declares the units.
+The file is read columnar by pyarrow (:mod:`mechcal.io.csvfile`).
 
 netCDF: one variable per channel along the dimension ``pose``, each with a
 ``units`` attribute (or units given by the caller).
+
+Outputs may be declared unmeasured (``unmeasured=``): their columns of ``V``
+hold NaN.
 """
 
 from __future__ import annotations
 
-import csv
 import difflib
 import hashlib
 import io
+import os
 import re
+import stat
 from pathlib import Path
 
 import numpy as np
@@ -23,13 +28,16 @@ import numpy as np
 from ..core import units as _units
 from ..core.data import Measurements, _channel_factors
 from ..errors import UserError
+from . import csvfile
 from .atomic import atomic_write
 
 _UNITS_COMMENT = re.compile(r"^#\s*units\s*:\s*(.*)$", re.IGNORECASE)
 OPTIONAL_COLUMNS = ("pose", "line")
+NETCDF_SUFFIXES = (".nc", ".nc4", ".netcdf")
+_MiB = 1 << 20
 
 
-def read_measurements(path, mechanism, units=None) -> Measurements:
+def read_measurements(path, mechanism, units=None, unmeasured=None) -> Measurements:
     """Read a CSV or netCDF (``.nc``) file of measurements for ``mechanism``.
 
     Parameters
@@ -39,45 +47,137 @@ def read_measurements(path, mechanism, units=None) -> Measurements:
     units : dict, optional
         ``{"length": ..., "angle": ...}`` of the file.  Required where the
         file declares none; where it does, they must agree.
+    unmeasured : None, "outputs" or list of str
+        Outputs the file does not measure.  None: every output is required;
+        ``"outputs"``: every output the file lacks is unmeasured; a list of
+        output names: those are unmeasured and the file must not have them.
+        Their columns of ``V`` are NaN; ``Measurements.unmeasured`` names them
+        (in the mechanism's output order).
 
     Raises
     ------
     UserError
-        Missing file, missing or unknown column, non-numeric or non-finite
-        cell (naming the line), undeclared or conflicting units.
+        Missing or unreadable file, missing, unknown or repeated column,
+        non-numeric, empty or non-finite cell, bad or repeated pose label (naming
+        the line), undeclared or conflicting units, a bad ``unmeasured``.
     """
+    spec = _unmeasured_spec(unmeasured, mechanism)
     path = Path(path)
     where = str(path)
-    if not path.is_file():
-        raise UserError("file not found", where)
-    raw = path.read_bytes()
-    if path.suffix.lower() in (".nc", ".nc4", ".netcdf"):
-        columns, file_units, lines = _read_netcdf(path, mechanism)
+    if path.suffix.lower() in NETCDF_SUFFIXES:
+        sha = _hash_file(path, where)
+        table, file_units, absent = _read_netcdf(path, mechanism, spec)
     else:
-        columns, file_units, lines = _read_csv(raw, where, mechanism)
-    length, angle = _resolve_units(file_units, units, where, mechanism)
-    S = np.column_stack([columns[n] for n in mechanism.input_names]) if mechanism.input_names \
-        else np.zeros((len(lines), 0))
-    V = np.column_stack([columns[n] for n in mechanism.output_names]) if mechanism.output_names \
-        else np.zeros((len(lines), 0))
-    S = S * _channel_factors(mechanism.input_kinds, mechanism, length, angle)
-    V = V * _channel_factors(mechanism.output_kinds, mechanism, length, angle)
-    pose = columns.get("pose")
-    pose = np.arange(len(S)) if pose is None else pose.astype(int)
-    if len(np.unique(pose)) != len(pose):
-        dup = pose[np.flatnonzero(np.diff(np.sort(pose)) == 0)[0]]
-        raise UserError(f"pose label {int(dup)} appears more than once", f"{where}: column 'pose'")
-    return Measurements(S, V, pose, length, angle, where, hashlib.sha256(raw).hexdigest(),
-                        columns.get("line"))
+        table, file_units, absent, sha = _read_csv(path, where, mechanism, spec)
+    kinds = dict(zip(mechanism.input_names + mechanism.output_names,
+                     mechanism.input_kinds + mechanism.output_kinds))
+    needed = {kinds[n] for n in mechanism.input_names + mechanism.output_names if n not in absent}
+    length, angle = _resolve_units(file_units, units, where, mechanism, needed)
+    S = table.matrix(mechanism.input_names, _channel_factors(mechanism.input_kinds, mechanism, length, angle))
+    V = table.matrix(mechanism.output_names,
+                     _channel_factors(mechanism.output_kinds, mechanism, length, angle))
+    pose = table.columns.get("pose")
+    pose = np.arange(table.n) if pose is None else pose
+    return Measurements(S, V, pose, length, angle, where, sha, table.columns.get("line"), unmeasured=absent)
 
 
-def _resolve_units(file_units, units, where, mechanism):
+def _open(path, where):
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise UserError("file not found", where) from None
+    except OSError as exc:
+        raise UserError(f"cannot read the file ({exc.strerror or exc})", where) from None
+    if stat.S_ISDIR(st.st_mode):
+        raise UserError("cannot read the file: it is a directory", where)
+    if not stat.S_ISREG(st.st_mode):
+        raise UserError("cannot read the file: not a regular file (a pipe or a device?)", where)
+    try:
+        return open(path, "rb")
+    except OSError as exc:
+        raise UserError(f"cannot read the file ({exc.strerror or exc})", where) from None
+
+
+def _read_bytes(path, where: str) -> tuple[bytes, str]:
+    """The file's bytes (read once) and their SHA-256 (hashed in 1 MiB blocks)."""
+    digest = hashlib.sha256()
+    with _open(path, where) as f:
+        try:
+            raw = f.read()
+        except OSError as exc:
+            raise UserError(f"cannot read the file ({exc.strerror or exc})", where) from None
+    with memoryview(raw) as view:
+        for pos in range(0, len(raw), _MiB):
+            digest.update(view[pos:pos + _MiB])
+    return raw, digest.hexdigest()
+
+
+def _hash_file(path, where: str) -> str:
+    """SHA-256 of the file, streamed in 1 MiB blocks."""
+    digest = hashlib.sha256()
+    with _open(path, where) as f:
+        try:
+            while block := f.read(_MiB):
+                digest.update(block)
+        except OSError as exc:
+            raise UserError(f"cannot read the file ({exc.strerror or exc})", where) from None
+    return digest.hexdigest()
+
+
+def _unmeasured_spec(unmeasured, mechanism):
+    """None, ``"outputs"`` or the tuple of declared unmeasured outputs (in the output order)."""
+    if unmeasured is None or (isinstance(unmeasured, str) and unmeasured == "outputs"):
+        return unmeasured
+    if isinstance(unmeasured, str) or not isinstance(unmeasured, (list, tuple, set, frozenset)):
+        raise UserError(f"expected None, 'outputs' or a list of output names, got {unmeasured!r}",
+                        key="unmeasured")
+    outputs = mechanism.output_names
+    for name in unmeasured:
+        if name in mechanism.input_names:
+            raise UserError(f"{name!r} is an input: inputs are always measured", key="unmeasured")
+        if not isinstance(name, str) or name not in outputs:
+            hint = _did_you_mean(str(name), outputs)
+            raise UserError(f"unknown output {name!r}{hint}; the outputs are {', '.join(outputs)}",
+                            key="unmeasured")
+    declared = set(unmeasured)
+    return tuple(o for o in outputs if o in declared)
+
+
+def _did_you_mean(name: str, known) -> str:
+    lower = {k.lower(): k for k in known}   # 'yv' -> 'yV' too
+    close = difflib.get_close_matches(name.lower(), sorted(lower), n=1)
+    return f" (did you mean {lower[close[0]]!r}?)" if close else ""
+
+
+def _absent(spec, present, mechanism, where, at=None, noun="column") -> tuple:
+    """The unmeasured outputs, given the columns ``present``; raise for a missing or a surplus one.
+
+    ``at``: where the columns are named (the header's line).
+    """
+    if spec == "outputs":
+        absent = tuple(o for o in mechanism.output_names if o not in present)
+    elif spec is None:
+        absent = ()
+    else:
+        for name in spec:
+            if name in present:
+                raise UserError(f"{noun} {name!r} is declared unmeasured but the file has it", at or where)
+        absent = spec
+    missing = [n for n in mechanism.input_names + mechanism.output_names
+               if n not in present and n not in absent]
+    if missing:
+        raise UserError(f"missing {noun}(s) {', '.join(repr(n) for n in missing)}", where)
+    return absent
+
+
+def _resolve_units(file_units, units, where, mechanism, kinds_needed=None):
     given = dict(units or {})
     for kind in given:
         if kind not in _units.KINDS:
             raise UserError(f"unknown unit kind {kind!r} (use length, angle)", where)
     out = {}
-    kinds_needed = set(mechanism.input_kinds + mechanism.output_kinds)
+    if kinds_needed is None:
+        kinds_needed = set(mechanism.input_kinds + mechanism.output_kinds)
     for kind in ("length", "angle"):
         f_u, g_u = file_units.get(kind), given.get(kind)
         if f_u and g_u and f_u != g_u:
@@ -91,121 +191,130 @@ def _resolve_units(file_units, units, where, mechanism):
     return out["length"], out["angle"]
 
 
-def _read_csv(raw: bytes, where: str, mechanism):
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        raise UserError("not a UTF-8 text file", where) from None
-    file_units, body, line_numbers = {}, [], []
-    for lineno, line in enumerate(text.splitlines(), start=1):
-        stripped = line.strip()
-        if not stripped:
+def _units_from_comments(comments, where) -> dict:
+    """``{kind: unit}`` of the ``# units:`` comments; two that disagree are an error."""
+    found, first = {}, {}
+    for lineno, text in comments:
+        m = _UNITS_COMMENT.match(text.strip())
+        if not m:
             continue
-        if stripped.startswith("#"):
-            m = _UNITS_COMMENT.match(stripped)
-            if m:
-                for item in re.split(r"[,\s]+", m.group(1).strip()):
-                    if not item:
-                        continue
-                    kind, _, unit = item.partition("=")
-                    if kind not in _units.KINDS or not unit:
-                        raise UserError(f"units comment: expected kind=unit, got {item!r}",
-                                        f"{where}: line {lineno}")
-                    file_units[kind] = _units.check_unit(unit, kind, f"{where}: line {lineno}")
-            continue
-        body.append(line)
-        line_numbers.append(lineno)
-    if not body:
-        raise UserError("no header row and no data", where)
-    rows = list(csv.reader(io.StringIO("\n".join(body))))
-    header = [h.strip() for h in rows[0]]
-    data_rows, data_lines = rows[1:], line_numbers[1:]
-    known = set(mechanism.input_names + mechanism.output_names + OPTIONAL_COLUMNS)
-    for h in header:
-        if h not in known:
-            lower = {k.lower(): k for k in known}   # 'yv' -> 'yV' too
-            close = difflib.get_close_matches(h.lower(), sorted(lower), n=1)
-            hint = f" (did you mean {lower[close[0]]!r}?)" if close else ""
-            expected = ", ".join(mechanism.input_names + mechanism.output_names)
-            raise UserError(f"unknown column {h!r}{hint}; expected {expected}",
-                            f"{where}: line {line_numbers[0]}")
-    if len(set(header)) != len(header):
-        raise UserError("a column name appears twice in the header", f"{where}: line {line_numbers[0]}")
-    missing = [n for n in mechanism.input_names + mechanism.output_names if n not in header]
-    if missing:
-        raise UserError(f"missing column(s) {', '.join(repr(n) for n in missing)}", where)
-    if not data_rows:
+        at = f"{where}: line {lineno}"
+        for item in re.split(r"[,\s]+", m.group(1).strip()):
+            if not item:
+                continue
+            kind, _, unit = item.partition("=")
+            if kind not in _units.KINDS or not unit:
+                raise UserError(f"units comment: expected kind=unit, got {csvfile.show(item)}", at)
+            unit = _units.check_unit(unit, kind, at)
+            if found.setdefault(kind, unit) != unit:
+                raise UserError(f"units comment: {kind}={unit} disagrees with {kind}={found[kind]} "
+                                f"on line {first[kind]}", at)
+            first.setdefault(kind, lineno)
+    return found
+
+
+def _read_csv(path, where: str, mechanism, spec):
+    channels = mechanism.input_names + mechanism.output_names
+    known = channels + OPTIONAL_COLUMNS
+    absent = ()
+
+    def kinds_of(header, header_line):
+        nonlocal absent
+        at = f"{where}: line {header_line}"
+        for h in header:
+            if h not in known:
+                hint = _did_you_mean(h, known)
+                raise UserError(f"unknown column {csvfile.show(h)}{hint}; expected {', '.join(channels)}", at)
+        seen = set()
+        for h in header:
+            if h in seen:
+                raise UserError(f"column {h!r} appears twice in the header", at)
+            seen.add(h)
+        absent = _absent(spec, seen, mechanism, where, at)
+        return {h: csvfile.LABEL if h == "pose" else csvfile.TEXT if h == "line" else csvfile.FLOAT
+                for h in header}
+
+    raw, sha = _read_bytes(path, where)
+    table = csvfile.read_table(raw, where, kinds_of)
+    del raw             # before the caller builds the matrices
+    file_units = _units_from_comments(table.comments, where)
+    if table.n == 0:
         raise UserError("no data rows after the header", where)
-    for row, lineno in zip(data_rows, data_lines):
-        if len(row) != len(header):
-            raise UserError(f"{len(row)} cells, but the header has {len(header)}", f"{where}: line {lineno}")
-    cells = np.array(data_rows, dtype=str)
-    columns = {}
-    for k, name in enumerate(header):
-        col = np.char.strip(cells[:, k])
-        if name == "line":
-            columns[name] = col
-            continue
-        try:
-            values = col.astype(float)
-        except ValueError:
-            for i, c in enumerate(col):
-                try:
-                    float(c)
-                except ValueError:
-                    raise UserError(f"column {name!r}: {str(c)!r} is not a number",
-                                    f"{where}: line {data_lines[i]}") from None
-            raise
-        bad = ~np.isfinite(values)
-        if bad.any():
-            i = int(np.flatnonzero(bad)[0])
-            raise UserError(f"column {name!r}: {str(col[i])!r} is not a finite number",
-                            f"{where}: line {data_lines[i]}")
-        if name == "pose" and (values != np.round(values)).any():
-            i = int(np.flatnonzero(values != np.round(values))[0])
-            raise UserError(f"column 'pose': {str(col[i])!r} is not an integer label",
-                            f"{where}: line {data_lines[i]}")
-        columns[name] = values
-    return columns, file_units, data_lines
+    return table, file_units, absent, sha
 
 
-def _read_netcdf(path: Path, mechanism):
+def _read_netcdf(path: Path, mechanism, spec):
     import xarray as xr
 
     where = str(path)
     try:
         ds = xr.open_dataset(path)
     except Exception as exc:  # the backends raise many types for a bad file
-        raise UserError(f"cannot read as netCDF ({type(exc).__name__}: {exc})", where) from None
+        raise UserError(f"cannot read as netCDF ({type(exc).__name__}: {csvfile.one_line(exc)})",
+                        where) from None
     with ds:
-        names = mechanism.input_names + mechanism.output_names
-        missing = [n for n in names if n not in ds.variables]
-        if missing:
-            raise UserError(f"missing variable(s) {', '.join(repr(n) for n in missing)}", where)
-        file_units, columns = {}, {}
-        kinds = dict(zip(names, mechanism.input_kinds + mechanism.output_kinds))
-        for n in names:
-            var = ds[n]
-            if var.dims != ("pose",):
-                raise UserError(f"variable {n!r} must have the single dimension 'pose', has {var.dims}",
-                                where)
-            u = var.attrs.get("units")
-            if u is not None:
-                u = _units.check_unit(str(u), kinds[n], f"{where}: {n}.units")
-                if file_units.setdefault(kinds[n], u) != u:
-                    raise UserError(f"variables of kind {kinds[n]} use different units", where)
-            values = np.asarray(var.values, dtype=float)
-            bad = ~np.isfinite(values)
-            if bad.any():
-                first = int(np.flatnonzero(bad)[0])
-                raise UserError(f"variable {n!r} is not finite at pose index {first}", where)
-            columns[n] = values
-        if "pose" in ds.coords:
-            columns["pose"] = np.asarray(ds["pose"].values)
-        if "line" in ds.variables:
-            columns["line"] = np.asarray(ds["line"].values).astype(str)
-        n = len(columns[names[0]])
-    return columns, file_units, list(range(n))
+        try:
+            return _netcdf_columns(ds, where, mechanism, spec)
+        except UserError:
+            raise
+        except Exception as exc:  # reading the values of a damaged file
+            raise UserError(f"cannot read as netCDF ({type(exc).__name__}: {csvfile.one_line(exc)})",
+                            where) from None
+
+
+def _netcdf_columns(ds, where, mechanism, spec):
+    absent = _absent(spec, set(ds.variables), mechanism, where, noun="variable")
+    names = [n for n in mechanism.input_names + mechanism.output_names if n not in absent]
+    kinds = dict(zip(mechanism.input_names + mechanism.output_names,
+                     mechanism.input_kinds + mechanism.output_kinds))
+    file_units, columns = {}, {}
+    for n in names:
+        var = ds[n]
+        if var.dims != ("pose",):
+            raise UserError(f"variable {n!r} must have the single dimension 'pose', has {var.dims}", where)
+        if var.dtype.kind not in "iuf":
+            raise UserError(f"variable {n!r} holds {var.dtype} values, not numbers", where)
+        u = var.attrs.get("units")
+        if u is not None:
+            u = _units.check_unit(str(u), kinds[n], f"{where}: {n}.units")
+            if file_units.setdefault(kinds[n], u) != u:
+                raise UserError(f"variables of kind {kinds[n]} use different units", where)
+        values = np.asarray(var.values, dtype=float)
+        bad = ~np.isfinite(values)
+        if bad.any():
+            first = int(np.flatnonzero(bad)[0])
+            raise UserError(f"variable {n!r} is not finite at pose index {first}", where)
+        columns[n] = values
+    if "pose" in ds.variables:
+        columns["pose"] = _netcdf_pose(ds["pose"], where)
+    if "line" in ds.variables:
+        line = np.asarray(ds["line"].values)
+        columns["line"] = np.char.decode(line, "utf-8") if line.dtype.kind == "S" else line.astype(str)
+    n = len(columns[names[0]]) if names else ds.sizes.get("pose", 0)
+    if "pose" in columns and len(columns["pose"]) != n:
+        raise UserError(f"coordinate 'pose' has {len(columns['pose'])} labels for {n} poses", where)
+    return csvfile.Table(columns, n), file_units, absent
+
+
+def _netcdf_pose(var, where) -> np.ndarray:
+    """The ``pose`` labels as int64: integer-valued, in range, unique."""
+    at = f"{where}: variable 'pose'"
+    values = np.asarray(var.values).ravel()
+    if values.dtype.kind == "u" and values.size and values.max() >= 2 ** 63:
+        raise UserError(f"pose label {int(values.max())} is out of range (labels are 64-bit integers)", at)
+    if values.dtype.kind == "f":
+        bad = ~np.isfinite(values) | (values != np.round(values))
+        bad |= (values < -2.0 ** 63) | (values >= 2.0 ** 63)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise UserError(f"pose label {values[i]!r} at index {i} is not an integer", at)
+    elif values.dtype.kind not in "iu":
+        raise UserError(f"pose labels must be integers, not {values.dtype} values", at)
+    labels = values.astype(np.int64)
+    uniq, counts = np.unique(labels, return_counts=True)
+    if (counts > 1).any():
+        raise UserError(f"pose label {int(uniq[np.argmax(counts > 1)])} appears more than once", at)
+    return labels
 
 
 def measurements_csv(mechanism, data: Measurements, header_comment="") -> bytes:

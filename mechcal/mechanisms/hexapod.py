@@ -260,6 +260,44 @@ class Hexapod(SymbolicMechanism):
         _, _, l0 = self._joints(d)
         return np.linalg.norm(self._leg_vectors(d, V), axis=2) - l0
 
+    # --------------------------------------------------------------- self-calibration
+    def gauge_directions(self, d):
+        """The 12 rigid motions that the legs alone do not see (unmeasured poses absorb them).
+
+        Moving every base joint by one rigid motion (the platform pose moves
+        along), or every platform joint by one (the pose moves the other way),
+        changes no leg length: infinitesimal motions in parameter space.
+        """
+        B, A, _ = self._joints(np.asarray(d, float))
+        n, p = self.legs, len(self.parameter_names)
+        base = np.r_[0:18, 42:45][: 3 * n].reshape(n, 3)
+        plat = np.r_[18:36, 45:48][: 3 * n].reshape(n, 3)
+        out = {}
+        for frame, cols, pts in (("base", base, B), ("platform", plat, A)):
+            for k, axis in enumerate(AXES):
+                t = np.zeros(p)
+                t[cols[:, k]] = 1.0
+                out[f"{frame} translation {axis}"] = t
+            for k, axis in enumerate(AXES):
+                w = np.zeros(3)
+                w[k] = 1.0
+                r = np.zeros(p)
+                r[cols.ravel()] = np.cross(w, pts).ravel()
+                out[f"{frame} rotation {axis}"] = r
+        return out
+
+    def invariants(self, d):
+        """Distances between base joints, between platform joints, and the leg offsets (mm)."""
+        B, A, l0 = self._joints(np.asarray(d, float))
+        out = {}
+        for tag, pts in (("b", B), ("a", A)):
+            for i in range(self.legs):
+                for j in range(i + 1, self.legs):
+                    out[f"|{tag}{i + 1}-{tag}{j + 1}|"] = (float(np.linalg.norm(pts[i] - pts[j])), "length")
+        for i in range(self.legs):
+            out[f"l0_{i + 1}"] = (float(l0[i]), "length")
+        return out
+
     def initial_outputs(self, d, S):
         """The design's home pose for every row: forward kinematics is local to it."""
         return np.tile(self.home, (len(S), 1))

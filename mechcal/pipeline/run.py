@@ -20,6 +20,7 @@ from pathlib import Path
 
 from .. import dataset as _dataset  # noqa: F401  (provides Result.dataset)
 from .._version import __version__
+from ..core.data import combine
 from ..errors import FitFailed, UserError, checkpoint
 from ..io import yamlfile
 from ..io.measurements import read_measurements
@@ -111,16 +112,23 @@ def prepare(path_or_dict, quiet: bool = True) -> Prepared:
     default_units = pipe.data.units
     data = {}
     for key in DATA_SETS:
-        entry = getattr(pipe.data, key)
-        if entry is None:
+        entries = getattr(pipe.data, key)
+        if entries is None:
             continue
-        units = entry.units or default_units
-        udict = None if units is None else {k: v for k, v in units.model_dump().items() if v}
-        path = base / entry.path
-        if not path.exists():
-            raise UserError(f"data file not found: {path}", where, key=f"data.{key}")
-        checkpoint("reading")
-        data[key] = read_measurements(path, mech, udict)
+        parts = []
+        for i, entry in enumerate(entries):
+            at = f"data.{key}" if len(entries) == 1 else f"data.{key}[{i}]"
+            units = entry.units or default_units
+            udict = None if units is None else {k: v for k, v in units.model_dump().items() if v}
+            path = base / entry.file
+            if not path.exists():
+                raise UserError(f"data file not found: {path}", where, key=at)
+            checkpoint("reading")
+            parts.append(read_measurements(path, mech, udict, unmeasured=entry.unmeasured))
+        try:
+            data[key] = combine(parts)
+        except UserError as exc:
+            raise exc.located(where) from None
     for key in ("selection", "validation"):
         if key in data:
             prov[f"{key}_source"], prov[f"{key}_sha256"] = data[key].source, data[key].sha256

@@ -10,7 +10,7 @@ and the line, and suggest the closest known key for a typo.
 from __future__ import annotations
 
 import functools
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, Union
 
 from pydantic import BeforeValidator, Field, create_model
 
@@ -27,23 +27,44 @@ class Units(Model):
 
 
 class DataFile(Model):
-    """One data file and its units (where the file does not declare them)."""
+    """One data file, its units (where the file does not declare them) and what it leaves unmeasured.
 
-    path: str
+    ``unmeasured``: ``outputs`` (every output the file has no column for) or a
+    list of output names: self-calibration poses, whose outputs are estimated
+    with the parameters.  Without it a missing column is an error.
+    """
+
+    file: str
     units: Units | None = None
+    unmeasured: Union[Literal["outputs"], list[str], None] = None
 
 
 def _file(value):
-    return {"path": value} if isinstance(value, str) else value
+    if isinstance(value, str):
+        return {"file": value}
+    if isinstance(value, dict) and "path" in value and "file" not in value:
+        return {("file" if k == "path" else k): v for k, v in value.items()}   # the older spelling
+    return value
 
 
 FileSpec = Annotated[DataFile, BeforeValidator(_file)]
+#: At most this many files per data set (a bound on what a pipeline can make mechcal read).
+MAX_FILES = 1000
+
+
+def _files(value):
+    return value if isinstance(value, list) else [value]
+
+
+FileList = Annotated[list[FileSpec], BeforeValidator(_files), Field(min_length=1, max_length=MAX_FILES)]
 
 
 class Data(Model):
-    calibration: FileSpec
-    selection: FileSpec | None = None
-    validation: FileSpec | None = None
+    """The data sets: each one file or a list of files (combined; pose labels unique across them)."""
+
+    calibration: FileList
+    selection: FileList | None = None
+    validation: FileList | None = None
     units: Units | None = None
 
 

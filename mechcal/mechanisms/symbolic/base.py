@@ -125,6 +125,10 @@ class SymbolicMechanism(Mechanism):
     def outside_domain(self, d, S, V):
         return self._domain_mask(self._d(d), S, V)
 
+    def evaluate_poses(self, d, S, V):
+        f, Jv = self._code.f_dv(d, S, V)
+        return f, self._code.f_ds(d, S, V)[1], Jv
+
     def _domain_mask(self, dd, S, V):
         check = getattr(self._code, "domain", None)
         return None if check is None else self._mask(check(dd, S, V)[0])

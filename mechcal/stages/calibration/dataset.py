@@ -70,6 +70,25 @@ def dataset_part(result) -> DatasetPart:
         data_vars["weight"] = (("pose",), np.asarray(r.weights, float), {
             "long_name": "weight of the pose in the last iteration (1: least squares; a robust loss's "
                          "IRLS weight otherwise)"})
+    if r.outputs is not None:
+        coords["coordinate"] = ("coordinate", list(r.outputs.names))
+        units = set(r.outputs.units)
+        out_units = units.pop() if len(units) == 1 else "mixed: " + ", ".join(
+            f"{n} {u}" for n, u in zip(r.outputs.names, r.outputs.units))
+        data_vars["v_estimated"] = (("pose", "coordinate"), r.outputs.value, {
+            "long_name": "estimated unmeasured outputs (NaN where measured)", "units": out_units})
+        data_vars["v_std_error"] = (("pose", "coordinate"), r.outputs.std_error, {
+            "long_name": "standard error of v_estimated (the pose's own and the parameters', in the "
+                         "gauge of the solution)", "units": out_units})
+    if r.invariants is not None:
+        inv = r.invariants
+        coords["invariant"] = ("invariant", list(inv.names))
+        data_vars["invariant_value"] = (("invariant",), inv.values,
+                                        {"long_name": "gauge-invariant quantity at the solution"})
+        data_vars["invariant_std_error"] = (("invariant",), inv.std_error,
+                                            {"long_name": "standard error (NaN: see invariant_note)"})
+        data_vars["invariant_note"] = (("invariant",), np.array(inv.notes, dtype=str))
+        data_vars["invariant_unit"] = (("invariant",), np.array(inv.units, dtype=str))
     if r.validation is not None:
         v = r.validation
         coords["validation_pose"] = ("validation_pose", np.asarray(v.pose))

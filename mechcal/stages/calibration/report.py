@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ...core.uncertainty import null_space_text
+
 
 def _fmt(x, width=12):
     if not np.isfinite(x):
@@ -29,11 +31,16 @@ def report_lines(result, correlation_threshold: float = 0.9) -> list[str]:
     unit = unit_of(r)
     n = len(r.pose)
     out = []
+    n_eq = r.n_equations or r.residual.size
     out.append(f"mechcal {r.provenance.get('mechcal_version', '')}: {r.mechanism}, "
-               f"{r.provenance.get('data_source', '')} ({n} poses, {r.residual.size} equations), "
+               f"{r.provenance.get('data_source', '')} ({n} poses, {n_eq} equations), "
                f"{int(r.free.sum())} of {len(r.free)} parameters free")
     if r.verdict is not None:
         out.append(f"Verdict: {r.verdict.text()}")
+    if r.outputs is not None:
+        est = np.isfinite(r.outputs.value).any(axis=1)
+        out.append(f"Self-calibration: the unmeasured outputs of {int(est.sum())} of {n} poses are "
+                   f"estimated with the parameters (v_estimated in results.nc)")
     if r.loss is not None and not r.loss.linear:
         out.append(f"Robust fit: loss {r.loss.name}, scale {r.loss.c:.4g} (whitened units); "
                    f"{int(np.sum(r.weights < 0.5))} pose(s) weighted below 0.5")
@@ -55,9 +62,8 @@ def report_lines(result, correlation_threshold: float = 0.9) -> list[str]:
     out.append(f"Calibrability C = cond(JᵀJ): {c['own_units']:.3g} in the parameters' units "
                f"({', '.join(sorted(set(r.parameter_units)))}), {c['si']:.3g} in m and rad, "
                f"{c['scaled']:.3g} with unit-norm columns")
-    out.append(f"Rank {r.rank} of {int(r.free.sum())}"
-               + ("" if not r.null_space else
-                  "; not determined by the data: " + "; ".join(nd.text for nd in r.null_space)))
+    nulls = "" if not r.null_space else "; not determined by the data: " + null_space_text(r.null_space)
+    out.append(f"Rank {r.rank} of {int(r.free.sum())}{nulls}")
     scale = "dimensionless: residuals whitened by sigma" if r.weighted else unit
     out.append(f"Residual standard deviation {r.sigma_hat:.4g} ({scale}), {r.dof} degrees of freedom")
     out.append("")
@@ -79,6 +85,18 @@ def report_lines(result, correlation_threshold: float = 0.9) -> list[str]:
     if pairs:
         out.append(f"Correlations above {correlation_threshold:g}: "
                    + ", ".join(f"{a}~{b} {c:+.3f}" for _, a, b, c in sorted(pairs, reverse=True)))
+    if r.invariants is not None:
+        out += invariant_lines(r.invariants)
+    return out
+
+
+def invariant_lines(inv) -> list[str]:
+    """The gauge-invariant quantities, value ± standard error."""
+    out = ["", "Gauge-invariant quantities (estimable whatever the gauge):",
+           f"  {'name':<14} {'value':>14} {'std error':>12}  unit"]
+    for name, value, se, unit, note in zip(inv.names, inv.values, inv.std_error, inv.units, inv.notes):
+        se_txt = _fmt(se) if not note else f"{'-':>12}"
+        out.append(f"  {name:<14} {value:>14.8g} {se_txt}  {unit}" + (f"   ({note})" if note else ""))
     return out
 
 

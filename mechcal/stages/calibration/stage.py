@@ -5,7 +5,9 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass
 
-from ...core.calibrate import solve
+import numpy as np
+
+from ...core.calibrate import make_problem, solve
 from ...core.data import check_gross_errors
 from ...core.parameters import check_sigma, resolve_free
 from ...errors import DomainError, FitWarning, UserError, describe_rows
@@ -48,17 +50,19 @@ class CalibrationStage(Stage):
             mask = resolve_free(mech, None if free == "identifiable" else free, s.parameters.fixed)
         except UserError as exc:
             raise run.locate(exc, "parameters") from None
-        m = mech.shape["m"]
-        if free != "identifiable" and cal.n * m <= mask.sum():
-            raise UserError(f"{cal.n} poses give {cal.n * m} equations, but {int(mask.sum())} parameters "
-                            f"are free: need more than {int(mask.sum())} equations", cal.source)
         try:
             check_sigma(mech, s.sigma)
         except UserError as exc:
             raise run.locate(exc, "weights") from None
-        # Every pose must lie in the model's domain at the start values.
+        make_problem(mech, cal, mask, s.sigma, count=free != "identifiable")
+        # Every measured pose must lie in the model's domain at the start values (poses with
+        # unmeasured outputs are solved, and reported, in the fit).
         factor = s.solver.outlier_factor if s.solver.loss == "linear" else 0.0
         for data in run.data.values():
+            data = data.subset(np.concatenate([np.arange(b.start, b.stop) for b in data.parts
+                                               if not b.unmeasured] or [np.zeros(0, int)]))
+            if data.n == 0:
+                continue
             try:
                 check_domain(mech, mech.nominal, data)
             except DomainError as exc:
