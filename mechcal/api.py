@@ -25,7 +25,7 @@ from .plugins import load_mechanism as _load_mechanism
 from .plugins import registry
 from .simulation import simulate
 from .stages.calibration.diagnosis import every_pose_off, explain_error, with_causes
-from .stages.calibration.settings import Parameters, Solver, Weights
+from .stages.calibration.settings import Gauge, Parameters, Solver, Weights
 from .stages.subspace import run_modified
 from .stages.subspace.optimizer import DEFAULT_EVALUATIONS, DEFAULT_POPULATION, DEFAULT_SEED
 from .stages.subspace.parametrisation import SubspaceSpec
@@ -109,7 +109,7 @@ def calibrate(mechanism, data, *, free=None, fixed=None, sigma=None, d0=None,
               ftol: float = _S.ftol, xtol: float = _S.xtol,
               rcond: float = _S.rcond, scaling: str = _S.scaling, chunk_size: int = _S.chunk_size,
               outlier_factor: float = _S.outlier_factor, validation=None, provenance=None,
-              callback=None):
+              callback=None, gauge=None):
     """Calibrate ``mechanism`` on ``data`` by Gauss-Newton with the SVD.
 
     Parameters
@@ -143,6 +143,11 @@ def calibrate(mechanism, data, *, free=None, fixed=None, sigma=None, d0=None,
     callback : callable, optional
         Called with a :class:`mechcal.core.solver.IterationInfo` at the start
         values and after every accepted step.
+    gauge : list of str, optional
+        Self-calibration: parameters held at their start values to fix the
+        gauge (one per gauge motion), instead of the default minimum-norm
+        change from the design; holding a parameter the data determine is an
+        error (docs/selfcal.md).
 
     Returns
     -------
@@ -162,6 +167,7 @@ def calibrate(mechanism, data, *, free=None, fixed=None, sigma=None, d0=None,
                             fixed=list(fixed or []))
     if sigma is not None:
         check_keywords(Weights, sigma=sigma)
+    hold = check_keywords(Gauge, hold=list(gauge or [])).hold
     solver = check_keywords(Solver, max_iterations=max_iterations, ftol=ftol, xtol=xtol, rcond=rcond,
                             scaling=scaling, chunk_size=chunk_size, outlier_factor=outlier_factor,
                             loss=loss, loss_scale=loss_scale)
@@ -170,7 +176,8 @@ def calibrate(mechanism, data, *, free=None, fixed=None, sigma=None, d0=None,
     validation = None if validation is None else _combined(validation)
     _suspect_data(mechanism, data, d0)
     result = solve(mechanism, data, free=params.free, fixed=params.fixed, sigma=sigma, d0=d0,
-                   options=solver.options(), validation=validation, provenance=prov, callback=callback)
+                   options=solver.options(), validation=validation, provenance=prov, callback=callback,
+                   gauge=hold)
     result = with_causes(result, mechanism, data)
     if result.verdict.code != "explains":
         warnings.warn(result.verdict.text(), FitWarning, stacklevel=2)

@@ -153,3 +153,18 @@ def test_no_redundant_sensor_is_a_clear_error(mechcal_cache_dir):
     with pytest.raises(UserError, match=r"6 unmeasured output\(s\) and 6 constraint\(s\) per pose: "
                                         r"these poses say nothing about the parameters"):
         mechcal.calibrate(mech, self_data(sim, mech))
+
+
+def test_gauge_held_by_name(hexapod7, hexapod_self):
+    """Holding one parameter per gauge motion gives full rank and the same invariants."""
+    _, data = hexapod_self
+    default = quiet(mechcal.calibrate, hexapod7, data, sigma=SIGMA)
+    held = mechcal.calibrate(hexapod7, data, sigma=SIGMA, gauge=GAUGE_HOLD)
+    assert held.rank == 37 and not held.null_space and int(held.free.sum()) == 37
+    # Two points of the same gauge orbit, each converged to ftol: equal far within their errors.
+    assert np.all(np.abs(held.invariants.values - default.invariants.values)
+                  <= 1e-3 * default.invariants.std_error)
+    np.testing.assert_allclose(held.invariants.std_error, default.invariants.std_error, rtol=1e-3)
+    with pytest.raises(UserError, match=r"gauge.hold: holding .* fixes more than the gauge: the rank "
+                                        r"drops from 37 to 36"):
+        mechcal.calibrate(hexapod7, data, sigma=SIGMA, gauge=GAUGE_HOLD + ["l0_1"])

@@ -13,6 +13,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..errors import RankDeficiencyWarning, UserError
+from .accuracy import predicted_accuracy
 from .common import column_norms
 from .data import Measurements, check_gross_errors, extent, report_factors
 from .gauge import gauge_motions, invariants
@@ -23,7 +24,8 @@ from .result import EstimatedOutputs, Result, ValidationResult
 from .robust import DEFAULT_K, Loss, robust_scale
 from .solver import SolverOptions, Status, decompose, gauss_newton
 from .uncertainty import analyse, null_space_text
-from .verdict import judge
+from .units import small_length
+from .verdict import judge, with_warning
 
 
 def start_values(mechanism, d0) -> np.ndarray:
@@ -41,11 +43,13 @@ _DEFAULTS = SolverOptions()
 
 def solve(mechanism, data: Measurements, *, free=None, fixed=None, sigma=None, d0=None,
           options: SolverOptions = _DEFAULTS, validation: Measurements | None = None,
-          provenance=None, callback=None) -> Result:
+          provenance=None, callback=None, gauge=None) -> Result:
     """Calibrate ``mechanism`` on ``data`` by Gauss-Newton with the SVD (values already checked).
 
     Parameters are those of :func:`mechcal.calibrate`, with the solver
-    settings gathered in ``options``.
+    settings gathered in ``options``.  ``gauge``: parameters held at their
+    start values to fix the gauge (instead of the minimum-norm default); they
+    must remove null directions only.
     """
     if not isinstance(data, Measurements):
         raise TypeError("data: expected Measurements (see mechcal.read_measurements)")
@@ -82,6 +86,8 @@ def solve(mechanism, data: Measurements, *, free=None, fixed=None, sigma=None, d
             lin0 = kept_svd["lin"]
             if np.array_equal(d_start, mechanism.nominal):
                 structure = kept_svd["svd"]
+        elif gauge:
+            lin0, structure = _hold_gauge(mechanism, problem, lin0, gauge, d_start, options)
         structure = structure or _structure(problem, d_start, lin0, options)
         start = np.array_equal(d_start, mechanism.nominal)
         cap = None if structure is None else structure.rank
@@ -94,6 +100,29 @@ def solve(mechanism, data: Measurements, *, free=None, fixed=None, sigma=None, d
         raise exc.located(data.source) from None
     return make_result(mechanism, problem, history, status, nfev, d_start, validation, provenance,
                        identifiability=identifiability, structure=structure)
+
+
+def _hold_gauge(mechanism, problem, lin_all, gauge, d_start, options):
+    """Hold the ``gauge`` parameters: the linearisation without them, checked to lose no information.
+
+    Holding a parameter the data do determine would bias the others: the
+    rank with the held parameters fixed must be the rank with them free.
+    """
+    held = resolve_free(mechanism, list(gauge), None)
+    mask = problem.free
+    if (held & ~mask).any():
+        name = mechanism.parameter_names[int(np.flatnonzero(held & ~mask)[0])]
+        raise UserError(f"{name!r} is fixed already", key="gauge.hold")
+    svd_all = decompose(lin_all, options.rcond, options.scaling)
+    keep = mask & ~held
+    lin = restrict(lin_all, np.flatnonzero(keep[mask]))
+    problem.set_free(keep)
+    svd = decompose(lin, options.rcond, options.scaling)
+    if svd.rank < svd_all.rank:
+        raise UserError(f"holding {', '.join(gauge)} fixes more than the gauge: the rank drops from "
+                        f"{svd_all.rank} to {svd.rank} (hold only parameters that the gauge motions "
+                        f"move, one per motion)", key="gauge.hold")
+    return lin, (svd if np.array_equal(d_start, mechanism.nominal) else None)
 
 
 def make_problem(mechanism, data, mask, sigma, chunk_size=_DEFAULTS.chunk_size, count=True):
@@ -222,8 +251,33 @@ def make_result(mechanism, problem, history, status, nfev, d_start, validation=N
         identifiability=identifiability, validation=val,
         provenance=prov, extra=dict(extra or {}), structure=structure, verdict=verdict,
         weights=weights, loss=problem.loss, n_equations=problem.n_equations, gauge=gauge)
-    return replace(result, outputs=_estimated_outputs(problem, result),
-                   invariants=_invariants(mechanism, result))
+    result = replace(result, outputs=_estimated_outputs(problem, result),
+                     invariants=_invariants(mechanism, result))
+    return _judge_accuracy(problem, result)
+
+
+def _judge_accuracy(problem, result):
+    """Predict the calibrated model's positioning error beside the nominal's; warn if it is worse."""
+    mech, svd = problem.mechanism, result.history[-1].svd
+    V = problem.outputs if problem.self_calibration else problem.data.V
+    null = svd.V[:, svd.rank:] * svd.scale[:, None]
+    try:
+        acc = predicted_accuracy(mech, result.d, problem.data.S, V, result.covariance, result.free,
+                                 null, svd.scale)
+    except (np.linalg.LinAlgError, ValueError, UserError):   # no prediction is no verdict
+        return result
+    if acc is None:
+        return result
+    verdict = result.verdict
+    if acc.worse_than_nominal and verdict is not None:
+        unit = mech.length_unit
+        verdict = with_warning(verdict, (
+            f"the calibrated model is predicted to position worse than the nominal design "
+            f"({small_length(acc.calibrated, unit)} vs {small_length(acc.nominal, unit)} RMS, from the "
+            f"parameters' covariance and the design's manufacturing tolerances): the data do not determine "
+            f"the parameters well enough (more poses, a larger workspace; for self-calibration, "
+            f"larger rotations)"))
+    return replace(result, accuracy=acc, verdict=verdict)
 
 
 def _gauge(mechanism, history, structure):

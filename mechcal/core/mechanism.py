@@ -38,7 +38,13 @@ better (the symbolic helper overrides all of them):
                            ``df/dV`` from ``initial_outputs``)
 ``inverse_kinematics``     closed-form inputs for outputs, or None (Newton on
                            ``df/dS`` from ``initial_inputs``)
+``evaluate_poses``         ``(f, df/dS, df/dV)``: estimating unmeasured outputs
 =========================  =================================================
+
+Self-calibration may also use two optional methods, looked up by name
+(:mod:`mechcal.core.gauge`): ``gauge_directions(d)`` names the parameter
+motions the machine's own sensors cannot see, ``invariants(d)`` the
+quantities they leave unchanged.
 
 The public methods (:meth:`f`, :meth:`jacobians`, :meth:`forward`, ...) check
 their arguments, call the implementation and name the poses that leave the

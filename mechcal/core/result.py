@@ -165,6 +165,10 @@ class Result:
         standard errors.
     invariants : Invariants or None
         The gauge-invariant quantities the mechanism names, with standard errors.
+    accuracy : PredictedAccuracy or None
+        The calibrated model's predicted positioning error beside the nominal
+        design's (:mod:`mechcal.core.accuracy`); worse than the nominal is a
+        warning of the verdict.
     """
 
     mechanism: str
@@ -198,6 +202,7 @@ class Result:
     gauge: dict | None = None
     outputs: object | None = None
     invariants: object | None = None
+    accuracy: object | None = None
 
     @property
     def outlier(self) -> np.ndarray:

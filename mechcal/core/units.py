@@ -48,3 +48,9 @@ def check_unit(unit: str, kind: str, where: str | None = None) -> str:
     if unit not in table:
         raise UserError(f"{unit!r} is not a {kind} unit (use one of: {', '.join(table)})", where)
     return unit
+
+
+def small_length(value: float, unit: str) -> str:
+    """A length for people: µm below a millimetre, else mm (``'1.29 µm'``, ``'1.25 mm'``)."""
+    um = value * factor(unit, "um")
+    return f"{um:.3g} µm" if abs(um) < 1000 else f"{um / 1000:.4g} mm"

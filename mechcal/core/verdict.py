@@ -89,6 +89,14 @@ class Verdict:
         return out
 
 
+def with_warning(verdict: Verdict, reason: str) -> Verdict:
+    """``verdict`` with one more reason for a warning (a fit that explained its data now warns)."""
+    from dataclasses import replace
+
+    code = "warning" if verdict.code == "explains" else verdict.code
+    return replace(verdict, code=code, reasons=verdict.reasons + (reason,))
+
+
 def outlier_threshold(n_residuals: int) -> float:
     """``Φ⁻¹(1 - 0.01 / (2N))``, at least 3.5."""
     from scipy.special import ndtri

@@ -16,7 +16,7 @@ from pydantic import BeforeValidator, Field, create_model
 
 from ..errors import UserError
 from ..io.models import Model, validate
-from ..stages.calibration.settings import Parameters, Solver, Weights
+from ..stages.calibration.settings import Gauge, Parameters, Solver, Weights
 
 
 class Units(Model):
@@ -93,6 +93,7 @@ class PipelineBase(Model):
     parameters: Parameters = Field(default_factory=Parameters)
     weights: Weights | None = None
     solver: Solver = Field(default_factory=Solver)
+    gauge: Gauge | None = None
     output: Output = Field(default_factory=Output)
     report: Report = Field(default_factory=Report)
 

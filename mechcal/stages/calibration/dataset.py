@@ -127,6 +127,11 @@ def dataset_part(result) -> DatasetPart:
                                           "of the stated sigma" if verdict.weighted else
                                           f"robust scale (MAD) of the residuals, {lu} (no sigma given)"),
                      outlier_threshold=verdict.threshold)
+    acc = r.accuracy
+    if acc is not None:
+        attrs.update(predicted_positioning_rms=acc.calibrated,
+                     nominal_predicted_positioning_rms=acc.nominal,
+                     predicted_positioning_unit=acc.unit, predicted_positioning_note=acc.note)
     loss = r.loss
     if loss is not None:
         attrs["loss"] = loss.name

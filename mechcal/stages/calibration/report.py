@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ...core.uncertainty import null_space_text
+from ...core.units import small_length
 
 
 def _fmt(x, width=12):
@@ -64,6 +65,12 @@ def report_lines(result, correlation_threshold: float = 0.9) -> list[str]:
                f"{c['scaled']:.3g} with unit-norm columns")
     nulls = "" if not r.null_space else "; not determined by the data: " + null_space_text(r.null_space)
     out.append(f"Rank {r.rank} of {int(r.free.sum())}{nulls}")
+    if r.accuracy is not None:
+        a = r.accuracy
+        nominal = ("" if not np.isfinite(a.nominal)
+                   else f" (the nominal design: {small_length(a.nominal, a.unit)})")
+        out.append(f"Predicted positioning error at the calibration poses: "
+                   f"{small_length(a.calibrated, a.unit)} RMS{nominal}")
     scale = "dimensionless: residuals whitened by sigma" if r.weighted else unit
     out.append(f"Residual standard deviation {r.sigma_hat:.4g} ({scale}), {r.dof} degrees of freedom")
     out.append("")

@@ -29,6 +29,16 @@ class Parameters(Model):
     fixed: list[str] = Field(default_factory=list)
 
 
+class Gauge(Model):
+    """How the gauge of a self-calibration is fixed: by default the minimum-norm change from the design.
+
+    ``hold``: parameters held at their start values instead (one per gauge
+    motion, e.g. three coordinates of one joint, two of a second, one of a third).
+    """
+
+    hold: list[str] = Field(default_factory=list)
+
+
 class Weights(Model):
     """Standard deviation of each measured channel, in the data's units."""
 

@@ -14,7 +14,7 @@ from ...errors import DomainError, FitWarning, UserError, describe_rows
 from ..base import Stage
 from . import dataset, report
 from .diagnosis import every_pose_off, explain_error, with_causes
-from .settings import Parameters, Solver, Weights
+from .settings import Gauge, Parameters, Solver, Weights
 
 
 @dataclass(frozen=True)
@@ -24,6 +24,11 @@ class CalibrationSettings:
     parameters: Parameters
     weights: Weights | None
     solver: Solver
+    gauge: Gauge | None = None
+
+    @property
+    def hold(self):
+        return list(self.gauge.hold) if self.gauge is not None else []
 
     @property
     def sigma(self):
@@ -39,7 +44,7 @@ class CalibrationStage(Stage):
 
     @classmethod
     def configured(cls, pipeline):
-        return CalibrationSettings(pipeline.parameters, pipeline.weights, pipeline.solver)
+        return CalibrationSettings(pipeline.parameters, pipeline.weights, pipeline.solver, pipeline.gauge)
 
     def check(self, run) -> None:
         s = self.settings
@@ -50,6 +55,10 @@ class CalibrationStage(Stage):
             mask = resolve_free(mech, None if free == "identifiable" else free, s.parameters.fixed)
         except UserError as exc:
             raise run.locate(exc, "parameters") from None
+        try:
+            resolve_free(mech, s.hold or None, None)
+        except UserError as exc:       # the names are the gauge block's, not parameters.free's
+            raise run.locate(exc._copy(key=None), "gauge.hold") from None
         try:
             check_sigma(mech, s.sigma)
         except UserError as exc:
@@ -77,7 +86,7 @@ class CalibrationStage(Stage):
         cal = run.data["calibration"]
         result = solve(run.mechanism, cal, free=s.parameters.free, fixed=s.parameters.fixed,
                        sigma=s.sigma, options=s.solver.options(), validation=run.data.get("validation"),
-                       provenance=run.provenance)
+                       provenance=run.provenance, gauge=s.hold)
         result = with_causes(result, run.mechanism, cal)
         if result.verdict.code == "warning":
             warnings.warn(result.verdict.text(), FitWarning, stacklevel=2)
