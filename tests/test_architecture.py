@@ -29,8 +29,8 @@ LAYERS = [
     ("mechcal.mechanisms", "mechcal.simulation"),
     ("mechcal.stages", "mechcal.objectives", "mechcal.optimizers"),
     ("mechcal.plugins",),
-    ("mechcal.dataset", "mechcal.report", "mechcal.pipeline", "mechcal.plugin"),
-    ("mechcal.api",),
+    ("mechcal.dataset", "mechcal.report", "mechcal.pipeline", "mechcal.plugin", "mechcal.results"),
+    ("mechcal.api", "mechcal.study"),
     ("mechcal.cli", "mechcal"),
 ]
 

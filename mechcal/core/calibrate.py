@@ -250,7 +250,8 @@ def make_result(mechanism, problem, history, status, nfev, d_start, validation=N
         angle_unit=data.angle_unit, weighted=problem.sigma is not None,
         identifiability=identifiability, validation=val,
         provenance=prov, extra=dict(extra or {}), structure=structure, verdict=verdict,
-        weights=weights, loss=problem.loss, n_equations=problem.n_equations, gauge=gauge)
+        weights=weights, loss=problem.loss, n_equations=problem.n_equations, gauge=gauge,
+        design=getattr(mechanism, "design", None))
     result = replace(result, outputs=_estimated_outputs(problem, result),
                      invariants=_invariants(mechanism, result))
     return _judge_accuracy(problem, result)

@@ -165,6 +165,9 @@ class Result:
         standard errors.
     invariants : Invariants or None
         The gauge-invariant quantities the mechanism names, with standard errors.
+    design : Design or None
+        The mechanism's design (nominal values, units, options) the fit started
+        from: what rebuilds the model from saved results.
     accuracy : PredictedAccuracy or None
         The calibrated model's predicted positioning error beside the nominal
         design's (:mod:`mechcal.core.accuracy`); worse than the nominal is a
@@ -203,6 +206,7 @@ class Result:
     outputs: object | None = None
     invariants: object | None = None
     accuracy: object | None = None
+    design: object | None = None
 
     @property
     def outlier(self) -> np.ndarray:
