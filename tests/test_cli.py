@@ -51,7 +51,7 @@ def test_run_writes_results(example_run):
     assert "Traceback" not in proc.stdout + proc.stderr
     assert "error" not in proc.stderr
     out = d / "out"
-    assert sorted(p.name for p in out.iterdir()) == ["parameters.csv", "results.nc"]
+    assert sorted(p.name for p in out.iterdir()) == [".mechcal-files", "parameters.csv", "results.nc"]
     # --output wins over output.directory; nothing else appears next to the pipeline.
     assert not (d / "results").exists()
     assert sorted(p.name for p in d.iterdir()) == sorted(["out", "pipeline.yaml", "calibration.csv",
@@ -224,7 +224,7 @@ def test_run_example(cli, tmp_path, results):
     assert proc.returncode == 0, proc.stderr
     out = tmp_path / "trijoint_900h-results"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["trijoint_900h-results"]
-    assert sorted(p.name for p in out.iterdir()) == ["parameters.csv", "results.nc"]
+    assert sorted(p.name for p in out.iterdir()) == [".mechcal-files", "parameters.csv", "results.nc"]
     ds = open_results(out / "results.nc")
     # The bundled example is the same as examples/trijoint_900h: the same answer.
     assert ds["d"].values.tobytes() == results["d"].values.tobytes()
@@ -299,7 +299,7 @@ def test_api_run_pipeline_dict(tmp_path, monkeypatch, results):
     out = tmp_path / "api-out"
     result = mechcal.run_pipeline(pipe, output=out)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["api-out"]
-    assert sorted(p.name for p in out.iterdir()) == ["parameters.csv", "results.nc"]
+    assert sorted(p.name for p in out.iterdir()) == [".mechcal-files", "parameters.csv", "results.nc"]
     written = open_results(out / "results.nc")
     xr.testing.assert_allclose(written["d"], result.dataset["d"])
     xr.testing.assert_allclose(written["d_history"], result.dataset["d_history"])

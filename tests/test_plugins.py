@@ -501,7 +501,8 @@ def test_cli_lists_and_checks(fake_dist, capsys):
 
     assert mechcal.cli.main(["plugins", "--check", "nosuch"]) == 2
     _, err = capsys.readouterr()
-    assert re.search(r"no plugin registers 'nosuch' \(registered: .*slider.*trijoint_900h", err), err
+    assert re.search(r"unknown plugin 'nosuch': nothing of that name is registered "
+                     r"\(registered: .*slider.*trijoint_900h", err), err
 
     # A plain listing after a check: the --check of the previous call is not remembered.
     assert mechcal.cli.main(["plugins"]) == 0

@@ -16,7 +16,8 @@ import warnings
 from ..errors import UserError, checkpoint
 
 #: command -> (module of mechcal.cli, its function ``add(subparsers)`` registers it)
-COMMANDS = {"run": "run", "validate": "run", "plugins": "plugins", "simulate": "simulate"}
+COMMANDS = {"run": "run", "validate": "run", "plugins": "plugins", "simulate": "simulate", "design": "design",
+            "study": "study"}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -51,16 +52,14 @@ def main(argv=None) -> int:
             checkpoint("start-up")
             status = args.handler(args)
         except UserError as exc:
-            _print_warnings(caught, skip_fit=True)
-            print(f"mechcal: error: {_one_line(str(exc))}", file=sys.stderr)
+            print(f"mechcal: error: {_one_line(str(exc))}{_folded(caught)}", file=sys.stderr)
             return 2
         except KeyboardInterrupt:
             print("mechcal: interrupted", file=sys.stderr)
             return 130
         except SystemExit as exc:       # the parser is done: this comes from a plugin's code
-            _print_warnings(caught)
-            print(f"mechcal: error: a plugin or hook called sys.exit({exc.code!r}); stopped, nothing "
-                  f"written", file=sys.stderr)
+            print(f"mechcal: error: {_exit_caller(exc)} called sys.exit({exc.code!r}); stopped, nothing "
+                  f"written{_folded(caught)}", file=sys.stderr)
             return 2
         except MemoryError:
             print("mechcal: error: out of memory (the input asks for more than this machine has)",
@@ -81,14 +80,31 @@ def _one_line(text: str) -> str:
     return " ".join(text.split())
 
 
-def _print_warnings(caught, skip_fit=False):
+def _folded(caught) -> str:
+    """The warnings that came before an error, folded into its one line (a failed fit's aside)."""
     from ..errors import FitWarning
 
+    texts = list(dict.fromkeys(_one_line(str(w.message)) for w in caught
+                               if not issubclass(w.category, (FitWarning, DeprecationWarning,
+                                                              FutureWarning))))
+    return f" (after: {'; '.join(texts)})" if texts else ""
+
+
+def _exit_caller(exc) -> str:
+    """Where ``sys.exit`` was called: the module and line of the innermost frame outside mechcal."""
+    tb, where = exc.__traceback__, None
+    while tb is not None:
+        name = tb.tb_frame.f_globals.get("__name__", "?")
+        if not name.startswith("mechcal") and name not in ("sys", "builtins"):
+            where = f"{name} (line {tb.tb_lineno})"
+        tb = tb.tb_next
+    return f"plugin code in {where}" if where else "a plugin or hook"
+
+
+def _print_warnings(caught):
     seen = set()
     for w in caught:
         text = _one_line(str(w.message))
-        if skip_fit and issubclass(w.category, FitWarning):
-            continue            # the error line says it (a failed fit)
         if text not in seen and not issubclass(w.category, (DeprecationWarning, FutureWarning)):
             seen.add(text)
             print(f"mechcal: warning: {text}", file=sys.stderr)

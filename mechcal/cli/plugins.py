@@ -21,6 +21,7 @@ def _plugins(args) -> int:
 
     check = args.check
     reg = registry()
+    reports = [] if check is None else list(check_plugin(check))   # an unknown name: nothing printed
     rows = [("name", "kind", "distribution", "version", "description")]
     for kind, table in reg.by_kind.items():
         for info in sorted(table.values(), key=lambda i: i.name):
@@ -35,7 +36,7 @@ def _plugins(args) -> int:
     if check is None:
         return 0
     failed = []
-    for report in check_plugin(check):
+    for report in reports:
         print(f"\ncheck of {report.kind} {report.name!r}: {report.where}")
         width = max(len(what) for what, _, _ in report.rows)
         for what, result, ok in report.rows:

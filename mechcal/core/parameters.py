@@ -42,7 +42,11 @@ def resolve_free(mechanism, free=None, fixed=None) -> np.ndarray:
     else:
         mask = np.ones(len(names), bool) if free is None else np.zeros(len(names), bool)
     for label, group, value in (("free", free, True), ("fixed", fixed, False)):
+        seen = set()
         for n in group or ():
+            if n in seen:
+                raise UserError(f"{n!r} is listed twice", key=label)
+            seen.add(n)
             if n not in names:
                 close = difflib.get_close_matches(str(n), names, n=1)
                 hint = f" (did you mean {close[0]!r}?)" if close else ""

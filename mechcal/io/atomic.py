@@ -134,6 +134,31 @@ def _exchange(a: Path, b: Path) -> bool:
     return fn(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0
 
 
+#: The list of the files mechcal wrote into a directory: what a later run may replace.
+MANIFEST = ".mechcal-files"
+
+
+def _foreign(target: Path, owned) -> list[str]:
+    """Everything in ``target`` that mechcal did not write there (by its manifest).
+
+    Without a manifest (results of an older version) only plain files named in
+    ``owned`` count as mechcal's: a folder the user put there is never removed.
+    """
+    try:
+        listed = set((target / MANIFEST).read_text(encoding="utf-8").split("\n")) - {""}
+    except (OSError, UnicodeDecodeError):
+        listed = {n for n in owned if (target / n).is_file()}
+    found = []
+    for path in sorted(target.rglob("*")):
+        rel = path.relative_to(target).as_posix()
+        if rel == MANIFEST or (path.is_dir() and not path.is_symlink()
+                               and any(x.startswith(rel + "/") for x in listed)):
+            continue
+        if rel not in listed or path.is_symlink() or not path.is_file():
+            found.append(rel)
+    return found
+
+
 def replace_directory(target, files: dict, owned=()) -> list[Path]:
     """Make ``target`` a directory holding exactly ``files`` (``{relative name: bytes}``).
 
@@ -149,11 +174,12 @@ def replace_directory(target, files: dict, owned=()) -> list[Path]:
     if target.exists():
         if not target.is_dir():
             raise UserError("output directory is a file: refusing to replace it", str(target))
-        foreign = sorted(p.name for p in target.iterdir() if p.name not in set(owned) | set(files))
+        foreign = _foreign(target, owned)
         if foreign:
             raise UserError(f"output directory holds files mechcal did not write ({', '.join(foreign[:3])}"
                             f"{', ...' if len(foreign) > 3 else ''}): give an empty or a results directory",
                             str(target))
+    files = {**files, MANIFEST: ("\n".join(sorted(files)) + "\n").encode()}
     parent = target.parent
     try:
         parent.mkdir(parents=True, exist_ok=True)
@@ -185,4 +211,4 @@ def replace_directory(target, files: dict, owned=()) -> list[Path]:
             shutil.rmtree(fresh, ignore_errors=True)
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
-    return [target / name for name in files]
+    return [target / name for name in files if name != MANIFEST]

@@ -8,9 +8,9 @@ header cell.  UTF-8, with or without a byte-order mark; lines end in ``\\n``,
 line breaks.
 
 The good path is columnar: the body (less its comment lines, where it has a
-``#``) goes to pyarrow's multi-threaded CSV reader, and every check is
-vectorised.  Only on an error is the text scanned line by line, to name the
-line and the cell.
+``#``) goes to pyarrow's CSV reader (threaded for a large body), and every
+check is vectorised.  Only on an error is the text scanned line by line, to
+name the line and the cell.
 """
 
 from __future__ import annotations
@@ -25,7 +25,8 @@ import numpy as np
 
 from ..errors import UserError
 
-__all__ = ["FLOAT", "LABEL", "TEXT", "Table", "read_table", "show", "one_line", "split_cells", "cell_problem"]
+__all__ = ["FLOAT", "LABEL", "TEXT", "Table", "read_table", "show", "one_line", "split_cells", "cell_problem",
+           "values"]
 
 #: Column kinds: finite float64; unique int64 label; text (stripped of spaces).
 FLOAT, LABEL, TEXT = "float", "label", "text"
@@ -41,6 +42,8 @@ _INT = re.compile(r"-?[0-9]+")
 _EOL = re.compile(rb"[\r\n]")
 _CELL = re.compile(r'"((?:[^"]|"")*)"([^,]*)|([^,"][^,]*)?')
 _INT64 = 2 ** 63
+_GOOD = {FLOAT: rb"[ \t]*[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]{1,2})?[ \t]*",
+         LABEL: rb"[ \t]*-?[0-9]{1,18}[ \t]*", TEXT: rb'[^,"\r\n]*'}
 
 
 def show(value: str, limit: int = 40) -> str:
@@ -92,7 +95,7 @@ def _lines(raw, pos: int, lineno: int):
 
 
 def _is_row(raw, a: int, b: int) -> bool:
-    return raw[a:b].lstrip(_BLANK)[:1] not in (b"", b"#")
+    return a < b and (raw[a] not in b" \t#" or raw[a:b].lstrip(_BLANK)[:1] not in (b"", b"#"))
 
 
 def split_cells(text: str) -> list[str]:
@@ -116,7 +119,7 @@ def split_cells(text: str) -> list[str]:
 class Table:
     """Columns (numpy arrays) and comments ``(line number, text)`` of a file.
 
-    A CSV file's FLOAT columns stay pyarrow ``chunks`` until :meth:`matrix` takes them.
+    A CSV file's FLOAT columns are pyarrow ``chunks`` (numpy views: :func:`values`).
     """
 
     columns: dict
@@ -124,20 +127,6 @@ class Table:
     comments: list = field(default_factory=list)
     header_line: int = 0
     chunks: dict = field(default_factory=dict, repr=False)
-
-    def matrix(self, names, factors=None) -> np.ndarray:
-        """FLOAT columns ``names`` side by side, times ``factors``; NaN for a name the file lacks."""
-        out = np.empty((self.n, len(names)))
-        for j, name in enumerate(names):
-            if name not in self.columns and name not in self.chunks:
-                out[:, j] = np.nan
-                continue
-            parts = [self.columns[name]] if name in self.columns else [_values(c) for c in self.chunks[name]]
-            pos, f = 0, 1.0 if factors is None else float(factors[j])
-            for part in parts:
-                np.multiply(part, f, out=out[pos:pos + len(part), j])
-                pos += len(part)
-        return out
 
 
 class _Source:
@@ -147,14 +136,12 @@ class _Source:
         self.raw, self.where, self.header, self.kinds = raw, where, header, kinds
         self.header_line, self.rows_start = header_line, rows_start
 
-    def rows(self):
-        """``(line number, text)`` of each data row, in order."""
-        for lineno, a, b in _lines(self.raw, self.rows_start, self.header_line):
-            if _is_row(self.raw, a, b):
-                yield lineno, self.raw[a:b].decode("utf-8")
-
     def row(self, i: int):
-        return next(itertools.islice(self.rows(), i, None), (self.header_line, ""))
+        """``(line number, text)`` of data row ``i``."""
+        rows = ((n, a, b) for n, a, b in _lines(self.raw, self.rows_start, self.header_line)
+                if _is_row(self.raw, a, b))
+        n, a, b = next(itertools.islice(rows, i, None), (self.header_line, 0, 0))
+        return n, self.raw[a:b].decode("utf-8")
 
     def fail(self, message: str, lineno: int):
         raise UserError(message, f"{self.where}: line {lineno}")
@@ -173,9 +160,14 @@ class _Source:
                 self.fail(problem, lineno)
 
     def explain(self, failure) -> None:
-        """Raise naming the first bad row (pyarrow failed, or found ``failure``)."""
-        for lineno, text in self.rows():
-            self.check_row(lineno, text)
+        """Raise naming the first bad row (pyarrow failed with ``failure``).
+
+        A row that one regular expression passes (plain finite numbers, short labels) is good.
+        """
+        good = re.compile(b",".join(_GOOD[self.kinds[h]] for h in self.header))
+        for lineno, a, b in _lines(self.raw, self.rows_start, self.header_line):
+            if not good.fullmatch(self.raw, a, b) and _is_row(self.raw, a, b):
+                self.check_row(lineno, self.raw[a:b].decode("utf-8"))
         raise UserError(f"cannot read the rows ({one_line(failure)})", self.where)
 
     def explain_row(self, i: int, failure: str) -> None:
@@ -328,7 +320,7 @@ def _arrow_read(body, header, kinds, quoted: bool):
         return {name: table.column(name).chunks for name in kinds}
 
 
-def _values(chunk, dtype=np.float64):
+def values(chunk, dtype=np.float64):
     """The values of a pyarrow chunk of fixed-width numbers, as a numpy view (no pandas import)."""
     size = np.dtype(dtype).itemsize
     return np.frombuffer(chunk.buffers()[1], dtype=dtype, count=len(chunk), offset=chunk.offset * size)
@@ -342,7 +334,7 @@ def _first_bad(chunk, kind):
         i = int(np.argmin(valid[chunk.offset:chunk.offset + len(chunk)]))
         found.append((i, "an empty cell"))
     if kind == FLOAT:
-        finite = np.isfinite(_values(chunk))
+        finite = np.isfinite(values(chunk))
         if not finite.all():
             found.append((int(np.argmin(finite)), "a value that is not a finite number"))
     elif kind in (TEXT, _HEX):     # a line break in a text; an "x" in a label (pyarrow reads 0x10)
@@ -380,8 +372,8 @@ def _concat(chunks, kind) -> np.ndarray:
             return np.array([], dtype=str)
         coded = pa.chunked_array(chunks).combine_chunks().dictionary_encode()
         labels = np.array([s.strip() for s in coded.dictionary.to_pylist()], dtype=str)
-        return labels[_values(coded.indices, np.int32)]
-    parts = [_values(c, np.int64) for c in chunks if len(c)]
+        return labels[values(coded.indices, np.int32)]
+    parts = [values(c, np.int64) for c in chunks if len(c)]
     return np.concatenate(parts) if parts else np.empty(0, np.int64)
 
 

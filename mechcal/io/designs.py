@@ -13,7 +13,7 @@ import math
 from pathlib import Path
 from typing import Annotated, Any, Literal, Mapping
 
-from pydantic import AfterValidator, BeforeValidator, Field, create_model, model_validator
+from pydantic import AfterValidator, BeforeValidator, Field, ValidationInfo, create_model, field_validator
 
 from ..core.design import Design
 from ..errors import UserError
@@ -101,11 +101,21 @@ class DesignFile(Model):
     pin_plate: PinPlate | None = None
     manufacturing_errors: ErrorRanges | None = None
 
-    @model_validator(mode="after")
-    def _declared_parameters(self):
-        if self.parameters is not None and list(self.parameters) != list(self.nominal):
-            raise ValueError("'parameters' and the keys of 'nominal' differ")
-        return self
+    @field_validator("nominal")
+    @classmethod
+    def _declared_parameters(cls, nominal, info: ValidationInfo):
+        declared = info.data.get("parameters")
+        if declared is None or list(declared) == list(nominal):
+            return nominal
+        lacking = [n for n in declared if n not in nominal]
+        extra = [n for n in nominal if n not in declared]
+        if lacking:
+            raise ValueError(f"the value of {lacking[0]!r} is missing ('parameters' lists it)")
+        if extra:
+            raise ValueError(f"unknown parameter {extra[0]!r}: not in the list 'parameters'")
+        first = next(i for i, (a, b) in enumerate(zip(declared, nominal)) if a != b)
+        raise ValueError(f"the keys are not in the order of 'parameters' (position {first + 1}: "
+                         f"{list(nominal)[first]!r}, 'parameters' has {declared[first]!r})")
 
 
 COMMON_KEYS = tuple(DesignFile.model_fields)
@@ -176,7 +186,12 @@ def check_options(cls, design: Design, options: Mapping[str, Any]) -> Design:
         raise UserError(f"unknown option {unknown[0]!r} for {cls.name} "
                         f"(options: {', '.join(names) or 'none'})")
     merged = {**design.options, **options}
-    checked = validate(cls.options_model, merged, design.source)
+    try:
+        checked = validate(cls.options_model, merged, design.source)
+    except UserError as exc:
+        if str(exc.key or "").split(".")[0] in options:      # a keyword option, not the design file's
+            raise exc._copy(where=None, line=None, key=f"options.{exc.key}") from None
+        raise
     from dataclasses import replace
 
     return replace(design, options=checked.model_dump())

@@ -73,12 +73,29 @@ def read_measurements(path, mechanism, units=None, unmeasured=None) -> Measureme
                      mechanism.input_kinds + mechanism.output_kinds))
     needed = {kinds[n] for n in mechanism.input_names + mechanism.output_names if n not in absent}
     length, angle = _resolve_units(file_units, units, where, mechanism, needed)
-    S = table.matrix(mechanism.input_names, _channel_factors(mechanism.input_kinds, mechanism, length, angle))
-    V = table.matrix(mechanism.output_names,
-                     _channel_factors(mechanism.output_kinds, mechanism, length, angle))
+    S = _matrix(table, mechanism.input_names,
+                _channel_factors(mechanism.input_kinds, mechanism, length, angle))
+    V = _matrix(table, mechanism.output_names,
+                _channel_factors(mechanism.output_kinds, mechanism, length, angle))
     pose = table.columns.get("pose")
     pose = np.arange(table.n) if pose is None else pose
     return Measurements(S, V, pose, length, angle, where, sha, table.columns.get("line"), unmeasured=absent)
+
+
+def _matrix(table, names, factors) -> np.ndarray:
+    """Channels ``names`` of ``table`` side by side, times ``factors``; NaN for a name it lacks."""
+    out = np.empty((table.n, len(names)))
+    for j, name in enumerate(names):
+        if name not in table.columns and name not in table.chunks:
+            out[:, j] = np.nan
+            continue
+        parts = [table.columns[name]] if name in table.columns else \
+            [csvfile.values(c) for c in table.chunks[name]]
+        pos = 0
+        for part in parts:        # straight from pyarrow's chunks into the matrix
+            np.multiply(part, factors[j], out=out[pos:pos + len(part), j])
+            pos += len(part)
+    return out
 
 
 def _open(path, where):

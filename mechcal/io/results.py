@@ -10,8 +10,8 @@ import numpy as np
 
 from .atomic import replace_directory
 
-#: What a results directory holds (and what an earlier run may have left there).
-RESULT_FILES = ("results.nc", "parameters.csv", "report.html", "figures")
+#: What a results directory of an older version (without a manifest) may hold.
+RESULT_FILES = ("results.nc", "parameters.csv")
 
 
 def parameters_csv(result) -> bytes:

@@ -131,8 +131,9 @@ def load_file(path, what: str = "file") -> Document:
 
 def load_text(text: str, source: str, sha256: str = "") -> Document:
     """Parse YAML text; ``source`` names it in messages."""
-    loader = _Loader(text)
+    loader = None
     try:
+        loader = _Loader(text)       # the reader refuses control characters (NUL) right here
         root = loader.get_single_node()
         if root is not None:
             _check_nodes(root, source)
@@ -142,13 +143,33 @@ def load_text(text: str, source: str, sha256: str = "") -> Document:
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
         pos = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        if isinstance(exc, yaml.reader.ReaderError):          # a character the reader refuses
+            pos = f" at line {text.count(chr(10), 0, exc.position) + 1}"
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         raise UserError(f"not valid YAML{pos}: {problem}", source) from None
     except RecursionError:
-        raise UserError(f"nested more than {MAX_DEPTH} levels deep", source) from None
+        raise UserError(f"nested more than {MAX_DEPTH} levels deep (line {_too_deep_line(text)})",
+                        source) from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
     return Document(data, root, source, sha256, tuple(text.splitlines()))
+
+
+def _too_deep_line(text: str) -> int:
+    """The line where nesting first exceeds ``MAX_DEPTH``, from the event stream (not recursive)."""
+    depth = 0
+    try:
+        for event in yaml.parse(text, Loader=_Loader):
+            if isinstance(event, (yaml.MappingStartEvent, yaml.SequenceStartEvent)):
+                depth += 1
+                if depth > MAX_DEPTH:
+                    return event.start_mark.line + 1
+            elif isinstance(event, (yaml.MappingEndEvent, yaml.SequenceEndEvent)):
+                depth -= 1
+    except yaml.YAMLError:
+        pass
+    return 1
 
 
 def _check_nodes(root, source):

@@ -108,7 +108,7 @@ def prepare(path_or_dict, quiet: bool = True) -> Prepared:
     try:
         mech = load_mechanism(spec.name, design, symbolic=symbolic, **spec.options)
     except UserError as exc:
-        raise exc.located(f"{where}: mechanism") from None
+        raise exc.under("mechanism").located(where) from None
     default_units = pipe.data.units
     data = {}
     for key in DATA_SETS:
@@ -142,9 +142,26 @@ def prepare(path_or_dict, quiet: bool = True) -> Prepared:
 
 def output_directory(prep: Prepared, output=None, relative_to=None) -> Path:
     if output is not None:
+        if not str(output).strip():
+            raise UserError("the output directory is an empty name", key="--output")
         return Path(output)
     out = Path(prep.pipeline.output.directory)
     return out if out.is_absolute() else (relative_to or prep.base) / out
+
+
+def run_stages(prep: Prepared):
+    """Run every configured stage of ``prep`` in order; ``(result, failed verdict or None)``.
+
+    A fit whose verdict is ``fails`` stops there: no later stage runs on it.
+    Writes nothing (``mechcal study`` runs its cases through this).
+    """
+    run = prep.run
+    for stage in prep.stages:
+        run.result = stage.run(run)
+        verdict = run.result.verdict
+        if verdict is not None and verdict.code == "fails":
+            return run.result, verdict
+    return run.result, None
 
 
 def run_pipeline(path_or_dict, output=None, quiet=True, relative_to=None, keep_failed=False):
@@ -168,20 +185,16 @@ def run_pipeline(path_or_dict, output=None, quiet=True, relative_to=None, keep_f
         (default: the pipeline's folder).
     """
     prep = prepare(path_or_dict, quiet)
+    out = output_directory(prep, output, relative_to)     # checked before any work is done
+    if out.exists() and not out.is_dir():
+        raise UserError("is not a directory: refusing to replace it", str(out),
+                        key=None if output is not None else "output.directory")
     run = prep.run
-    failed = None
-    for stage in prep.stages:
-        run.result = stage.run(run)
-        verdict = run.result.verdict
-        if verdict is not None and verdict.code == "fails":
-            failed = verdict          # no later stage runs on a failed fit
-            break
-    result = run.result
+    result, failed = run_stages(prep)
     cal = run.data["calibration"]
     if failed is not None and not keep_failed:
         raise FitFailed(f"{failed.text()} (nothing written; --keep-failed writes the failed results)",
                         cal.source, result)
-    out = output_directory(prep, output, relative_to)
     files = write_results(result, out)
     if not quiet:
         print(format_report(result, correlation_threshold=prep.pipeline.report.correlation_threshold))

@@ -78,7 +78,7 @@ class MechanismSpec(Model):
 
 
 class Output(Model):
-    directory: str = "results"
+    directory: str = Field("results", min_length=1, pattern=r"\S")
 
 
 class Report(Model):

@@ -69,7 +69,7 @@ def check_plugin(name: str, n_poses: int = 5) -> list[CheckReport]:
     found = [kind for kind in KINDS if name in reg.by_kind[kind] or name in reg.rejected[kind]]
     if not found:
         known = ", ".join(sorted({n for t in reg.by_kind.values() for n in t})) or "none"
-        raise UserError(f"no plugin registers {name!r} (registered: {known})")
+        raise UserError(f"unknown plugin {name!r}: nothing of that name is registered (registered: {known})")
     reports = []
     for kind in found:
         if name not in reg.by_kind[kind]:

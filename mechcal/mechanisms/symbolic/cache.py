@@ -23,7 +23,7 @@ import types
 import warnings
 from pathlib import Path
 
-from ...errors import CacheWarning
+from ...errors import CacheWarning, UserError
 from ...io.atomic import atomic_write
 
 #: Bump when the generated code changes shape, to invalidate old caches.
@@ -99,10 +99,12 @@ def _read_verified(path: Path) -> str | None:
 def _store(path: Path, source: str) -> None:
     try:
         atomic_write(path, signed(source).encode())
-    except OSError as exc:
+    except (OSError, UserError) as exc:      # atomic_write reports as a UserError what the OS refused
         folder = str(path.parent)
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else (
+            exc.bare_message if isinstance(exc, UserError) else exc)
         if folder not in _warned:
             _warned.add(folder)
-            warnings.warn(f"the code cache {folder} cannot be written ({exc.strerror or exc}); "
+            warnings.warn(f"the code cache {folder} cannot be written ({reason}); "
                           f"generated code is kept in memory for this process only", CacheWarning,
                           stacklevel=4)

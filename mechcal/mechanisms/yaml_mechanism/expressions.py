@@ -315,6 +315,17 @@ def finite_real(expr, key, where):
     if expr.has(sp.I):
         raise UserError("the expression is not real (the square root or log of a negative number?)",
                         where, key=key)
+    # A constant part the numbers cannot hold (exp(1000)) would only show as every pose outside
+    # the domain later: say so here.
+    for sub in sp.preorder_traversal(expr):
+        if not sub.free_symbols and not sub.is_Atom:
+            try:
+                value = complex(sub.evalf(17))
+            except (TypeError, ValueError, OverflowError):
+                value = complex("nan")
+            if not (math.isfinite(value.real) and math.isfinite(value.imag)):
+                raise UserError(f"the constant {sp.sstr(sub)[:40]} is beyond the floating-point range",
+                                where, key=key)
     return expr
 
 

@@ -7,19 +7,30 @@ from :class:`mechcal.core.solver.SolverOptions` (written there once).
 
 from __future__ import annotations
 
-from typing import Literal, Union
+import math
+from typing import Annotated, Literal, Union
 
-from pydantic import Field, PositiveFloat
+from pydantic import BeforeValidator, Field
 
 from ...core.robust import LOSSES
 from ...core.solver import SolverOptions
-from ...io.models import Model
+from ...io.models import Model, show
 
 _D = SolverOptions()
 
 #: Bounds on what a settings file can make the solver compute.
 MAX_ITERATIONS = 10_000
 MAX_CHUNK = 10_000_000
+
+
+def _loss_scale(value):
+    if value == "auto":
+        return value
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if not (ok and value > 0):
+        raise ValueError(f"must be 'auto' or a positive number (in multiples of the stated sigma), "
+                         f"got {show(value)}")
+    return float(value)
 
 
 class Parameters(Model):
@@ -56,7 +67,7 @@ class Solver(Model):
     chunk_size: int = Field(_D.chunk_size, ge=1, le=MAX_CHUNK)
     outlier_factor: float = Field(_D.outlier_factor, ge=0)
     loss: Literal[LOSSES] = _D.loss
-    loss_scale: Union[Literal["auto"], PositiveFloat] = _D.loss_scale
+    loss_scale: Annotated[Union[Literal["auto"], float], BeforeValidator(_loss_scale)] = _D.loss_scale
 
     def options(self) -> SolverOptions:
         """The values as the engine takes them."""
