@@ -9,19 +9,26 @@ Optionally the true machine also has *unmodelled* errors, systematic errors
 that the calibration model does not contain (:class:`UnmodelledErrors`: guide
 straightness, a periodic drive error, joint play).  Their geometry belongs to
 the mechanism plugin (see :func:`simulate`); this module stays generic.
+
+Self-calibration data leave outputs unmeasured (``simulate(..., unmeasured=)``).
+Outputs a mechanism lists in ``derived_outputs`` (the reading of an encoder on
+a passive joint) are not commanded: targets give them as NaN, and the target
+generators here (:func:`pin_plate`, :func:`grid`, ...) work on the others.
 """
 
 from __future__ import annotations
 
+import functools
 import re
 from dataclasses import dataclass, fields
+from types import SimpleNamespace
 
 import numpy as np
 
 from ._version import __version__
+from .core import targets as _targets
 from .core import units as _units
 from .core.data import Measurements
-from .core.targets import grid, lines, pin_plate, random_targets
 from .errors import DomainError, UserError, describe_rows
 
 __all__ = ["simulate", "Simulation", "UnmodelledErrors", "manufacturing_errors", "parse_quantity",
@@ -40,6 +47,26 @@ def parse_quantity(text, kind: str, to_unit: str, where: str) -> float:
         raise UserError(f"expected a number with a {kind} unit (e.g. '2um'), got {text!r}", where)
     unit = _units.check_unit(m.group(2), kind, where)
     return float(m.group(1)) * _units.factor(unit, to_unit)
+
+
+def _commanded(fn):
+    """``fn`` of :mod:`mechcal.core.targets` over the commanded outputs, the derived ones NaN."""
+    def targets(mechanism, *args):
+        derived = tuple(getattr(mechanism, "derived_outputs", ()) or ())
+        cols = [j for j, n in enumerate(mechanism.output_names) if n not in derived]
+        view = SimpleNamespace(name=mechanism.name, design=mechanism.design,
+                               output_names=tuple(mechanism.output_names[j] for j in cols))
+        out = fn(view, *args)
+        xy, labels = out if isinstance(out, tuple) else (out, None)
+        full = np.full((len(xy), len(mechanism.output_names)), np.nan)
+        full[:, cols] = xy
+        return full if labels is None else (full, labels)
+
+    return functools.update_wrapper(targets, fn)
+
+
+pin_plate, grid, lines, random_targets = (_commanded(f) for f in (
+    _targets.pin_plate, _targets.grid, _targets.lines, _targets.random_targets))
 
 
 def manufacturing_errors(mechanism, rng) -> np.ndarray:
@@ -166,16 +193,20 @@ class Simulation:
 
 
 def simulate(mechanism, targets, *, noise=0.0, encoder_noise=0.0, machine_seed=0, seed=0,
-             d_true=None, unmodelled=None, line=None) -> Simulation:
+             d_true=None, unmodelled=None, line=None, unmeasured=None) -> Simulation:
     """Simulate measurements of a true machine.
 
     Parameters
     ----------
     mechanism : Mechanism
     targets : ndarray (n, q)
-        Target outputs, mechanism units.
-    noise, encoder_noise : float
-        Standard deviation of the output and input measurement noise (mechanism units).
+        Target outputs, mechanism units.  The mechanism's ``derived_outputs``
+        (readings the machine is not commanded to) may be NaN: they are
+        whatever the true machine reads there (``Simulation.targets`` has them).
+    noise, encoder_noise : float, sequence or mapping
+        Standard deviation of the output and input measurement noise
+        (mechanism units): one for every channel, one per channel, or
+        ``{name: sigma}`` (absent channels noise-free).
     machine_seed : int
         Seed of the manufacturing errors (the same seed gives the same machine).
     seed : int
@@ -194,6 +225,11 @@ def simulate(mechanism, targets, *, noise=0.0, encoder_noise=0.0, machine_seed=0
         simulation.
     line : array_like of str (n,), optional
         Line labels of the targets (see :func:`lines`), kept in ``data.line``.
+    unmeasured : None, "outputs" or sequence of str
+        Outputs the data do not measure (self-calibration; ``"outputs"``:
+        all): their columns of ``data.V`` are NaN and ``data.unmeasured``
+        names them.  The noise is drawn as without, so the other channels
+        are those of the fully measured simulation.
 
     The mechanism provides the geometry of the unmodelled errors: a class
     attribute ``unmodelled_supported`` (names of the amplitudes it models) and
@@ -210,12 +246,20 @@ def simulate(mechanism, targets, *, noise=0.0, encoder_noise=0.0, machine_seed=0
     DomainError
         A target the true machine cannot reach.
     """
-    targets = np.asarray(targets, float)
-    for label, v in (("noise", noise), ("encoder_noise", encoder_noise)):
-        if not (np.isfinite(v) and v >= 0):
-            raise UserError(f"{label}: must be >= 0, got {v!r}")
     if unmodelled is not None and not isinstance(unmodelled, UnmodelledErrors):
         raise UserError(f"unmodelled: expected UnmodelledErrors, got {type(unmodelled).__name__}")
+    targets = np.array(targets, float)
+    noise = _levels(noise, mechanism.output_names, "noise")
+    encoder_noise = _levels(encoder_noise, mechanism.input_names, "encoder_noise")
+    absent = _unmeasured(mechanism, unmeasured)
+    derived = tuple(getattr(mechanism, "derived_outputs", ()) or ())
+    if targets.ndim == 2 and targets.shape[1] == len(mechanism.output_names):
+        bad = ~np.isfinite(targets) & ~np.isin(mechanism.output_names, derived)
+        if bad.any():
+            rows, cols = np.nonzero(bad)
+            raise UserError(f"target {mechanism.output_names[cols[0]]!r} is not finite in rows "
+                            f"{describe_rows(np.unique(rows))} (only {', '.join(derived) or 'none'} "
+                            f"may be NaN)")
     active = unmodelled.active if unmodelled is not None else ()
     if active:
         supported = tuple(getattr(mechanism, "unmodelled_supported", ()))
@@ -241,22 +285,33 @@ def simulate(mechanism, targets, *, noise=0.0, encoder_noise=0.0, machine_seed=0
     else:
         S_true = mechanism.inverse(d_true, targets)
         S_read = S_true
+    free = ~np.isfinite(targets)
+    if free.any():                     # the readings the true machine gives at the targets
+        reached = (mechanism.forward_unmodelled(d_true, S_true, machine, play) if active
+                   else mechanism.forward(d_true, S_true))
+        targets[free] = reached[free]
     rng = np.random.default_rng(seed)
-    V_meas = targets + rng.normal(0.0, noise, targets.shape) if noise else targets.copy()
-    S_meas = S_read + rng.normal(0.0, encoder_noise, S_true.shape) if encoder_noise else S_read.copy()
+    V_meas = targets + rng.normal(0.0, noise, targets.shape) if np.any(noise) else targets.copy()
+    S_meas = (S_read + rng.normal(0.0, encoder_noise, S_true.shape) if np.any(encoder_noise)
+              else S_read.copy())
+    V_meas[:, [mechanism.output_names.index(n) for n in absent]] = np.nan
     data = Measurements(S_meas, V_meas, np.arange(len(targets)), mechanism.length_unit,
-                        mechanism.angle_unit, "<simulated>", "", line)
+                        mechanism.angle_unit, "<simulated>", "", line, unmeasured=absent)
+    channels = {"outputs": (noise, mechanism.output_names), "inputs": (encoder_noise, mechanism.input_names)}
     truth = {
         "mechanism": mechanism.name,
         "mechcal_version": __version__,
         "units": {"length": mechanism.length_unit, "angle": mechanism.angle_unit},
         "machine_seed": int(machine_seed),
         "noise_seed": int(seed),
-        "noise": {"outputs": float(noise), "inputs": float(encoder_noise)},
+        "noise": {key: float(v) if np.ndim(v) == 0 else dict(zip(names, map(float, v)))
+                  for key, (v, names) in channels.items()},
         "d_true": {n: float(v) for n, v in zip(mechanism.parameter_names, d_true)},
         "d_nominal": {n: float(v) for n, v in zip(mechanism.parameter_names, mechanism.nominal)},
         "n_poses": int(len(targets)),
     }
+    if absent:
+        truth["unmeasured"] = list(absent)
     if active:
         truth["unmodelled"] = {
             "units": mechanism.length_unit,
@@ -266,6 +321,38 @@ def simulate(mechanism, targets, *, noise=0.0, encoder_noise=0.0, machine_seed=0
             "joint_play_stream": "numpy default_rng([noise_seed, 2])" if play is not None else None,
         }
     return Simulation(data, d_true, targets, S_true, truth, machine, play)
+
+
+def _levels(value, names, label):
+    """A noise level: a float as given (the streams stay those of before), else one per channel."""
+    if isinstance(value, dict):
+        unknown = [k for k in value if k not in names]
+        if unknown:
+            raise UserError(f"{label}: unknown channel {unknown[0]!r} (channels: {', '.join(names)})")
+        value = [value.get(n, 0.0) for n in names]
+    try:
+        arr = np.array(np.nan if isinstance(value, bool) else value, float)
+    except (TypeError, ValueError):
+        arr = np.array(np.nan)
+    if arr.shape not in ((), (len(names),)) or not (np.isfinite(arr).all() and (arr >= 0).all()):
+        raise UserError(f"{label}: must be >= 0 (one level, or one per channel: {', '.join(names)}), "
+                        f"got {value!r}")
+    return float(arr) if arr.ndim == 0 else arr
+
+
+def _unmeasured(mechanism, unmeasured) -> tuple:
+    """The unmeasured outputs in the mechanism's order (``"outputs"``: all of them)."""
+    if unmeasured is None:
+        return ()
+    names = mechanism.output_names
+    if isinstance(unmeasured, str):
+        if unmeasured != "outputs":
+            raise UserError(f"unmeasured: expected 'outputs' or a list of output names, got {unmeasured!r}")
+        return tuple(names)
+    unknown = [n for n in unmeasured if n not in names]
+    if unknown:
+        raise UserError(f"unmeasured: unknown output {unknown[0]!r} (outputs: {', '.join(names)})")
+    return tuple(n for n in names if n in set(unmeasured))
 
 
 def solve_true_inputs(mechanism, d, targets, machine, play=None, *, tol=1e-10, max_iter=30):
@@ -283,11 +370,13 @@ def solve_true_inputs(mechanism, d, targets, machine, play=None, *, tol=1e-10, m
         Naming the targets the true machine does not reach.
     """
     targets = np.asarray(targets, float)
+    # A NaN target (a derived reading) is no condition; rows of an explicit mechanism are its outputs.
+    given = np.isfinite(targets)
     S = mechanism.inverse(d, targets)
     err = np.full(len(targets), np.inf)
     for _ in range(max_iter):
         V = mechanism.forward_unmodelled(d, S, machine, play)
-        R = V - targets
+        R = np.where(given, V - targets, 0.0)
         err = np.abs(R).max(axis=1) if R.size else np.zeros(0)
         todo = ~(err <= tol)                       # NaN stays to do
         if not todo.any():
@@ -297,6 +386,8 @@ def solve_true_inputs(mechanism, d, targets, machine, play=None, *, tol=1e-10, m
         # The model's Jacobian (the unmodelled part changes it by ~1e-4 relatively).
         _, _, Jv, Js = mechanism.jacobians(d, S[todo], V[todo])
         rhs = np.einsum("nij,nj->ni", Jv, R[todo])     # df = Jv dV + Js dS = 0
+        if not given.all():
+            Js, rhs = Js * given[todo][:, :, None], rhs * given[todo]
         if Js.shape[1] == Js.shape[2]:
             step = np.linalg.solve(Js, rhs[..., None])[..., 0]
         else:

@@ -14,7 +14,8 @@ def add(sub) -> None:
     sim.add_argument("--targets", choices=("pin_plate", "grid", "random", "lines"), default="pin_plate")
     sim.add_argument("--nx", type=int, default=50, help="grid points along the first output")
     sim.add_argument("--ny", type=int, default=50, help="grid points along the second output")
-    sim.add_argument("--n", type=int, default=100, help="number of random targets")
+    sim.add_argument("--n", "--count", dest="n", type=int, default=100, metavar="N",
+                     help="--targets random: number of targets")
     sim.add_argument("--lines-h", type=int, default=3, metavar="N",
                      help="--targets lines: number of horizontal lines (along the first output)")
     sim.add_argument("--lines-v", type=int, default=3, metavar="N",
@@ -22,10 +23,17 @@ def add(sub) -> None:
     sim.add_argument("--line-points", type=int, default=50, metavar="N",
                      help="--targets lines: points per line")
     sim.add_argument("--x", type=float, nargs=2, metavar=("LOW", "HIGH"),
-                     help="range of the first output (mechanism units; default: the pin plate's)")
+                     help="range of the first output (mechanism units; default: the pin plate's); "
+                          "a mechanism with random_poses draws --targets random from its workspace")
     sim.add_argument("--y", type=float, nargs=2, metavar=("LOW", "HIGH"),
                      help="range of the second output (default: the pin plate's)")
-    sim.add_argument("--noise", default="2um", help="output noise, 1 sigma, with unit (e.g. 2um)")
+    sim.add_argument("--noise", default="2um",
+                     help="noise of the length outputs, 1 sigma, with unit (e.g. 2um)")
+    sim.add_argument("--angle-noise", default="5urad",
+                     help="noise of the angle outputs (an orientation, a joint encoder), 1 sigma, with unit")
+    sim.add_argument("--unmeasured", metavar="OUTPUTS",
+                     help="self-calibration data: 'outputs' (all) or a comma-separated list of outputs "
+                          "the file leaves out (e.g. xV,yV); the truth file still has the machine")
     sim.add_argument("--encoder-noise", default="0",
                      help="input noise, 1 sigma, with a unit of the inputs' kind (e.g. 0.5um, 2urad)")
     sim.add_argument("--machine-seed", type=int, default=1, help="seed of the manufacturing errors")
@@ -58,10 +66,14 @@ def _simulate(args) -> int:
     from ..io.measurements import measurements_csv
 
     _check_counts(args)
+    if not args.output.strip():
+        raise UserError("empty: give a file name", "--output")
     mech = load_mechanism(args.mechanism, args.design)
     L = mech.length_unit
     noise = simmod.parse_quantity(args.noise, "length", L, "--noise")
+    angle_noise = simmod.parse_quantity(args.angle_noise, "angle", mech.angle_unit, "--angle-noise")
     enc, enc_unit = _input_noise(mech, args.encoder_noise)
+    unmeasured = _unmeasured(mech, args.unmeasured)
     unmodelled = {}
     for name in ("guide_bow", "guide_wave", "guide_wave_pitch", "drive_error", "drive_pitch", "joint_play"):
         flag = "--" + name.replace("_", "-")
@@ -75,9 +87,15 @@ def _simulate(args) -> int:
     xr = args.x or plate.get("x")
     yr = args.y or plate.get("y")
     labels = None
+    sampler = getattr(mech, "random_poses", None)
     if args.targets == "pin_plate":
+        if not plate:
+            hint = ": use --targets random (its workspace)" if sampler is not None else ""
+            raise UserError(f"the design has no 'pin_plate' section{hint}", "--targets pin_plate")
         targets = simmod.pin_plate(mech)
         spec = {"kind": "pin_plate", **{k: plate[k] for k in ("nx", "ny", "x", "y")}}
+    elif args.targets == "random" and sampler is not None:
+        targets, spec = _random_poses(mech, args)
     else:
         if xr is None or yr is None:
             raise UserError("give --x and --y: the design has no pin plate to take the ranges from")
@@ -100,16 +118,23 @@ def _simulate(args) -> int:
             targets = simmod.random_targets(mech, args.n, xr, yr,
                                             np.random.default_rng([args.seed, 1]))
             spec = {"kind": "random", "n": args.n, "x": list(xr), "y": list(yr)}
-    sim = simmod.simulate(mech, targets, noise=noise, encoder_noise=enc,
-                          machine_seed=args.machine_seed, seed=args.seed,
-                          unmodelled=unmodelled, line=labels)
+    levels = [noise if k == "length" else angle_noise for k in mech.output_kinds]
+    sim = simmod.simulate(mech, targets, noise=levels[0] if len(set(levels)) == 1 else levels,
+                          encoder_noise=enc, machine_seed=args.machine_seed, seed=args.seed,
+                          unmodelled=unmodelled, line=labels, unmeasured=unmeasured)
     out = Path(args.output)
     truth_path = out.with_suffix(".truth.yaml")
     truth = {**sim.truth, "targets": spec, "data_file": out.name,
              "design": str(args.design) if args.design else "built-in"}
+    kinds = {k for n, k in zip(mech.output_names, mech.output_kinds) if n not in unmeasured}
+    out_noise = ", ".join([f"{noise} {L}"] * ("length" in kinds)
+                          + [f"{angle_noise:g} {mech.angle_unit}"] * ("angle" in kinds))
     header = (f"mechcal simulated measurements: {mech.name}, machine seed {args.machine_seed}, "
-              f"noise seed {args.seed}, output noise {noise} {L}, input noise {enc} {enc_unit}\n"
+              f"noise seed {args.seed}, output noise {out_noise or 'none (unmeasured)'}, "
+              f"input noise {enc} {enc_unit}\n"
               f"truth: {truth_path.name}")
+    if unmeasured:
+        header += f"\nunmeasured (self-calibration): {', '.join(unmeasured)}"
     if unmodelled.active:
         pitch_of = {"guide_wave": "guide_wave_pitch", "drive_error": "drive_pitch"}
         header += "\nunmodelled errors: " + ", ".join(
@@ -117,10 +142,55 @@ def _simulate(args) -> int:
             + (f" at pitch {getattr(unmodelled, pitch_of[a])} {L}" if a in pitch_of else "")
             for a in unmodelled.active)
     # The data and its truth are written as a pair: both or neither.
-    atomic_files([(out, measurements_csv(mech, sim.data, header)),
-                  (truth_path, yaml.safe_dump(truth, sort_keys=False).encode())])
+    text = _without_columns(measurements_csv(mech, sim.data, header), unmeasured)
+    atomic_files([(out, text), (truth_path, yaml.safe_dump(truth, sort_keys=False).encode())])
     print(f"Wrote {out} ({len(targets)} poses) and {truth_path}")
     return 0
+
+
+def _unmeasured(mech, text):
+    """``--unmeasured``: ``'outputs'`` or comma-separated output names -> tuple of names (or ())."""
+    if text is None:
+        return ()
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if names == ["outputs"]:
+        return tuple(mech.output_names)
+    unknown = [n for n in names if n not in mech.output_names]
+    if unknown or not names:
+        raise UserError(f"expected 'outputs' or output names of {mech.name} "
+                        f"({', '.join(mech.output_names)}), got {text!r}", "--unmeasured")
+    return tuple(n for n in mech.output_names if n in names)
+
+
+def _random_poses(mech, args):
+    """``--targets random`` from the mechanism's own sampler over its design's workspace."""
+    import numpy as np
+
+    if args.x is not None or args.y is not None:
+        raise UserError(f"{mech.name} draws random targets from its design's workspace; --x and --y "
+                        f"are for planar ranges", "--targets random")
+    if args.n < 1:
+        raise UserError("--n must be >= 1")
+    targets = np.asarray(mech.random_poses(args.n, np.random.default_rng([args.seed, 1])), float)
+    spec = {"kind": "random", "n": args.n, "sampler": f"{type(mech).__name__}.random_poses"}
+    ws = getattr(mech, "workspace", None)
+    if ws is not None and np.shape(ws) == (len(mech.output_names), 2):
+        spec["workspace"] = {n: [float(lo), float(hi)] for n, (lo, hi) in zip(mech.output_names, ws)}
+    return targets, spec
+
+
+def _without_columns(text: bytes, names) -> bytes:
+    """The CSV ``text`` without the columns ``names`` (comments kept as they are)."""
+    if not names:
+        return text
+    lines = text.decode().splitlines(keepends=True)
+    header = next(i for i, line in enumerate(lines) if not line.startswith("#"))
+    columns = lines[header].rstrip("\n").split(",")
+    keep = [j for j, c in enumerate(columns) if c not in names]
+    for i in range(header, len(lines)):
+        cells = lines[i].rstrip("\n").split(",")
+        lines[i] = ",".join(cells[j] for j in keep) + "\n"
+    return "".join(lines).encode()
 
 
 #: The most poses one simulation may make (a bound on what the command line can be asked to compute).

@@ -16,6 +16,42 @@ and ``r = |D|``::
 Constraints per pose: ``xV_measured - xV``, ``yV_measured - yV`` (mm).
 Units: mm and rad.  Option ``assembly_mode``: ``+1`` or ``-1`` (the sign of gamma).
 
+Option ``encoder: O54`` (default ``none``, exactly the model above) puts an
+angle encoder on the passive revolute joint ``O54`` between carriage 5 and
+arm 4, for self-calibration.  It reads arm 4's direction relative to guide 5
+less its zero offset ``e54`` (an 11th parameter, angle; nominal value from
+``nominal`` or the option ``encoder_offset``, default 0)::
+
+    phi54 = theta - beta5 - e54 = delta - gamma - e54
+
+an extra output (angle), so the mechanism stays explicit (measured minus
+computed ``xV, yV, phi54``).  Self-calibration data are ``s12, s15, phi54``
+with ``xV, yV`` unmeasured: one equation per pose.  A target leaves ``phi54``
+NaN (:attr:`Trijoint900H.derived_outputs`): the machine is sent to ``xV, yV``
+and reads whatever its encoder reads there.
+
+Why O54.  The reading depends only on ``D`` in guide 5's frame,
+``R(-beta5) (P2 - P5) + s12 e(beta2 - beta5) - s15 (1, 0)``, and on ``l3``,
+``l4``, ``e54``: six combinations, whatever joint carries the encoder (the
+elbow ``A`` sees ``r = |D|`` only, but ``r(s12, s15)`` still fixes those
+combinations through its polynomial coefficients; ``O23`` sees the same six).
+So every choice has rank 6 of 11, and the joints differ only in how well they
+determine them.  On the 99-pin plate at the nominal design, with 5 urad
+encoder noise, the standard errors of ``l3, l4, |P2-P5| along / across
+guide 5, beta2 - beta5`` are 0.13, 0.047, 0.028, 0.028 mm, 9.7 urad at
+``O54``; 0.16, 0.14, 0.005, 0.18 mm, 33 urad at ``A``; 0.14, 0.21, 0.020,
+0.010 mm, 9.9 urad at ``O23``; the volume of the confidence ellipsoid of the
+six (a unit-free comparison) is 7.5-8 times smaller at ``O54`` than at either
+other joint.
+
+Identifiability (``docs/mechanisms.md`` has the singular values).  Self-
+calibration determines ``l3``, ``l4``, ``e54``, ``beta2 - beta5`` and guide
+2's start relative to guide 5 in guide 5's frame (6 of 11); not the three
+planar rigid motions of the whole machine (:meth:`Trijoint900H.gauge_directions`:
+the poses move along) nor ``x4V, y4V``, which no internal sensor sees.
+:meth:`Trijoint900H.invariants` names these six quantities and the distance
+``|P2-P5|``.
+
 For simulation the plugin also models errors the calibration model lacks
 (:meth:`Trijoint900H.forward_unmodelled`): straightness of the two guides
 (bow and waviness), a periodic error of the two drives and joint play at the
@@ -24,6 +60,8 @@ spindle; ``docs/data.md`` describes them.
 
 from __future__ import annotations
 
+from dataclasses import replace
+from types import SimpleNamespace
 from typing import Literal
 
 import numpy as np
@@ -31,12 +69,13 @@ import numpy as np
 from ..core.targets import pin_plate
 from ..errors import DomainError, UserError, describe_rows
 from ..hookspecs import hookimpl
-from ..io.designs import options_of, packaged_design
+from ..io.designs import FiniteFloat, options_of, packaged_design
 from ..io.models import Model
 from .symbolic import SymbolicMechanism
 
 PARAMETERS = ("x1P2", "y1P2", "x1P5", "y1P5", "beta2", "beta5", "l3", "l4", "x4V", "y4V")
 KINDS = ("length",) * 4 + ("angle",) * 2 + ("length",) * 4
+PLANE = ("xV", "yV")
 
 
 class TrijointOptions(Model):
@@ -44,6 +83,10 @@ class TrijointOptions(Model):
 
     #: The sign of gamma: the branch of the arm triangle the machine works on.
     assembly_mode: Literal[1, -1] = 1
+    #: ``O54``: an angle encoder on the joint between carriage 5 and arm 4 (self-calibration).
+    encoder: Literal["none", "O54"] = "none"
+    #: Nominal zero offset ``e54`` of that encoder (design angle unit) where ``nominal`` lacks it.
+    encoder_offset: FiniteFloat = 0.0
 
 
 class Trijoint900H(SymbolicMechanism):
@@ -57,8 +100,19 @@ class Trijoint900H(SymbolicMechanism):
     inputs = {"s12": "length", "s15": "length"}
     outputs = {"xV": "length", "yV": "length"}
 
+    #: Outputs the machine is not commanded to (a target gives them as NaN): the encoder reading.
+    derived_outputs: tuple = ()
+
     def __init__(self, design):
-        self.assembly_mode = int(options_of(type(self), design).assembly_mode)
+        options = options_of(type(self), design)
+        self.assembly_mode = int(options.assembly_mode)
+        self.encoder = options.encoder
+        if self.encoder == "O54":
+            if "e54" not in design.nominal:
+                design = replace(design, nominal={**design.nominal, "e54": float(options.encoder_offset)})
+            self.parameters = {**dict(zip(PARAMETERS, KINDS)), "e54": "angle"}
+            self.outputs = {"xV": "length", "yV": "length", "phi54": "angle"}
+            self.derived_outputs = ("phi54",)
         super().__init__(design)
 
     @classmethod
@@ -66,7 +120,9 @@ class Trijoint900H(SymbolicMechanism):
         return packaged_design("mechcal.mechanisms", "designs/trijoint_900h.yaml", cls)
 
     def cache_token(self):
-        return f"assembly_mode={self.assembly_mode}"
+        # Without the encoder the token (so the generated code) is the one of the plain machine.
+        token = f"assembly_mode={self.assembly_mode}"
+        return token if self.encoder == "none" else f"{token},encoder={self.encoder}"
 
     # --------------------------------------------------------------- symbolic
     def _geometry(self, d, s):
@@ -90,7 +146,9 @@ class Trijoint900H(SymbolicMechanism):
         a = d["l4"] - d["x4V"]
         xV = o54[0] + a * sp.cos(theta) + d["y4V"] * sp.sin(theta)
         yV = o54[1] + a * sp.sin(theta) - d["y4V"] * sp.cos(theta)
-        return [xV, yV]
+        if self.encoder == "none":
+            return [xV, yV]
+        return [xV, yV, delta - gamma - d["e54"]]        # theta - beta5 - e54
 
     def domain_expressions(self, d, s, v):
         _, _, _, r, cos_gamma = self._geometry(d, s)
@@ -107,16 +165,20 @@ class Trijoint900H(SymbolicMechanism):
         trails the point it drives), which is the branch of the design's
         workspace.  A target whose solution does not return to it through the
         forward kinematics in this assembly mode is reported as unreachable.
+        With the encoder, ``V`` may give its reading ``phi54`` (then it must be
+        the one the machine reads there) or NaN (any reading).
         """
-        x1P2, y1P2, x1P5, y1P5, beta2, beta5, l3, l4, x4V, y4V = d
+        x1P2, y1P2, x1P5, y1P5, beta2, beta5, l3, l4, x4V, y4V = d[:10]
         e2 = np.array([np.cos(beta2), np.sin(beta2)])
         e5 = np.array([np.cos(beta5), np.sin(beta5)])
         P2, P5 = np.array([x1P2, y1P2]), np.array([x1P5, y1P5])
         a = l4 - x4V
+        V = np.asarray(V, float)
+        xy = V[:, :2]
         with np.errstate(invalid="ignore"):
-            s15 = _near_root(V - P5, e5, np.hypot(a, y4V))
+            s15 = _near_root(xy - P5, e5, np.hypot(a, y4V))
             o54 = P5 + s15[:, None] * e5
-            rel = V - o54
+            rel = xy - o54
             theta = np.arctan2(rel[:, 1], rel[:, 0]) - np.arctan2(-y4V, a)
             A = o54 + l4 * np.stack([np.cos(theta), np.sin(theta)], axis=1)
             s12 = _near_root(A - P2, e2, l3)
@@ -124,7 +186,9 @@ class Trijoint900H(SymbolicMechanism):
             ok = np.isfinite(S).all(axis=1)
             back = self._code.forward(d, np.where(ok[:, None], S, 0.0))
             dom, low, high = self._code.domain(d, np.where(ok[:, None], S, 0.0), V)
-            ok &= np.abs(back - V).max(axis=1) <= 1e-6 * (1.0 + np.abs(V).max(axis=1))
+            ok &= np.abs(back[:, :2] - xy).max(axis=1) <= 1e-6 * (1.0 + np.abs(xy).max(axis=1))
+            if V.shape[1] > 2:                     # a NaN encoder target: any reading
+                ok &= ~(np.abs(back[:, 2] - V[:, 2]) > 1e-9)
             ok &= ((dom >= low) & (dom <= high)).all(axis=1)
         if not ok.all():
             rows = np.flatnonzero(~ok)
@@ -135,6 +199,47 @@ class Trijoint900H(SymbolicMechanism):
 
     def initial_outputs(self, d, S):
         return self._code.forward(d, S)
+
+    def plate_targets(self) -> np.ndarray:
+        """The design's pin plate as targets ``(n, q)``: the encoder reading (if any) NaN."""
+        # The target generators work on the two commanded outputs xV, yV.
+        xy = pin_plate(SimpleNamespace(name=self.name, output_names=PLANE, design=self.design))
+        return np.column_stack([xy] + [np.full(len(xy), np.nan)] * len(self.derived_outputs))
+
+    # --------------------------------------------------------------- self-calibration
+    def gauge_directions(self, d):
+        """The 3 rigid motions of the whole machine in the plane (with the encoder; else none).
+
+        Moving both guides rigidly (the estimated spindle positions move
+        along) changes no carriage position and no arm angle: translations
+        along x and y, and a rotation about the frame's origin.  The plain
+        machine has no internal sensor to self-calibrate from, so none is
+        named there (its results stay exactly those of the measured model).
+        """
+        if self.encoder == "none":
+            return {}
+        d = np.asarray(d, float)
+        p = len(self.parameter_names)
+        x2, y2, x5, y5 = d[:4]
+        tx, ty, rot = np.zeros(p), np.zeros(p), np.zeros(p)
+        tx[[0, 2]] = 1.0
+        ty[[1, 3]] = 1.0
+        rot[:6] = [-y2, x2, -y5, x5, 1.0, 1.0]
+        return {"translation x": tx, "translation y": ty, "rotation": rot}
+
+    def invariants(self, d):
+        """What the encoder determines: arms, encoder offset, guide 2 relative to guide 5."""
+        if self.encoder == "none":
+            return {}
+        x1P2, y1P2, x1P5, y1P5, beta2, beta5, l3, l4, _, _, e54 = np.asarray(d, float)
+        w = np.array([x1P2 - x1P5, y1P2 - y1P5])
+        c, s = np.cos(beta5), np.sin(beta5)
+        return {"l3": (float(l3), "length"), "l4": (float(l4), "length"),
+                "e54": (float(e54), "angle"),
+                "beta2 - beta5": (float(beta2 - beta5), "angle"),
+                "|P2-P5|": (float(np.hypot(*w)), "length"),
+                "P2-P5 along guide 5": (float(c * w[0] + s * w[1]), "length"),
+                "P2-P5 across guide 5": (float(c * w[1] - s * w[0]), "length")}
 
     # --------------------------------------------------------------- unmodelled errors
     # Used by mechcal.simulation to build a true machine that the model above
@@ -149,7 +254,7 @@ class Trijoint900H(SymbolicMechanism):
         if not isinstance(self.design.extras.get("pin_plate"), dict):
             raise UserError("guide bow needs the carriages' travel, taken over the design's pin "
                             "plate, but the design has no 'pin_plate' section", self.design.source)
-        S = self.inverse(self.nominal, pin_plate(self))
+        S = self.inverse(self.nominal, self.plate_targets())
         return {n: [float(S[:, j].min()), float(S[:, j].max())] for j, n in enumerate(self.input_names)}
 
     def draw_unmodelled(self, errors, rng) -> dict:
@@ -217,7 +322,8 @@ class Trijoint900H(SymbolicMechanism):
         return np.asarray(S, float) - self.drive_deviation(S, machine)
 
     def forward_unmodelled(self, d, S, machine, play=None) -> np.ndarray:
-        """Spindle positions ``(n, 2)`` of the true machine at true carriage travel ``S``.
+        """Spindle positions ``(n, 2)`` of the true machine at true carriage travel ``S``
+        (with the encoder ``(n, 3)``: and its reading).
 
         The carriage points ``O23``, ``O54`` leave their straight guides by
         :meth:`guide_deviation`; the arms then close the loop exactly as in
@@ -225,7 +331,7 @@ class Trijoint900H(SymbolicMechanism):
         NaN where the loop does not close.
         """
         d, S, _ = self._check(d, S)
-        x1P2, y1P2, x1P5, y1P5, beta2, beta5, l3, l4, x4V, y4V = d
+        x1P2, y1P2, x1P5, y1P5, beta2, beta5, l3, l4, x4V, y4V = d[:10]
         dev = self.guide_deviation(S, machine)
         o23 = _on_guide((x1P2, y1P2), beta2, S[:, 0], dev[:, 0])
         o54 = _on_guide((x1P5, y1P5), beta5, S[:, 1], dev[:, 1])
@@ -242,7 +348,12 @@ class Trijoint900H(SymbolicMechanism):
             if play.shape != V.shape:
                 raise ValueError(f"play: expected shape {V.shape}, got {play.shape}")
             V = V + play
-        return V
+        if self.encoder == "none":
+            return V
+        # The encoder reads arm 4 against carriage 5, which the guide deviation only shifts.
+        c5, s5 = np.cos(beta5), np.sin(beta5)
+        delta = np.arctan2(c5 * D[:, 1] - s5 * D[:, 0], c5 * D[:, 0] + s5 * D[:, 1])
+        return np.column_stack([V, delta - gamma - d[10]])
 
 
 def _on_guide(start, beta, s, deviation):

@@ -195,7 +195,8 @@ def sample_poses(mech, n=5):
 
     Real poses (``real`` True) from the design's pin plate (centre and inner
     corners) by inverse kinematics where the design has one and the mechanism
-    is planar, else from inputs near zero by forward kinematics; failing both,
+    is planar, else from the mechanism's ``random_poses`` (its workspace) by
+    inverse kinematics, else from inputs near zero by forward kinematics; failing all,
     arbitrary points near zero (``real`` False: the constraints need not vanish
     there, but derivatives can still be compared where ``f`` is finite).
     """
@@ -216,6 +217,16 @@ def sample_poses(mech, n=5):
         except Exception as exc:
             why.append(f"inverse kinematics on the pin plate: {describe(exc)}")
     rng = np.random.default_rng(0)
+    if callable(getattr(mech, "random_poses", None)):
+        # A redundant mechanism's arbitrary readings are no pose: its own workspace gives real ones.
+        try:
+            V = np.asarray(mech.random_poses(n, rng), float)
+            S = np.asarray(mech.inverse(d, V), float)
+            if S.shape == (n, r) and np.isfinite(S).all():
+                return S, V, "random poses of the design's workspace, by inverse kinematics", True
+            why.append(f"inverse kinematics gave shape {S.shape} or non-finite values")
+        except Exception as exc:
+            why.append(f"random poses of the workspace: {describe(exc)}")
     S = rng.uniform(-1.0, 1.0, (n, r)) * _unit_sizes(mech, mech.input_kinds)
     try:
         V = np.asarray(mech.forward(d, S), float)

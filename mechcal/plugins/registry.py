@@ -35,6 +35,7 @@ BUILTIN_PLUGINS = {
     "trijoint_900h": "mechcal.mechanisms.trijoint_900h",
     "serial_mdh": "mechcal.mechanisms.serial_mdh",
     "hexapod": "mechcal.mechanisms.hexapod",
+    "planar_4rpr": "mechcal.mechanisms.planar_4rpr",
     "objectives": "mechcal.objectives.builtin",
     "optimizers": "mechcal.optimizers.builtin",
     "stages": "mechcal.stages",
