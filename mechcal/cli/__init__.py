@@ -16,8 +16,7 @@ import warnings
 from ..errors import UserError, checkpoint
 
 #: command -> (module of mechcal.cli, its function ``add(subparsers)`` registers it)
-COMMANDS = {"run": "run", "validate": "run", "plugins": "plugins", "simulate": "simulate", "design": "design",
-            "study": "study"}
+COMMANDS = {"run": "run", "validate": "run", "plugins": "plugins", "simulate": "simulate", "design": "design"}
 
 
 class _Parser(argparse.ArgumentParser):
