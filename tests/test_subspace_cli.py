@@ -167,7 +167,7 @@ def test_stage_run_succeeds(stage_run):
     assert proc.returncode == 0, proc.stderr
     assert "Traceback" not in proc.stdout + proc.stderr
     assert "error" not in proc.stderr
-    assert sorted(p.name for p in (d / "out").iterdir()) == ["parameters.csv", "results.nc"]
+    assert sorted(p.name for p in (d / "out").iterdir()) == [".mechcal-files", "parameters.csv", "results.nc"]
     assert not (d / "results").exists()
 
 
