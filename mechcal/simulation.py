@@ -29,7 +29,8 @@ from ._version import __version__
 from .core import targets as _targets
 from .core import units as _units
 from .core.data import Measurements
-from .errors import DomainError, UserError, describe_rows
+from .core.kinematics import solve_true_inputs
+from .errors import UserError, describe_rows
 
 __all__ = ["simulate", "Simulation", "UnmodelledErrors", "manufacturing_errors", "parse_quantity",
            "solve_true_inputs", "grid", "lines", "pin_plate", "random_targets"]
@@ -193,7 +194,7 @@ class Simulation:
 
 
 def simulate(mechanism, targets, *, noise=0.0, encoder_noise=0.0, machine_seed=0, seed=0,
-             d_true=None, unmodelled=None, line=None, unmeasured=None) -> Simulation:
+             d_true=None, unmodelled=None, line=None, unmeasured=None, inputs=None) -> Simulation:
     """Simulate measurements of a true machine.
 
     Parameters
@@ -230,6 +231,12 @@ def simulate(mechanism, targets, *, noise=0.0, encoder_noise=0.0, machine_seed=0
         all): their columns of ``data.V`` are NaN and ``data.unmeasured``
         names them.  The noise is drawn as without, so the other channels
         are those of the fully measured simulation.
+    inputs : array_like (n, r), optional
+        Drive the true machine to these inputs instead of sending it to
+        targets (``targets`` must then be None): the true outputs are its
+        forward kinematics there (with the unmodelled errors, if any: the
+        inputs are then the true joint positions, and the measured ones their
+        encoder readings plus noise).
 
     The mechanism provides the geometry of the unmodelled errors: a class
     attribute ``unmodelled_supported`` (names of the amplitudes it models) and
@@ -248,12 +255,16 @@ def simulate(mechanism, targets, *, noise=0.0, encoder_noise=0.0, machine_seed=0
     """
     if unmodelled is not None and not isinstance(unmodelled, UnmodelledErrors):
         raise UserError(f"unmodelled: expected UnmodelledErrors, got {type(unmodelled).__name__}")
+    S_given = None
+    if inputs is not None:
+        S_given = _given_inputs(mechanism, inputs, targets)
+        targets = np.full((len(S_given), len(mechanism.output_names)), np.nan)   # all reached
     targets = np.array(targets, float)
     noise = _levels(noise, mechanism.output_names, "noise")
     encoder_noise = _levels(encoder_noise, mechanism.input_names, "encoder_noise")
     absent = _unmeasured(mechanism, unmeasured)
     derived = tuple(getattr(mechanism, "derived_outputs", ()) or ())
-    if targets.ndim == 2 and targets.shape[1] == len(mechanism.output_names):
+    if S_given is None and targets.ndim == 2 and targets.shape[1] == len(mechanism.output_names):
         bad = ~np.isfinite(targets) & ~np.isin(mechanism.output_names, derived)
         if bad.any():
             rows, cols = np.nonzero(bad)
@@ -280,10 +291,11 @@ def simulate(mechanism, targets, *, noise=0.0, encoder_noise=0.0, machine_seed=0
         if unmodelled.joint_play:
             play = mechanism.draw_joint_play(unmodelled, len(targets),
                                              np.random.default_rng([int(seed), 2]))
-        S_true = solve_true_inputs(mechanism, d_true, targets, machine, play)
+        S_true = (S_given if S_given is not None
+                  else solve_true_inputs(mechanism, d_true, targets, machine, play))
         S_read = mechanism.encoder_readings(S_true, machine)
     else:
-        S_true = mechanism.inverse(d_true, targets)
+        S_true = S_given if S_given is not None else mechanism.inverse(d_true, targets)
         S_read = S_true
     free = ~np.isfinite(targets)
     if free.any():                     # the readings the true machine gives at the targets
@@ -323,6 +335,23 @@ def simulate(mechanism, targets, *, noise=0.0, encoder_noise=0.0, machine_seed=0
     return Simulation(data, d_true, targets, S_true, truth, machine, play)
 
 
+def _given_inputs(mechanism, inputs, targets) -> np.ndarray:
+    """``inputs`` checked: ``(n, r)``, finite, and no targets beside them."""
+    if targets is not None:
+        raise UserError("give targets or inputs, not both", key="inputs")
+    S = np.array(inputs, float, ndmin=2)
+    r = len(mechanism.input_names)
+    if S.ndim != 2 or S.shape[1] != r:
+        raise UserError(f"expected shape (n, {r}) ({', '.join(mechanism.input_names)}), got "
+                        f"{np.shape(inputs)}", key="inputs")
+    bad = ~np.isfinite(S)
+    if bad.any():
+        rows, cols = np.nonzero(bad)
+        raise UserError(f"input {mechanism.input_names[cols[0]]!r} is not finite in rows "
+                        f"{describe_rows(np.unique(rows))}", key="inputs")
+    return S
+
+
 def _levels(value, names, label):
     """A noise level: a float as given (the streams stay those of before), else one per channel."""
     if isinstance(value, dict):
@@ -353,47 +382,3 @@ def _unmeasured(mechanism, unmeasured) -> tuple:
     if unknown:
         raise UserError(f"unmeasured: unknown output {unknown[0]!r} (outputs: {', '.join(names)})")
     return tuple(n for n in names if n in set(unmeasured))
-
-
-def solve_true_inputs(mechanism, d, targets, machine, play=None, *, tol=1e-10, max_iter=30):
-    """True inputs that bring the machine with unmodelled errors to ``targets``.
-
-    Newton's method, vectorised over poses: starts from the model's inverse
-    kinematics and corrects ``S`` with the model's Jacobian
-    (``dV/dS = -(df/dv)^-1 df/ds``) until the true outputs
-    ``mechanism.forward_unmodelled(d, S, machine, play)`` are within ``tol``
-    (mechanism length units) of the targets.
-
-    Raises
-    ------
-    DomainError
-        Naming the targets the true machine does not reach.
-    """
-    targets = np.asarray(targets, float)
-    # A NaN target (a derived reading) is no condition; rows of an explicit mechanism are its outputs.
-    given = np.isfinite(targets)
-    S = mechanism.inverse(d, targets)
-    err = np.full(len(targets), np.inf)
-    for _ in range(max_iter):
-        V = mechanism.forward_unmodelled(d, S, machine, play)
-        R = np.where(given, V - targets, 0.0)
-        err = np.abs(R).max(axis=1) if R.size else np.zeros(0)
-        todo = ~(err <= tol)                       # NaN stays to do
-        if not todo.any():
-            return S
-        if not np.isfinite(R[todo]).all():
-            break
-        # The model's Jacobian (the unmodelled part changes it by ~1e-4 relatively).
-        _, _, Jv, Js = mechanism.jacobians(d, S[todo], V[todo])
-        rhs = np.einsum("nij,nj->ni", Jv, R[todo])     # df = Jv dV + Js dS = 0
-        if not given.all():
-            Js, rhs = Js * given[todo][:, :, None], rhs * given[todo]
-        if Js.shape[1] == Js.shape[2]:
-            step = np.linalg.solve(Js, rhs[..., None])[..., 0]
-        else:
-            step = np.einsum("nij,nj->ni", np.linalg.pinv(Js), rhs)
-        S = S.copy()
-        S[todo] += step
-    rows = np.flatnonzero(~(err <= tol))
-    raise DomainError(f"{len(rows)} target(s) not reached by the true machine with its unmodelled "
-                      f"errors (Newton did not converge to {tol:g}): rows {describe_rows(rows)}", rows)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 from ..errors import UserError
@@ -9,9 +10,15 @@ from ..errors import UserError
 
 def add(sub) -> None:
     sim = sub.add_parser("simulate", help="write a synthetic dataset and its truth file")
-    sim.add_argument("--mechanism", "-m", required=True)
+    sim.add_argument("--mechanism", "-m", required=True,
+                     help="a registered mechanism (mechcal plugins lists them) or a mechanism file (.yaml)")
     sim.add_argument("--design", help="design YAML (default: the mechanism's own)")
-    sim.add_argument("--targets", choices=("pin_plate", "grid", "random", "lines"), default="pin_plate")
+    sim.add_argument("--targets", metavar="KIND|FILE",
+                     help="where the machine is sent: pin_plate (default), grid, random, lines, or a CSV "
+                          "file of targets (a column per output, a '# units:' comment; e.g. chosen poses)")
+    sim.add_argument("--inputs", metavar="FILE",
+                     help="drive the machine to given inputs instead: a CSV file with a column per input "
+                          "and a '# units:' comment; the outputs are the true machine's forward kinematics")
     sim.add_argument("--nx", type=int, default=50, help="grid points along the first output")
     sim.add_argument("--ny", type=int, default=50, help="grid points along the second output")
     sim.add_argument("--n", "--count", dest="n", type=int, default=100, metavar="N",
@@ -68,7 +75,7 @@ def _simulate(args) -> int:
     _check_counts(args)
     if not args.output.strip():
         raise UserError("empty: give a file name", "--output")
-    mech = load_mechanism(args.mechanism, args.design)
+    mech = _mechanism(args, load_mechanism)
     L = mech.length_unit
     noise = simmod.parse_quantity(args.noise, "length", L, "--noise")
     angle_noise = simmod.parse_quantity(args.angle_noise, "angle", mech.angle_unit, "--angle-noise")
@@ -86,25 +93,28 @@ def _simulate(args) -> int:
     plate = mech.design.extras.get("pin_plate") or {}
     xr = args.x or plate.get("x")
     yr = args.y or plate.get("y")
-    labels = None
+    labels = inputs = None
     sampler = getattr(mech, "random_poses", None)
-    if args.targets == "pin_plate":
+    kind = args.targets or "pin_plate"
+    if args.inputs is not None or kind not in TARGET_KINDS:
+        targets, inputs, labels, spec, poses = _from_file(mech, args)
+    elif kind == "pin_plate":
         if not plate:
             hint = ": use --targets random (its workspace)" if sampler is not None else ""
             raise UserError(f"the design has no 'pin_plate' section{hint}", "--targets pin_plate")
         targets = simmod.pin_plate(mech)
         spec = {"kind": "pin_plate", **{k: plate[k] for k in ("nx", "ny", "x", "y")}}
-    elif args.targets == "random" and sampler is not None:
+    elif kind == "random" and sampler is not None:
         targets, spec = _random_poses(mech, args)
     else:
         if xr is None or yr is None:
             raise UserError("give --x and --y: the design has no pin plate to take the ranges from")
-        if args.targets == "grid":
+        if kind == "grid":
             if args.nx < 1 or args.ny < 1:
                 raise UserError("--nx and --ny must be >= 1")
             targets = simmod.grid(mech, (args.nx, args.ny), xr, yr)
             spec = {"kind": "grid", "nx": args.nx, "ny": args.ny, "x": list(xr), "y": list(yr)}
-        elif args.targets == "lines":
+        elif kind == "lines":
             if args.lines_h < 0 or args.lines_v < 0 or args.lines_h + args.lines_v < 1:
                 raise UserError("--lines-h and --lines-v must be >= 0, and give at least one line")
             if args.line_points < 2:
@@ -121,7 +131,9 @@ def _simulate(args) -> int:
     levels = [noise if k == "length" else angle_noise for k in mech.output_kinds]
     sim = simmod.simulate(mech, targets, noise=levels[0] if len(set(levels)) == 1 else levels,
                           encoder_noise=enc, machine_seed=args.machine_seed, seed=args.seed,
-                          unmodelled=unmodelled, line=labels, unmeasured=unmeasured)
+                          unmodelled=unmodelled, line=labels, unmeasured=unmeasured, inputs=inputs)
+    if inputs is not None or kind not in TARGET_KINDS:
+        sim = replace(sim, data=replace(sim.data, pose=poses))     # the file's pose labels
     out = Path(args.output)
     truth_path = out.with_suffix(".truth.yaml")
     truth = {**sim.truth, "targets": spec, "data_file": out.name,
@@ -144,8 +156,44 @@ def _simulate(args) -> int:
     # The data and its truth are written as a pair: both or neither.
     text = _without_columns(measurements_csv(mech, sim.data, header), unmeasured)
     atomic_files([(out, text), (truth_path, yaml.safe_dump(truth, sort_keys=False).encode())])
-    print(f"Wrote {out} ({len(targets)} poses) and {truth_path}")
+    print(f"Wrote {out} ({sim.data.n} poses) and {truth_path}")
     return 0
+
+
+#: What ``--targets`` names besides a file.
+TARGET_KINDS = ("pin_plate", "grid", "random", "lines")
+
+
+def _mechanism(args, load_mechanism):
+    """``-m``: a registered name, or a mechanism file (``.yaml``/``.yml``)."""
+    if Path(args.mechanism).suffix.lower() in (".yaml", ".yml"):
+        return load_mechanism(None, args.design, symbolic=args.mechanism)
+    return load_mechanism(args.mechanism, args.design)
+
+
+def _from_file(mech, args):
+    """``--targets FILE`` or ``--inputs FILE``.
+
+    Returns ``(targets, inputs, line labels, truth spec, pose labels)``; one of the first two is None.
+    """
+    import numpy as np
+
+    from ..io.targets import read_columns
+
+    if args.inputs is not None and args.targets is not None:
+        raise UserError("give --targets or --inputs, not both", "--inputs")
+    flag, which = ("--inputs", "inputs") if args.inputs is not None else ("--targets", "outputs")
+    path = Path(args.inputs if args.inputs is not None else args.targets)
+    if not path.is_file():
+        expected = ("a CSV file of inputs" if which == "inputs"
+                    else f"{', '.join(TARGET_KINDS)} or a CSV file of targets")
+        raise UserError(f"file not found: {path} (expected {expected})", flag)
+    cols = read_columns(path, mech, which)
+    poses = np.arange(len(cols.values)) if cols.pose is None else cols.pose
+    spec = {"kind": f"{which} file", "file": str(path), "sha256": cols.sha256}
+    if which == "inputs":
+        return None, cols.values, cols.line, spec, poses
+    return cols.values, None, cols.line, spec, poses
 
 
 def _unmeasured(mech, text):

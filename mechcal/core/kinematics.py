@@ -1,4 +1,5 @@
-"""Newton's method for ``f(x) = 0``, solved for every pose at once."""
+"""Newton's method for ``f(x) = 0``, solved for every pose at once; the true inputs of a machine
+with unmodelled errors (:func:`solve_true_inputs`, used by :mod:`mechcal.simulation`)."""
 
 from __future__ import annotations
 
@@ -48,3 +49,47 @@ def solve_per_pose(f_and_jac, x0, *, tol=1e-11, max_iter=30, what="kinematics"):
             return x
     rows = np.flatnonzero((np.abs(dx) > tol * (1.0 + np.abs(x))).any(axis=1))
     raise DomainError(f"{what}: Newton did not converge at rows {describe_rows(rows)}", rows)
+
+
+def solve_true_inputs(mechanism, d, targets, machine, play=None, *, tol=1e-10, max_iter=30):
+    """True inputs that bring the machine with unmodelled errors to ``targets``.
+
+    Newton's method, vectorised over poses: starts from the model's inverse
+    kinematics and corrects ``S`` with the model's Jacobian
+    (``dV/dS = -(df/dv)^-1 df/ds``) until the true outputs
+    ``mechanism.forward_unmodelled(d, S, machine, play)`` are within ``tol``
+    (mechanism length units) of the targets.
+
+    Raises
+    ------
+    DomainError
+        Naming the targets the true machine does not reach.
+    """
+    targets = np.asarray(targets, float)
+    # A NaN target (a derived reading) is no condition; rows of an explicit mechanism are its outputs.
+    given = np.isfinite(targets)
+    S = mechanism.inverse(d, targets)
+    err = np.full(len(targets), np.inf)
+    for _ in range(max_iter):
+        V = mechanism.forward_unmodelled(d, S, machine, play)
+        R = np.where(given, V - targets, 0.0)
+        err = np.abs(R).max(axis=1) if R.size else np.zeros(0)
+        todo = ~(err <= tol)                       # NaN stays to do
+        if not todo.any():
+            return S
+        if not np.isfinite(R[todo]).all():
+            break
+        # The model's Jacobian (the unmodelled part changes it by ~1e-4 relatively).
+        _, _, Jv, Js = mechanism.jacobians(d, S[todo], V[todo])
+        rhs = np.einsum("nij,nj->ni", Jv, R[todo])     # df = Jv dV + Js dS = 0
+        if not given.all():
+            Js, rhs = Js * given[todo][:, :, None], rhs * given[todo]
+        if Js.shape[1] == Js.shape[2]:
+            step = np.linalg.solve(Js, rhs[..., None])[..., 0]
+        else:
+            step = np.einsum("nij,nj->ni", np.linalg.pinv(Js), rhs)
+        S = S.copy()
+        S[todo] += step
+    rows = np.flatnonzero(~(err <= tol))
+    raise DomainError(f"{len(rows)} target(s) not reached by the true machine with its unmodelled "
+                      f"errors (Newton did not converge to {tol:g}): rows {describe_rows(rows)}", rows)
