@@ -249,7 +249,13 @@ def make_result(mechanism, problem, history, status, nfev, d_start, validation=N
         constraint_kinds=mechanism.constraint_kinds, length_unit=data.length_unit,
         angle_unit=data.angle_unit, weighted=problem.sigma is not None,
         identifiability=identifiability, validation=val,
-        provenance=prov, extra=dict(extra or {}), structure=structure, verdict=verdict,
+        provenance=prov, structure=structure, verdict=verdict,
+        # the poses, so that the results record the region they calibrate (mechcal command)
+        extra={"calibration_poses": {
+            "inputs": mechanism.input_names, "input_units": mechanism.units_of(mechanism.input_kinds),
+            "outputs": mechanism.output_names, "output_units": mechanism.units_of(mechanism.output_kinds),
+            "derived": tuple(getattr(mechanism, "derived_outputs", ()) or ()), "S": data.S, "V": data.V},
+               **(extra or {})},
         weights=weights, loss=problem.loss, n_equations=problem.n_equations, gauge=gauge,
         design=getattr(mechanism, "design", None))
     result = replace(result, outputs=_estimated_outputs(problem, result),

@@ -1,0 +1,97 @@
+"""Results directories shared by test_results_load.py, test_command.py and test_export.py.
+
+Not a test module: the session fixtures here are imported by tests/conftest.py
+(so that each is made once per test run).
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from _cli_util import EXAMPLE
+
+#: A small mechanism file: an x-y table with scale errors and out-of-squareness (closed-form model).
+XY_TABLE = """\
+name: xy_table
+units: {length: mm, angle: rad}
+parameters:
+  x0: {value: 10.0, kind: length}
+  y0: {value: -5.0, kind: length}
+  kx: {value: 1.0, kind: length}
+  ky: {value: 1.0, kind: length}
+  gamma: {value: 0.0, kind: angle}
+inputs: {s1: length, s2: length}
+outputs: {x: length, y: length}
+constraints:
+  x: x - (x0 + kx*s1 + s2*sin(gamma))
+  y: y - (y0 + ky*s2*cos(gamma))
+initial_inputs: {s1: 0.0, s2: 0.0}
+"""
+
+PIPELINE = """\
+mechanism: {mech}
+data: {{calibration: calibration.csv}}
+parameters: {{free: {free}}}
+solver: {{max_iterations: 30}}
+output: {{directory: results}}
+"""
+
+
+@pytest.fixture(scope="session")
+def example_results(tmp_path_factory, cli_env):
+    """``mechcal run examples/trijoint_900h/pipeline.yaml -o DIR``, once per session: DIR."""
+    out = tmp_path_factory.mktemp("example") / "results"
+    proc = subprocess.run([sys.executable, "-m", "mechcal.cli", "run", str(EXAMPLE / "pipeline.yaml"),
+                           "-o", str(out), "-q"], env=cli_env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
+def copy_results(src, dst):
+    """A copy of a results directory (to tamper with)."""
+    shutil.copytree(src, dst)
+    return dst
+
+
+def _pipeline_results(folder, mech, data, spec, free="all"):
+    import mechcal
+    from mechcal.io.measurements import write_measurements_csv
+
+    write_measurements_csv(folder / "calibration.csv", mech, data)
+    (folder / "pipeline.yaml").write_text(PIPELINE.format(mech=spec, free=free))
+    result = mechcal.run_pipeline(folder / "pipeline.yaml")
+    return folder / "results", result
+
+
+@pytest.fixture(scope="session")
+def xy_table_results(tmp_path_factory):
+    """A pipeline on a mechanism written in YAML (``mechanism: {symbolic: FILE}``): (dir, folder, result)."""
+    import mechcal
+    from mechcal.core.data import from_arrays
+
+    folder = tmp_path_factory.mktemp("xy_table")
+    (folder / "xy_table.yaml").write_text(XY_TABLE)
+    nominal = mechcal.load_mechanism(symbolic=folder / "xy_table.yaml")
+    rng = np.random.default_rng(5)
+    S = np.column_stack([np.repeat(np.linspace(0, 400, 6), 5), np.tile(np.linspace(0, 300, 5), 6)])
+    truth = nominal.nominal + np.array([0.3, -0.2, 2e-4, -3e-4, 1e-4])
+    V = nominal.forward(truth, S) + rng.normal(0.0, 1e-3, (len(S), 2))
+    res, result = _pipeline_results(folder, nominal, from_arrays(nominal, S, V), "{symbolic: xy_table.yaml}")
+    return res, folder, result
+
+
+@pytest.fixture(scope="session")
+def serial_results(tmp_path_factory):
+    """A UR10-like arm measured in position (6 joints, 3 outputs), calibrated: (dir, truth inputs)."""
+    import mechcal
+
+    folder = tmp_path_factory.mktemp("serial")
+    mech = mechcal.load_mechanism("serial_mdh")
+    Q = np.random.default_rng(3).uniform(-1.2, 1.2, (60, 6))
+    sim = mechcal.simulate(mech, None, inputs=Q, noise=0.005, machine_seed=4, seed=5)
+    res, _ = _pipeline_results(folder, mech, sim.data, "{name: serial_mdh}", free="identifiable")
+    return res, Q
