@@ -15,6 +15,8 @@ import pytest
 import yaml
 from _cli_util import EXAMPLE, copy_example
 
+#: A results directory (docs/results.md): the data, the report and its figures, and the manifest.
+RESULTS = [".mechcal-files", "figures", "parameters.csv", "report.html", "results.nc"]
 PARAMETERS = ["x1P2", "y1P2", "x1P5", "y1P5", "beta2", "beta5", "l3", "l4", "x4V", "y4V"]
 UNITS = {n: ("rad" if n.startswith("beta") else "mm") for n in PARAMETERS}
 
@@ -51,7 +53,7 @@ def test_run_writes_results(example_run):
     assert "Traceback" not in proc.stdout + proc.stderr
     assert "error" not in proc.stderr
     out = d / "out"
-    assert sorted(p.name for p in out.iterdir()) == [".mechcal-files", "parameters.csv", "results.nc"]
+    assert sorted(p.name for p in out.iterdir()) == RESULTS
     # --output wins over output.directory; nothing else appears next to the pipeline.
     assert not (d / "results").exists()
     assert sorted(p.name for p in d.iterdir()) == sorted(["out", "pipeline.yaml", "calibration.csv",
@@ -144,24 +146,30 @@ def _number(text):
     return float(text)
 
 
+def _length(text):
+    """A length as the report prints it (``'1.82 µm'``, ``'1.305 mm'``), in mm."""
+    value, unit = text.split()
+    return float(value) * {"µm": 1e-3, "mm": 1.0}[unit]
+
+
 def test_report(results, example_run):
     _, proc = example_run
     out = proc.stdout
     lines = out.splitlines()
     ds = results
-    # Per-iteration RMS and max, matching the dataset to the 6 digits printed.
+    assert lines[0].startswith("Verdict: the fit explains the data")
+    # Per-iteration RMS and max (small lengths in µm), matching the dataset to the 3-4 digits printed.
     head = next(i for i, line in enumerate(lines) if line.startswith("Iterations"))
-    assert "mm" in lines[head]
     rows = []
     for line in lines[head + 1:]:
-        m = re.match(r"^\s+(\d+)\s+(\S+)\s+(\S+)\s*$", line)
+        m = re.match(r"^\s+(\d+)\s+(\S+ [µm]m)\s+(\S+ [µm]m)\s*$", line)
         if m:
-            rows.append((int(m[1]), _number(m[2]), _number(m[3])))
+            rows.append((int(m[1]), _length(m[2]), _length(m[3])))
         elif rows:
             break
     assert [r[0] for r in rows] == list(range(ds.sizes["iteration"]))
-    np.testing.assert_allclose([r[1] for r in rows], ds["residual_rms"].values, rtol=1e-5)
-    np.testing.assert_allclose([r[2] for r in rows], ds["residual_max"].values, rtol=1e-5)
+    np.testing.assert_allclose([r[1] for r in rows], ds["residual_rms"].values, rtol=5e-3)
+    np.testing.assert_allclose([r[2] for r in rows], ds["residual_max"].values, rtol=5e-3)
     assert re.search(r"^Stop: ", out, re.M)
     # Singular values at the solution.
     i = next(i for i, line in enumerate(lines) if line.startswith("Singular values"))
@@ -172,25 +180,28 @@ def test_report(results, example_run):
     assert "C" in cline and "mm, rad" in cline, cline
     assert f"{float(ds.attrs['calibrability_own_units']):.3g}" in cline
     assert f"{float(ds.attrs['calibrability_scaled']):.3g}" in cline
-    # The parameter table: every parameter with nominal, identified and unit.
+    # The parameter table: every parameter with its unit, nominal and identified value.
     for name, nom, val in zip(PARAMETERS, ds["d_nominal"].values, ds["d"].values):
         row = next((line for line in lines if line.split()[:1] == [name]), None)
         assert row is not None, name
         cells = row.split()
-        np.testing.assert_allclose(_number(cells[1]), nom, rtol=1e-7)
-        np.testing.assert_allclose(_number(cells[2]), val, rtol=1e-7)
-        assert cells[5] == UNITS[name]
-    # Validation before and after.
-    v = next(i for i, line in enumerate(lines) if line.startswith("Validation"))
-    before = re.search(r"before.*rms (\S+)\s+max (\S+)", lines[v + 1])
-    after = re.search(r"after.*rms (\S+)\s+max (\S+)", lines[v + 2])
-    assert before and after, "\n".join(lines[v:v + 3])
+        assert cells[1] == UNITS[name]
+        np.testing.assert_allclose(_number(cells[2]), nom, rtol=1e-7)
+        np.testing.assert_allclose(_number(cells[3]), val, rtol=1e-7)
+    # Validation before and after, beside the calibration's, in one table (RMS, max per channel).
+    v = next(i for i, line in enumerate(lines) if line.startswith("Errors (measured - computed"))
+    assert "validation (357 poses)" in lines[v + 1]
     vr0 = ds["validation_residual_nominal"].values
     vr = ds["validation_residual"].values
-    np.testing.assert_allclose(_number(before[1]), np.sqrt(np.mean(vr0**2)), rtol=1e-3)
-    np.testing.assert_allclose(_number(after[1]), np.sqrt(np.mean(vr**2)), rtol=1e-3)
-    np.testing.assert_allclose(_number(after[2]), np.abs(vr).max(), rtol=1e-3)
-    assert _number(after[1]) < _number(before[1]) / 100
+    for j, channel in enumerate(("xV", "yV")):
+        row = next(line for line in lines[v:] if line.split()[:1] == [channel])
+        cells = re.findall(r"\S+ [µm]m", row)
+        assert len(cells) == 8, row
+        np.testing.assert_allclose(_length(cells[4]), np.sqrt(np.mean(vr0[:, j] ** 2)), rtol=2e-3)
+        np.testing.assert_allclose(_length(cells[5]), np.abs(vr0[:, j]).max(), rtol=2e-3)
+        np.testing.assert_allclose(_length(cells[6]), np.sqrt(np.mean(vr[:, j] ** 2)), rtol=5e-3)
+        np.testing.assert_allclose(_length(cells[7]), np.abs(vr[:, j]).max(), rtol=5e-3)
+        assert _length(cells[6]) < _length(cells[4]) / 100
 
 
 def test_quiet_prints_no_report(cli, tmp_path, results, example_run):
@@ -224,7 +235,7 @@ def test_run_example(cli, tmp_path, results):
     assert proc.returncode == 0, proc.stderr
     out = tmp_path / "trijoint_900h-results"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["trijoint_900h-results"]
-    assert sorted(p.name for p in out.iterdir()) == [".mechcal-files", "parameters.csv", "results.nc"]
+    assert sorted(p.name for p in out.iterdir()) == RESULTS
     ds = open_results(out / "results.nc")
     # The bundled example is the same as examples/trijoint_900h: the same answer.
     assert ds["d"].values.tobytes() == results["d"].values.tobytes()
@@ -299,7 +310,7 @@ def test_api_run_pipeline_dict(tmp_path, monkeypatch, results):
     out = tmp_path / "api-out"
     result = mechcal.run_pipeline(pipe, output=out)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["api-out"]
-    assert sorted(p.name for p in out.iterdir()) == [".mechcal-files", "parameters.csv", "results.nc"]
+    assert sorted(p.name for p in out.iterdir()) == RESULTS
     written = open_results(out / "results.nc")
     xr.testing.assert_allclose(written["d"], result.dataset["d"])
     xr.testing.assert_allclose(written["d_history"], result.dataset["d_history"])

@@ -685,7 +685,8 @@ def output_directory_holds_a_user_file(d, ctx):
 
 @case(S, heavy=True)
 def output_directory_holds_a_user_figures_folder(d, ctx):
-    """mechcal never writes ``figures/``: a user's folder of that name must not vanish."""
+    """A user's ``figures/`` folder (no mechcal manifest lists it) must not vanish, though mechcal
+    writes a ``figures/`` of its own beside report.html."""
     work(d)
     content = b"\x89PNG my plot\n"
     write(d / "results" / "figures" / "my_plot.png", content)

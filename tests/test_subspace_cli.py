@@ -167,7 +167,9 @@ def test_stage_run_succeeds(stage_run):
     assert proc.returncode == 0, proc.stderr
     assert "Traceback" not in proc.stdout + proc.stderr
     assert "error" not in proc.stderr
-    assert sorted(p.name for p in (d / "out").iterdir()) == [".mechcal-files", "parameters.csv", "results.nc"]
+    assert sorted(p.name for p in (d / "out").iterdir()) == [".mechcal-files", "figures", "parameters.csv",
+                                                            "report.html", "results.nc"]
+    assert (d / "out" / "figures" / "pareto.png").is_file()
     assert not (d / "results").exists()
 
 

@@ -15,6 +15,8 @@ def add(sub) -> None:
     src.add_argument("--example", choices=EXAMPLES, help="run a bundled example")
     run.add_argument("--output", "-o", help="output directory (overrides output.directory)")
     run.add_argument("--quiet", "-q", action="store_true", help="print no report")
+    run.add_argument("--no-report", dest="report", action="store_false",
+                     help="write no report.html and figures/ (results.nc and parameters.csv only)")
     run.set_defaults(handler=_run)
     run.add_argument("--keep-failed", action="store_true",
                      help="write the results of a calibration that fails its verdict (marked failed; "
@@ -34,9 +36,11 @@ def _run(args) -> int:
         with resources.as_file(ref) as path:
             # The package folder may be read-only: results go below the current folder.
             output = args.output or Path.cwd() / f"{args.example}-results"
-            run_pipeline(path, output=output, quiet=args.quiet, keep_failed=args.keep_failed)
+            run_pipeline(path, output=output, quiet=args.quiet, keep_failed=args.keep_failed,
+                         report=args.report)
         return 0
-    run_pipeline(args.pipeline, output=args.output, quiet=args.quiet, keep_failed=args.keep_failed)
+    run_pipeline(args.pipeline, output=args.output, quiet=args.quiet, keep_failed=args.keep_failed,
+                 report=args.report)
     return 0
 
 

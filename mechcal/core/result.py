@@ -8,6 +8,7 @@ from typing import Callable
 
 import numpy as np
 
+from .named_parameters import Parameter, Parameters
 from .solver import Iterate, Status
 from .uncertainty import NullDirection, analyse, calibrability
 
@@ -301,6 +302,13 @@ class Result:
                  self.parameter_units[j], why.get(n, self.std_error_note[j]))
                 for j, n in enumerate(self.parameter_names)]
 
+    @property
+    def parameters(self) -> Parameters:
+        """Name → value ± standard error (:class:`~mechcal.core.named_parameters.Parameters`):
+        ``result.parameters["l3"]`` prints ``l3 = 1200.5897 ± 0.040 mm``."""
+        return Parameters(Parameter(n, float(v), float(se), u, float(nom), note, bool(f))
+                          for (n, nom, v, _, se, u, note), f in zip(self.parameter_table(), self.free))
+
     @functools.cached_property
     def dataset(self):
         """The result as an :class:`xarray.Dataset` (names documented in docs/results.md)."""
@@ -309,4 +317,4 @@ class Result:
         return _dataset_builder(self)
 
 
-__all__ = ["Result", "ValidationResult", "Iterate", "NullDirection", "Status"]
+__all__ = ["Result", "ValidationResult", "Iterate", "NullDirection", "Status", "Parameter", "Parameters"]

@@ -54,3 +54,27 @@ def small_length(value: float, unit: str) -> str:
     """A length for people: µm below a millimetre, else mm (``'1.29 µm'``, ``'1.25 mm'``)."""
     um = value * factor(unit, "um")
     return f"{um:.3g} µm" if abs(um) < 1000 else f"{um / 1000:.4g} mm"
+
+
+#: One second of arc in radians.
+ARCSEC = math.pi / (180.0 * 3600.0)
+
+
+def small_angle(value: float, unit: str, style: str = "urad") -> str:
+    """An angle for people: ``'3.56 µrad'`` (below a milliradian, else mrad, else deg),
+    or with ``style="arcsec"`` ``'0.735″'`` (below a degree, else deg)."""
+    rad = value * factor(unit, "rad")
+    if style == "arcsec":
+        sec = rad / ARCSEC
+        return f"{sec:.3g}″" if abs(sec) < 3600 else f"{math.degrees(rad):.4g}°"
+    if style != "urad":
+        raise ValueError(f"style must be 'urad' or 'arcsec', not {style!r}")
+    urad = rad * 1e6
+    if abs(urad) < 1000:
+        return f"{urad:.3g} µrad"
+    return f"{urad / 1000:.4g} mrad" if abs(urad) < 1e6 else f"{math.degrees(rad):.4g}°"
+
+
+def small_error(value: float, unit: str) -> str:
+    """:func:`small_length` or :func:`small_angle`, by the kind of ``unit``."""
+    return small_length(value, unit) if kind_of(unit) == "length" else small_angle(value, unit)

@@ -26,7 +26,7 @@ from ..io import yamlfile
 from ..io.measurements import read_measurements
 from ..io.results import write_results
 from ..plugins import load_mechanism, registry
-from ..report import format_report
+from ..report import collect, format_report, report_files
 from ..stages.base import Run
 from .schema import parse_pipeline
 
@@ -102,6 +102,8 @@ def prepare(path_or_dict, quiet: bool = True) -> Prepared:
     if spec.symbolic is not None:
         symbolic = base / spec.symbolic
         prov["mechanism_file_sha256"] = _file_digest(symbolic, where, "mechanism.symbolic")
+        # the file's text too: results that rebuild their mechanism without it (mechcal.load_results)
+        prov["mechanism_file_text"] = symbolic.read_bytes().decode("utf-8", "replace")
     if spec.design is not None:
         design = base / spec.design
         prov["design_sha256"] = _file_digest(design, where, "mechanism.design")
@@ -164,8 +166,8 @@ def run_stages(prep: Prepared):
     return run.result, None
 
 
-def run_pipeline(path_or_dict, output=None, quiet=True, relative_to=None, keep_failed=False):
-    """Run a pipeline; write ``results.nc`` and ``parameters.csv``; return the Result.
+def run_pipeline(path_or_dict, output=None, quiet=True, relative_to=None, keep_failed=False, report=True):
+    """Run a pipeline; write ``results.nc``, ``parameters.csv`` and ``report.html``; return the Result.
 
     A calibration whose verdict is ``fails`` (:mod:`mechcal.core.verdict`)
     stops the pipeline with :class:`~mechcal.errors.FitFailed` and writes
@@ -183,6 +185,8 @@ def run_pipeline(path_or_dict, output=None, quiet=True, relative_to=None, keep_f
     relative_to : Path, optional
         Folder that a relative ``output.directory`` is resolved against
         (default: the pipeline's folder).
+    report : bool
+        Write ``report.html`` and ``figures/*.png`` with the results (``mechcal run --no-report``: False).
     """
     prep = prepare(path_or_dict, quiet)
     out = output_directory(prep, output, relative_to)     # checked before any work is done
@@ -195,10 +199,15 @@ def run_pipeline(path_or_dict, output=None, quiet=True, relative_to=None, keep_f
     if failed is not None and not keep_failed:
         raise FitFailed(f"{failed.text()} (nothing written; --keep-failed writes the failed results)",
                         cal.source, result)
-    files = write_results(result, out)
+    threshold = prep.pipeline.report.correlation_threshold
+    evidence = collect(result, run.mechanism, run.data)
+    html = report_files(result, correlation_threshold=threshold, evidence=evidence) if report else None
+    files = write_results(result, out, report=html)
     if not quiet:
-        print(format_report(result, correlation_threshold=prep.pipeline.report.correlation_threshold))
-        print("Wrote " + ", ".join(str(f) for f in files))
+        print(format_report(result, correlation_threshold=threshold, evidence=evidence))
+        figs = [f for f in files if f.parent.name == "figures"]
+        print("Wrote " + ", ".join(str(f) for f in files if f not in figs)
+              + (f" and {len(figs)} figures in {out / 'figures'}" if figs else ""))
     if failed is not None:
         raise FitFailed(f"{failed.text()} (the results are written, marked failed)", cal.source,
                         result, files)

@@ -7,6 +7,7 @@ import json
 import numpy as np
 
 from ..base import DatasetPart
+from .rebuild import rebuild_part
 
 
 def residual_unit(result) -> str:
@@ -147,4 +148,7 @@ def dataset_part(result) -> DatasetPart:
     for k, v in r.provenance.items():
         if k != "mechcal_version":
             attrs[k] = str(v)
+    more = rebuild_part(r)
+    for part, extra in zip((coords, data_vars, attrs), more):
+        part.update(extra)
     return DatasetPart(coords, data_vars, attrs)

@@ -1,0 +1,220 @@
+"""What the reports show beside the Result: each data set's errors before and after, and where its poses are.
+
+The Result holds the calibration's residuals at the solution and the
+validation's before and after.  With the mechanism and the data (the
+pipeline has both) the report also shows the calibration data at the design
+values, the selection data, the measured positions of the poses (for the
+error-vector plots) and the straightness of data with line labels.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..core.calibrate import validation_result
+from ..core.units import factor
+from ..errors import UserError
+from ..plugins import registry
+from ..stages.calibration.report import SetErrors
+
+#: Above this many poses the errors at the design values are not recomputed (the
+#: table then shows the first iteration's RMS and max over every channel).
+MAX_RECOMPUTED = 200_000
+#: The roles of the data sets, in the order the report shows them.
+ROLES = ("calibration", "selection", "validation")
+
+
+@dataclass(frozen=True)
+class DataSetView:
+    """One data set as the report shows it.
+
+    Attributes
+    ----------
+    errors : SetErrors
+    source : str
+    position : ndarray (n, k) or None
+        The measured (self-calibration: estimated) length outputs of each pose,
+        in the data's length unit.
+    position_names : tuple of str
+    line : ndarray (n,) of str or None
+    straightness : (float, float) or None
+        Before and after (the data's length unit), where the data have lines.
+    compensated : (str, ndarray (n, m)) or None
+        After the compensation stage's method (its label and the residuals,
+        the data's units), where it applied one to these outputs.
+    """
+
+    errors: SetErrors
+    source: str = ""
+    position: np.ndarray | None = None
+    position_names: tuple = ()
+    line: np.ndarray | None = None
+    straightness: tuple | None = None
+    compensated: tuple | None = None
+
+    @property
+    def role(self) -> str:
+        return self.errors.role
+
+
+@dataclass(frozen=True)
+class Evidence:
+    """Every data set the report shows, and which residual channels form a vector.
+
+    Attributes
+    ----------
+    sets : tuple of DataSetView
+        The calibration data first.
+    columns : tuple of int
+        Residual channels that are coordinates of a measured point (explicit
+        mechanisms): their vector's length is the distance.
+    vector : tuple of int
+        The two residual channels drawn as arrows over ``position_names[:2]``
+        (empty: none pair with the positions).
+    notes : tuple of str
+        What could not be shown and why.
+    """
+
+    sets: tuple
+    columns: tuple = ()
+    vector: tuple = ()
+    notes: tuple = field(default=())
+
+    def get(self, role: str):
+        return next((s for s in self.sets if s.role == role), None)
+
+
+def _outputs_of(result, mechanism):
+    """``(explicit, output names, output kinds)`` of the result's mechanism (class attributes without it)."""
+    if mechanism is not None:
+        return bool(getattr(mechanism, "explicit", False)), tuple(mechanism.output_names), \
+            tuple(mechanism.output_kinds)
+    info = registry().mechanisms.get(result.mechanism)
+    cls = getattr(info, "cls", None)
+    outputs = getattr(cls, "outputs", None)
+    if not isinstance(outputs, dict):
+        return False, (), ()
+    return bool(getattr(cls, "explicit", False)), tuple(outputs), tuple(outputs.values())
+
+
+def _positions(mechanism, data, names_kinds, estimated=None):
+    names, kinds = names_kinds
+    cols = [j for j, k in enumerate(kinds) if k == "length"]
+    if mechanism is None or data is None or not cols:
+        return None, ()
+    V = data.V[:, cols] * factor(mechanism.length_unit, data.length_unit)
+    if estimated is not None:
+        est = estimated.value[:, cols]
+        V = np.where(np.isnan(V), est, V)
+    return V, tuple(names[j] for j in cols)
+
+
+def _straightness(mechanism, data, errors: SetErrors, explicit: bool):
+    """Before and after, by the registered ``straightness`` objective (the subspace stage's rule)."""
+    if not explicit or data is None or data.line is None or not np.any(np.asarray(data.line) != ""):
+        return None
+    if errors.before is None or data.V.shape[1] != errors.after.shape[1] or np.isnan(data.V).any():
+        return None
+    try:
+        obj = registry().objective_class("straightness")()
+        fn = obj.prepare(data.V * factor(mechanism.length_unit, data.length_unit), data.line, data.source)
+        before, after = fn(np.stack([errors.before, errors.after]))
+    except UserError:
+        return None
+    return float(before), float(after)
+
+
+def collect(result, mechanism=None, data=None) -> Evidence:
+    """The :class:`Evidence` of ``result``.
+
+    Parameters
+    ----------
+    mechanism : Mechanism, optional
+        The calibrated mechanism (without it: the Result's residuals only).
+    data : dict or Measurements, optional
+        The data sets by role (``calibration``, ``selection``, ``validation``),
+        or the calibration data alone.
+    """
+    if data is not None and not isinstance(data, dict):
+        data = {"calibration": data}
+    data = data or {}
+    explicit, out_names, out_kinds = _outputs_of(result, mechanism)
+    names = result.constraint_names
+    columns = tuple(j for j, (n, k) in enumerate(zip(names, result.constraint_kinds))
+                    if explicit and k == "length" and n in out_names)
+    columns = columns if len(columns) >= 2 else ()
+    notes, sets = [], []
+    for role in ROLES:
+        ds = data.get(role)
+        errors = _errors_of(result, role, mechanism, ds, notes)
+        if errors is None:
+            continue
+        pos, pos_names = _positions(mechanism, ds, (out_names, out_kinds),
+                                    result.outputs if role == "calibration" else None)
+        sets.append(DataSetView(errors, getattr(ds, "source", ""), pos, pos_names,
+                                None if ds is None else ds.line,
+                                _straightness(mechanism, ds, errors, explicit),
+                                _compensated(result, mechanism, ds, explicit)))
+    vector = ()
+    if explicit and sets and sets[0].position_names:
+        pair = [names.index(n) for n in sets[0].position_names[:2] if n in names]
+        vector = tuple(pair) if len(pair) == 2 else ()
+    return Evidence(tuple(sets), columns, vector, tuple(notes))
+
+
+def _errors_of(result, role, mechanism, ds, notes):
+    if role == "validation" and result.validation is not None:
+        v = result.validation
+        return SetErrors(role, v.pose, v.residual, v.residual_nominal)
+    if role == "calibration":
+        overall = (float(result.residual_rms[0]), float(result.residual_max[0]))
+        before = None
+        if mechanism is not None and ds is not None and ds.n <= MAX_RECOMPUTED:
+            try:
+                before = validation_result(mechanism, result.d, result.d_nominal, ds).residual_nominal
+            except UserError as exc:
+                notes.append(f"calibration data at the design values: {exc.bare_message}")
+        return SetErrors(role, result.pose, result.residual, before, overall)
+    if ds is None or mechanism is None or ds.n > MAX_RECOMPUTED:
+        return None
+    try:
+        v = validation_result(mechanism, result.d, result.d_nominal, ds)
+    except UserError as exc:
+        notes.append(f"{role} data: {exc.bare_message}")
+        return None
+    return SetErrors(role, v.pose, v.residual, v.residual_nominal)
+
+
+def _compensated(result, mechanism, ds, explicit):
+    """The residuals after the compensation stage's method (explicit mechanisms: outputs = channels)."""
+    o = result.stages.get("compensation")
+    if o is None or mechanism is None or ds is None or not explicit or ds.self_calibration:
+        return None
+    from ..core.compensation.cross_validation import output_error
+    from ..stages.compensation.choose import LABELS
+
+    c = o.compensation
+    try:
+        if c.method == "residual_map":
+            rm = c.map
+            if rm.space == "inputs":
+                U = output_error(mechanism, c.d, ds.S + rm.field(ds.S), ds.V)
+            else:
+                cols = [mechanism.output_names.index(n) for n in rm.names]
+                U = output_error(mechanism, c.d, ds.S, ds.V)
+                U[:, cols] -= rm.field(ds.V[:, cols])
+        elif c.method == "extended":
+            U = output_error(o.extended_mechanism, o.extended.d, ds.S, ds.V)
+        else:
+            return None
+    except (UserError, ValueError):
+        return None
+    names = list(mechanism.output_names)
+    f = factor(mechanism.length_unit, ds.length_unit)
+    R = np.full((ds.n, len(result.constraint_names)), np.nan)
+    for j, n in enumerate(result.constraint_names):
+        if n in names and result.constraint_kinds[j] == "length":
+            R[:, j] = U[:, names.index(n)] * f
+    return f"compensated ({LABELS.get(c.method, c.method)})", R
