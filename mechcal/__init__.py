@@ -26,7 +26,8 @@ from .errors import DomainError, FitFailed, FitWarning, RankDeficiencyWarning, U
 logging.getLogger("mechcal").addHandler(logging.NullHandler())
 
 _API = ("load_mechanism", "read_measurements", "calibrate", "run_pipeline", "simulate",
-        "modified_calibration")
+        "modified_calibration", "compensate", "load_results", "monte_carlo",
+        "observability", "select_poses", "candidates_from_targets")
 _SUBMODULES = ("api", "cli", "core", "dataset", "errors", "hookspecs", "io", "mechanisms", "objectives",
                "optimizers", "pipeline", "plugin", "plugins", "report", "simulation", "stages", "testing")
 

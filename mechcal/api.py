@@ -16,6 +16,8 @@ from ._version import __version__
 from .core.calibrate import solve
 from .core.data import Measurements, combine
 from .core.mechanism import Mechanism
+from .core.observability import candidates_from_targets, observability
+from .core.selection import select_poses
 from .core.solver import SolverOptions
 from .errors import DomainError, FitWarning, UserError
 from .io.measurements import read_measurements as _read_measurements
@@ -23,15 +25,20 @@ from .io.models import check_keywords
 from .pipeline.run import run_pipeline as _run_pipeline
 from .plugins import load_mechanism as _load_mechanism
 from .plugins import registry
+from .results.loaded import load_results
+from .results.montecarlo import monte_carlo
 from .simulation import simulate
 from .stages.calibration.diagnosis import every_pose_off, explain_error, with_causes
 from .stages.calibration.settings import Gauge, Parameters, Solver, Weights
+from .stages.compensation import CompensationSettings, run_compensation
 from .stages.subspace import run_modified
 from .stages.subspace.optimizer import DEFAULT_EVALUATIONS, DEFAULT_POPULATION, DEFAULT_SEED
 from .stages.subspace.parametrisation import SubspaceSpec
 from .stages.subspace.settings import DEFAULT_OBJECTIVES, DEFAULT_OPTIMIZER, SubspaceSettings
 
-__all__ = ["load_mechanism", "read_measurements", "calibrate", "modified_calibration", "run_pipeline",
+__all__ = ["load_mechanism", "read_measurements", "calibrate", "modified_calibration", "compensate",
+           "monte_carlo", "observability", "select_poses", "candidates_from_targets",
+           "run_pipeline", "load_results",
            "simulate"]
 
 _S = SolverOptions
@@ -85,13 +92,14 @@ def read_measurements(path, mechanism: Mechanism, units=None, unmeasured=None):
     return _read_measurements(path, mechanism, units, unmeasured=unmeasured)
 
 
-def run_pipeline(path_or_dict, output=None, quiet=True, keep_failed=False):
+def run_pipeline(path_or_dict, output=None, quiet=True, keep_failed=False, report=True):
     """Run a pipeline (a YAML file or its content as a dict); write and return the result.
 
     A calibration that fails its verdict raises :class:`~mechcal.errors.FitFailed`
-    (carrying the result) and writes nothing, unless ``keep_failed``.
+    (carrying the result) and writes nothing, unless ``keep_failed``.  With
+    ``report`` (the default) ``report.html`` and ``figures/`` are written too.
     """
-    return _run_pipeline(path_or_dict, output=output, quiet=quiet, keep_failed=keep_failed)
+    return _run_pipeline(path_or_dict, output=output, quiet=quiet, keep_failed=keep_failed, report=report)
 
 
 def _free_names(mechanism, free):
@@ -271,3 +279,54 @@ def modified_calibration(mechanism: Mechanism, data, result, *, sigma=None,
                             scaling=solver.scaling, progress=progress)
     except UserError as exc:
         raise exc.under("subspace") from None
+
+
+def compensate(mechanism: Mechanism, data, result, *, method: str = "auto", folds: int = 5, seed: int = 0,
+               margin: float = 2.0, residual_map=None, extended=None, sigma=None, validation=None,
+               solver=None):
+    """Compensation beyond the parametric model: a residual map or an extended model, cross-validated.
+
+    Parameters
+    ----------
+    mechanism, data
+        As for :func:`calibrate`.
+    result : Result
+        The plain calibration of ``data`` (its free parameters and solver
+        settings are those the folds are fitted with).
+    method : str
+        ``auto`` (chosen by cross-validation), ``none``, ``residual_map`` or ``extended``.
+    folds, seed, margin
+        k of the k-fold cross-validation, the seed of the folds, and how many
+        paired standard errors a compensation must gain over the plain model.
+    residual_map, extended : dict, optional
+        The methods' options, as in a pipeline's ``compensation:`` block
+        (``{space, smoothing, neighbors}``, ``{order, max_order, drive_pitch,
+        criterion}``; docs/compensation.md).
+    sigma : dict, optional
+        The same weights as given to :func:`calibrate`.
+    validation : Measurements, optional
+        Held-out data: only reported, never used for a choice.
+    solver : dict, optional
+        The solver's settings of the fits (a pipeline's ``solver:`` block).
+
+    Returns
+    -------
+    Result
+        ``result`` with ``stages["compensation"]``
+        (:class:`mechcal.stages.compensation.CompensationOutcome`); its
+        ``compensation`` commands the machine
+        (:func:`mechcal.stages.compensation.command`).
+    """
+    settings = check_keywords(CompensationSettings, prefix="compensation", method=method, folds=folds,
+                              seed=seed, margin=margin, residual_map=dict(residual_map or {}),
+                              extended=dict(extended or {}))
+    options = check_keywords(Solver, prefix="solver", **dict(solver or {})).options()
+    if sigma is not None:
+        check_keywords(Weights, sigma=sigma)
+    data = _combined(data)
+    validation = None if validation is None else _combined(validation)
+    try:
+        return run_compensation(mechanism, data, result, settings, sigma=sigma, options=options,
+                                validation=validation)
+    except UserError as exc:
+        raise exc.under("compensation") from None

@@ -116,10 +116,14 @@ def test_zero_offsets_reproduce_gauss_newton(problem, gn, iterations, freed):
     history, _, _ = gauss_newton(problem, gn.d_nominal, options)
     np.testing.assert_array_equal(space.reference[0].d, gn.d_nominal)
     for i, it in enumerate(space.reference):
-        # The solver stops where a step would raise the deviations by rounding (at the
-        # optimum after 3 steps here): the later reference iterates stay at that optimum.
-        ref = history[min(i, len(history) - 1)].d
-        rel_close(it.d, ref)
+        if i < len(history):
+            rel_close(it.d, history[i].d)
+        else:
+            # The solver stops where a step would raise the deviations by rounding (at the
+            # optimum after 3 steps here); the reference takes that step: a move by rounding
+            # (its size depends on the generated code's operation order), far below the
+            # standard errors.
+            assert np.all(np.abs(it.d - history[-1].d) <= 1e-3 * gn.std_error), (i, it.d - history[-1].d)
     # The calibration's own (converged) iterates are the same points.
     for i in range(min(iterations + 1, len(gn.history))):
         rel_close(space.reference[i].d, gn.history[i].d)

@@ -272,7 +272,18 @@ def test_ur10_all_free_rank_25(ur10_data, rcond):
         r = mechcal.calibrate(mech, cal, free="all", rcond=rcond, validation=val)
     assert r.rank == 25 and r.success and len(r.null_space) == 8
     texts = {nd.text for nd in r.null_space}
-    assert NULLS <= texts and any("theta6" in t and "tool_x" in t and "tool_y" in t for t in texts)
+    # The named directions span the structural null space: each expected combination is one of
+    # them or a combination of them (d2 - d4 may come as d2 - d3 and d3 - d4, by rounding).
+    N = np.array([nd.coefficients for nd in r.null_space]).T
+    names = list(mech.parameter_names)
+    for text in NULLS:
+        a, b = text.split(" - ")
+        v = np.zeros(len(names))
+        v[names.index(a)], v[names.index(b)] = 1.0, -1.0
+        coef = np.linalg.lstsq(N, v, rcond=None)[0]
+        assert np.linalg.norm(N @ coef - v) < 1e-6, (text, texts)
+    assert any("theta6" in t and "tool_x" in t and "tool_y" in t for t in texts)
+    assert sum(t in texts for t in NULLS) >= len(NULLS) - 1         # named sparsely, as pairs
     assert np.nanmax(r.std_error) < 0.1                             # no 2000 mm standard errors
     ident = quiet(mechcal.calibrate, mech, cal, free="identifiable", validation=val)
     assert r.validation.after[0] == pytest.approx(ident.validation.after[0], rel=1e-3)

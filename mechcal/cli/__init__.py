@@ -16,7 +16,8 @@ import warnings
 from ..errors import UserError, checkpoint
 
 #: command -> (module of mechcal.cli, its function ``add(subparsers)`` registers it)
-COMMANDS = {"run": "run", "validate": "run", "plugins": "plugins", "simulate": "simulate", "design": "design"}
+COMMANDS = {"run": "run", "validate": "run", "plugins": "plugins", "simulate": "simulate", "design": "design",
+            "study": "study", "command": "command", "export": "export"}
 
 
 class _Parser(argparse.ArgumentParser):

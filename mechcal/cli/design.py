@@ -67,16 +67,16 @@ def _read_poses(mech, path, flag, units, unmeasured, like):
 
     import numpy as np
 
-    from ..core.data import _channel_factors
+    from ..core.data import channel_factors
     from ..core.observability import candidates_from_targets
     from ..core.selection import MAX_CANDIDATES
     from ..io import csvfile
     from ..io.measurements import (
-        _matrix,
-        _read_bytes,
-        _resolve_units,
-        _units_from_comments,
+        column_matrix,
+        read_file_bytes,
         read_measurements,
+        resolve_units,
+        units_from_comments,
     )
 
     path = Path(path)
@@ -92,7 +92,7 @@ def _read_poses(mech, path, flag, units, unmeasured, like):
                                 f"{where}: line {header_line}")
         return {h: csvfile.LABEL if h == "pose" else csvfile.FLOAT for h in header}
 
-    raw, sha = _read_bytes(path, where)
+    raw, sha = read_file_bytes(path, where)
     table = csvfile.read_table(raw, where, kinds_of)
     if table.n == 0:
         raise UserError("no data rows after the header", where)
@@ -113,9 +113,9 @@ def _read_poses(mech, path, flag, units, unmeasured, like):
         if missing:
             raise UserError(f"a target file needs the outputs {', '.join(missing)}", where)
         kinds = {mech.output_kinds[j] for j, n in enumerate(mech.output_names) if n in present}
-        length, angle = _resolve_units(_units_from_comments(table.comments, where), units, where, mech,
+        length, angle = resolve_units(units_from_comments(table.comments, where), units, where, mech,
                                        kinds)
-        T = _matrix(table, mech.output_names, _channel_factors(mech.output_kinds, mech, length, angle))
+        T = column_matrix(table, mech.output_names, channel_factors(mech.output_kinds, mech, length, angle))
         data = candidates_from_targets(mech, T, pose=table.columns.get("pose"), source=where)
         data = replace(data, sha256=sha)
     if unmeasured:

@@ -73,7 +73,7 @@ def tolerance_covariance(mechanism) -> np.ndarray | None:
     return np.array([second.get(k, 0.0) for k in mechanism.parameter_kinds])
 
 
-def _sensitivities(mechanism, d, S, V, free):
+def output_sensitivities(mechanism, d, S, V, free):
     """``G_j = -(∂f/∂v)⁺ ∂f/∂d`` for the length outputs: ``(n, q_length, p_free)``."""
     _, Jd, Jv, _ = mechanism.jacobians(d, S, V)
     G = -np.linalg.pinv(Jv) @ Jd[:, :, free]
@@ -99,7 +99,7 @@ def predicted_accuracy(mechanism, d, S, V, covariance, free, null_directions=Non
     if not any(k == "length" for k in mechanism.output_kinds) or S.shape[0] == 0:
         return None
     rows = np.unique(np.linspace(0, S.shape[0] - 1, min(S.shape[0], MAX_POSES)).astype(int))
-    G = _sensitivities(mechanism, d, S[rows], V[rows], free)
+    G = output_sensitivities(mechanism, d, S[rows], V[rows], free)
     C = covariance[np.ix_(free, free)]
     calibrated = float(np.sqrt(np.mean(np.einsum("nip,pq,niq->n", G, C, G))))
     prior = tolerance_covariance(mechanism)

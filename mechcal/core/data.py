@@ -155,15 +155,15 @@ def from_arrays(mechanism, S, V, *, units=None, pose=None, source="<array>") -> 
     if S.shape[1] != s["r"] or V.shape[1] != s["q"] or S.shape[0] != V.shape[0]:
         raise UserError(f"expected S of shape (n, {s['r']}) and V of shape (n, {s['q']}), "
                         f"got {S.shape} and {V.shape}", source)
-    S = S * _channel_factors(mechanism.input_kinds, mechanism, length, angle)
-    V = V * _channel_factors(mechanism.output_kinds, mechanism, length, angle)
+    S = S * channel_factors(mechanism.input_kinds, mechanism, length, angle)
+    V = V * channel_factors(mechanism.output_kinds, mechanism, length, angle)
     check_finite(np.hstack([S, V]), mechanism.input_names + mechanism.output_names, source)
     pose = np.arange(S.shape[0]) if pose is None else np.asarray(pose)
     h = hashlib.sha256(S.tobytes() + V.tobytes()).hexdigest()
     return Measurements(S, V, pose, length, angle, source, h)
 
 
-def _channel_factors(kinds, mechanism, length, angle):
+def channel_factors(kinds, mechanism, length, angle):
     """Factors from data units to mechanism units, per channel."""
     to = {"length": _units.factor(length, mechanism.length_unit),
           "angle": _units.factor(angle, mechanism.angle_unit)}
@@ -172,7 +172,7 @@ def _channel_factors(kinds, mechanism, length, angle):
 
 def report_factors(kinds, mechanism, length, angle):
     """Factors from mechanism units back to the data's units, per channel."""
-    return 1.0 / _channel_factors(kinds, mechanism, length, angle)
+    return 1.0 / channel_factors(kinds, mechanism, length, angle)
 
 
 def check_finite(values, names, source, first_row=0):

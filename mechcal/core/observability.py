@@ -43,7 +43,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..errors import DomainError, UserError, describe_rows
-from .accuracy import _sensitivities
+from .accuracy import output_sensitivities
 from .common import column_scale, lapack, svd_of
 from .data import Measurements, from_arrays
 from .parameters import resolve_free, sigma_in_mechanism_units
@@ -174,10 +174,7 @@ def pose_jacobians(problem: CalibrationProblem, d) -> np.ndarray:
     d = np.asarray(d, dtype=float)
     n, m = problem.data.n, problem.mechanism.shape["m"]
     out = np.zeros((n, m, int(problem.free.sum())))
-    for sl, unknown in problem._chunks():
-        _, fw, Jw = problem._in_chunk(lambda d, sl, u=unknown: problem._whitened(d, sl, u), d, sl)
-        if not (np.isfinite(fw).all() and np.isfinite(Jw).all()):
-            problem._raise_nonfinite(fw, Jw, sl)
+    for sl, _, _, Jw in problem.whitened_rows(d):
         out[sl, :Jw.shape[1]] = Jw[:, :, problem.free]
     return out
 
@@ -316,7 +313,7 @@ def task_uncertainty(mechanism, d, task: Measurements, free, R, scale, rank) -> 
     if task.n > MAX_TASK_POSES:
         raise UserError(f"{task.n} task poses; at most {MAX_TASK_POSES}", task.source, key="task")
     V = full_outputs(mechanism, d, task)
-    G = _sensitivities(mechanism, d, task.S, V, free) * scale      # (n, q_len, p_free)
+    G = output_sensitivities(mechanism, d, task.S, V, free) * scale      # (n, q_len, p_free)
     if G.shape[1] == 0:
         raise UserError(f"{mechanism.name} has no length outputs: no positioning uncertainty",
                         key="task")

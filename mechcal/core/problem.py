@@ -233,6 +233,18 @@ class CalibrationProblem:
                           f"derivatives at {len(rows)} pose(s): poses "
                           f"{describe_rows(self.data.pose[rows])}", rows)
 
+    def whitened_rows(self, d):
+        """``(slice, raw f, whitened f, whitened df/dd)`` chunk by chunk: the rows of :meth:`linearize`.
+
+        A chunk of poses with unmeasured outputs has ``m - u`` (projected) rows
+        per pose; non-finite values raise naming the poses.
+        """
+        for sl, unknown in self._chunks():
+            f, fw, Jw = self._in_chunk(lambda d, sl, u=unknown: self._whitened(d, sl, u), d, sl)
+            if not (np.isfinite(fw).all() and np.isfinite(Jw).all()):
+                self._raise_nonfinite(fw, Jw, sl)
+            yield sl, f, fw, Jw
+
     def residuals(self, d) -> np.ndarray:
         """Raw constraint values ``(n, m)`` at ``d``, in the data's units (measured - computed)."""
         key, cached = getattr(self, "_last_residuals", (None, None))
@@ -269,10 +281,7 @@ class CalibrationProblem:
         raw_all = np.empty((self.data.n, m))
         white_all = np.full((self.data.n, m), np.nan)   # a pose's m - u reduced residuals, then NaN
         weights = np.ones(self.data.n)
-        for sl, unknown in self._chunks():
-            f, fw, Jw = self._in_chunk(lambda d, sl, u=unknown: self._whitened(d, sl, u), d, sl)
-            if not (np.isfinite(fw).all() and np.isfinite(Jw).all()):
-                self._raise_nonfinite(fw, Jw, sl)
+        for sl, f, fw, Jw in self.whitened_rows(d):
             white_all[sl, :fw.shape[1]] = fw
             pose_cost, w = self.loss.pose_terms(fw)
             cost += float(pose_cost.sum())

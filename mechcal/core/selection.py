@@ -58,7 +58,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..errors import UserError
-from .accuracy import _sensitivities
+from .accuracy import output_sensitivities
 from .common import column_scale, svd_of
 from .criteria import CRITERIA, DOptimal, objective_for
 from .data import Measurements
@@ -274,7 +274,7 @@ def select(mechanism, candidates, count, criterion="d_optimal", *, sigma=None, f
         if task.n > MAX_TASK_POSES:
             raise UserError(f"{task.n} task poses; at most {MAX_TASK_POSES}", task.source, key="task")
         check_workspace(mechanism, d, task, "task poses")
-        G = _sensitivities(mechanism, d, task.S, full_outputs(mechanism, d, task), mask) * scale
+        G = output_sensitivities(mechanism, d, task.S, full_outputs(mechanism, d, task), mask) * scale
         A = np.einsum("nkp,nkq->pq", G, G) / task.n
     per_pose = np.count_nonzero(np.abs(blocks).sum(axis=2) > 0, axis=1)
     most = int(np.sort(per_pose)[::-1][:count].sum())

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core import units as _units
-from ..core.data import Measurements, _channel_factors
+from ..core.data import Measurements, channel_factors
 from ..errors import UserError
 from . import csvfile
 from .atomic import atomic_write
@@ -72,17 +72,17 @@ def read_measurements(path, mechanism, units=None, unmeasured=None) -> Measureme
     kinds = dict(zip(mechanism.input_names + mechanism.output_names,
                      mechanism.input_kinds + mechanism.output_kinds))
     needed = {kinds[n] for n in mechanism.input_names + mechanism.output_names if n not in absent}
-    length, angle = _resolve_units(file_units, units, where, mechanism, needed)
-    S = _matrix(table, mechanism.input_names,
-                _channel_factors(mechanism.input_kinds, mechanism, length, angle))
-    V = _matrix(table, mechanism.output_names,
-                _channel_factors(mechanism.output_kinds, mechanism, length, angle))
+    length, angle = resolve_units(file_units, units, where, mechanism, needed)
+    S = column_matrix(table, mechanism.input_names,
+                channel_factors(mechanism.input_kinds, mechanism, length, angle))
+    V = column_matrix(table, mechanism.output_names,
+                channel_factors(mechanism.output_kinds, mechanism, length, angle))
     pose = table.columns.get("pose")
     pose = np.arange(table.n) if pose is None else pose
     return Measurements(S, V, pose, length, angle, where, sha, table.columns.get("line"), unmeasured=absent)
 
 
-def _matrix(table, names, factors) -> np.ndarray:
+def column_matrix(table, names, factors) -> np.ndarray:
     """Channels ``names`` of ``table`` side by side, times ``factors``; NaN for a name it lacks."""
     out = np.empty((table.n, len(names)))
     for j, name in enumerate(names):
@@ -115,7 +115,7 @@ def _open(path, where):
         raise UserError(f"cannot read the file ({exc.strerror or exc})", where) from None
 
 
-def _read_bytes(path, where: str) -> tuple[bytes, str]:
+def read_file_bytes(path, where: str) -> tuple[bytes, str]:
     """The file's bytes (read once) and their SHA-256 (hashed in 1 MiB blocks)."""
     digest = hashlib.sha256()
     with _open(path, where) as f:
@@ -187,7 +187,7 @@ def _absent(spec, present, mechanism, where, at=None, noun="column") -> tuple:
     return absent
 
 
-def _resolve_units(file_units, units, where, mechanism, kinds_needed=None):
+def resolve_units(file_units, units, where, mechanism, kinds_needed=None):
     given = dict(units or {})
     for kind in given:
         if kind not in _units.KINDS:
@@ -208,7 +208,7 @@ def _resolve_units(file_units, units, where, mechanism, kinds_needed=None):
     return out["length"], out["angle"]
 
 
-def _units_from_comments(comments, where) -> dict:
+def units_from_comments(comments, where) -> dict:
     """``{kind: unit}`` of the ``# units:`` comments; two that disagree are an error."""
     found, first = {}, {}
     for lineno, text in comments:
@@ -251,10 +251,10 @@ def _read_csv(path, where: str, mechanism, spec):
         return {h: csvfile.LABEL if h == "pose" else csvfile.TEXT if h == "line" else csvfile.FLOAT
                 for h in header}
 
-    raw, sha = _read_bytes(path, where)
+    raw, sha = read_file_bytes(path, where)
     table = csvfile.read_table(raw, where, kinds_of)
     del raw             # before the caller builds the matrices
-    file_units = _units_from_comments(table.comments, where)
+    file_units = units_from_comments(table.comments, where)
     if table.n == 0:
         raise UserError("no data rows after the header", where)
     return table, file_units, absent, sha
@@ -336,8 +336,8 @@ def _netcdf_pose(var, where) -> np.ndarray:
 
 def measurements_csv(mechanism, data: Measurements, header_comment="") -> bytes:
     """``data`` as CSV bytes in its own units, with a units comment."""
-    fl = 1.0 / _channel_factors(mechanism.input_kinds, mechanism, data.length_unit, data.angle_unit)
-    fo = 1.0 / _channel_factors(mechanism.output_kinds, mechanism, data.length_unit, data.angle_unit)
+    fl = 1.0 / channel_factors(mechanism.input_kinds, mechanism, data.length_unit, data.angle_unit)
+    fo = 1.0 / channel_factors(mechanism.output_kinds, mechanism, data.length_unit, data.angle_unit)
     cols = ["pose", *mechanism.input_names, *mechanism.output_names]
     cols += ["line"] if data.line is not None else []
     out = io.StringIO()

@@ -21,10 +21,10 @@ from pathlib import Path
 import numpy as np
 
 from ..core import units as _units
-from ..core.data import _channel_factors
+from ..core.data import channel_factors
 from ..errors import UserError
 from . import csvfile
-from .measurements import OPTIONAL_COLUMNS, _read_bytes, _units_from_comments
+from .measurements import OPTIONAL_COLUMNS, read_file_bytes, units_from_comments
 
 __all__ = ["Columns", "read_columns"]
 
@@ -88,11 +88,11 @@ def read_columns(path, mechanism, which: str = "outputs") -> Columns:
         return {h: csvfile.LABEL if h == "pose" else csvfile.TEXT if h == "line" else csvfile.FLOAT
                 for h in header}
 
-    raw, sha = _read_bytes(Path(path), where)
+    raw, sha = read_file_bytes(Path(path), where)
     table = csvfile.read_table(raw, where, kinds_of)
     if table.n == 0:
         raise UserError("no data rows after the header", where)
-    declared = _units_from_comments(table.comments, where)
+    declared = units_from_comments(table.comments, where)
     present = [k for n, k in zip(names, kinds) if n in table.columns or n in table.chunks]
     unit_of = {}
     for kind in ("length", "angle"):
@@ -101,7 +101,7 @@ def read_columns(path, mechanism, which: str = "outputs") -> Columns:
                             where)
         unit_of[kind] = declared.get(kind) or (mechanism.length_unit if kind == "length"
                                               else mechanism.angle_unit)
-    factors = _channel_factors(kinds, mechanism, _units.check_unit(unit_of["length"], "length"),
+    factors = channel_factors(kinds, mechanism, _units.check_unit(unit_of["length"], "length"),
                                _units.check_unit(unit_of["angle"], "angle"))
     out = np.full((table.n, len(names)), np.nan)
     for j, name in enumerate(names):
