@@ -162,3 +162,57 @@ def test_encoder_readings_of_a_machine_with_unmodelled_errors(mechcal_cache_dir)
     assert 0 < np.abs(sim.targets[:, 2] - plain.targets[:, 2]).max() < 1e-4
     lines, labels = mechcal.simulation.lines(mech, 1, 1, 5, (-500, 500), (-400, 400))
     assert lines.shape == (10, 3) and np.isnan(lines[:, 2]).all() and labels[0] == "h0"
+
+
+# --------------------------------------------------------------------------- bad self-calibration input
+def _hexapod_files(folder: Path, legs: int) -> Path:
+    """``ext.csv`` (legs and the pose, 40 poses) and ``legs.csv`` (legs only) of a simulated hexapod."""
+    design = design_with(folder, "hexapod.yaml", r"^legs: 6\b.*$", f"legs: {legs}")
+    mech = mechcal.load_mechanism("hexapod", design)
+    sim = mechcal.simulate(mech, mech.random_poses(40, np.random.default_rng(0)), noise=1e-3,
+                           encoder_noise=1e-3, machine_seed=1, seed=2)
+    text = mechcal.io.measurements.measurements_csv(mech, sim.data).decode()
+    (folder / "ext.csv").write_text(text, encoding="utf-8")
+    rows = [line.split(",") for line in text.splitlines()]
+    keep = [j for j, name in enumerate(next(r for r in rows if r[0] == "pose"))
+            if name not in mech.output_names]
+    (folder / "legs.csv").write_text("\n".join(",".join(r[j] for j in keep) if r[0][:1] != "#"
+                                               else ",".join(r) for r in rows) + "\n", encoding="utf-8")
+    return design
+
+
+def _partly_empty_x(folder: Path):
+    lines = (folder / "ext.csv").read_text(encoding="utf-8").splitlines()
+    col = next(x for x in lines if x.startswith("pose,")).split(",").index("x")
+    cells = lines[-3].split(",")
+    cells[col] = ""
+    lines[-3] = ",".join(cells)
+    (folder / "ext.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+@pytest.mark.parametrize("legs, entry, edit, needle", [
+    (6, "{file: legs.csv, unmeasured: outputs}", None,
+     r"legs\.csv: 6 unmeasured output\(s\) and 6 constraint\(s\) per pose: these poses say nothing"),
+    (7, "{file: ext.csv}", _partly_empty_x, r"ext\.csv: line \d+: empty cell in column 'x'"),
+    (7, "{file: ext.csv, unmeasured: [x]}", None, r"ext\.csv: .*column 'x' is declared unmeasured but the "
+                                                  r"file has it"),
+    (7, "{file: legs.csv, unmeasured: [x, y]}", None, r"legs\.csv: missing column\(s\) 'z'"),
+    (7, "{file: legs.csv, unmeasured: [x, y, z, phi_x, phi_y, phi_z, q]}", None,
+     r"pipeline\.yaml: data\.calibration\.unmeasured: unknown output 'q'"),
+])
+def test_bad_self_calibration_input_is_one_line(cli, tmp_path, legs, entry, edit, needle):
+    """No redundant sensor, a partly empty output column, channel sets that do not match the
+    declaration: one line naming the file, exit 2, nothing written."""
+    design = _hexapod_files(tmp_path, legs)
+    if edit is not None:
+        edit(tmp_path)
+    sigma = ", ".join(f"s{i}: 0.001" for i in range(1, legs + 1))
+    (tmp_path / "pipeline.yaml").write_text(
+        f"mechanism: {{name: hexapod, design: {design.name}}}\ndata:\n  calibration: [{entry}]\n"
+        f"weights: {{sigma: {{{sigma}, x: 0.001, y: 0.001, z: 0.001, phi_x: 5.0e-6, phi_y: 5.0e-6, "
+        f"phi_z: 5.0e-6}}}}\noutput: {{directory: out}}\n", encoding="utf-8")
+    before = sorted(p.name for p in tmp_path.iterdir())
+    proc = cli("run", "pipeline.yaml", cwd=tmp_path)
+    assert proc.returncode == 2 and len(proc.stderr.splitlines()) == 1, proc.stderr
+    assert re.search(needle, proc.stderr) and "Traceback" not in proc.stderr, proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == before

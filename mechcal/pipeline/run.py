@@ -126,7 +126,10 @@ def prepare(path_or_dict, quiet: bool = True) -> Prepared:
             if not path.exists():
                 raise UserError(f"data file not found: {path}", where, key=at)
             checkpoint("reading")
-            parts.append(read_measurements(path, mech, udict, unmeasured=entry.unmeasured))
+            try:
+                parts.append(read_measurements(path, mech, udict, unmeasured=entry.unmeasured))
+            except UserError as exc:      # a keyword's error (unmeasured) is the pipeline's key
+                raise exc.under(at).located(where) from None
         try:
             data[key] = combine(parts)
         except UserError as exc:
