@@ -21,7 +21,7 @@ from ..core import units as _units
 from ..core.data import channel_factors, report_factors
 from ..errors import UserError
 from . import csvfile
-from .measurements import column_matrix, read_file_bytes, units_from_comments
+from .measurements import check_header, column_kinds, column_matrix, read_file_bytes, units_from_comments
 
 __all__ = ["Targets", "read_targets", "commands_csv", "csv_bytes"]
 
@@ -93,15 +93,9 @@ def read_targets(path, mechanism) -> Targets:
         nonlocal header_line
         header_line = line
         at = f"{where}: line {line}"
-        seen = set()
-        for h in header:
-            if h not in known:
-                raise UserError(f"unknown column {csvfile.show(h)}; expected the outputs of {mechanism.name} "
-                                f"({', '.join(outputs)}), optionally pose and the inputs as start values "
-                                f"({', '.join(inputs)})", at)
-            if h in seen:
-                raise UserError(f"column {h!r} appears twice in the header", at)
-            seen.add(h)
+        seen = check_header(header, known, at, f"expected the outputs of {mechanism.name} "
+                            f"({', '.join(outputs)}), optionally pose and the inputs as start values "
+                            f"({', '.join(inputs)})")
         missing = [n for n in outputs if n not in seen and n not in derived]
         if missing:
             raise UserError(f"missing column(s) {', '.join(map(repr, missing))} (the outputs of "
@@ -111,8 +105,7 @@ def read_targets(path, mechanism) -> Targets:
             lacking = [n for n in inputs if n not in seen]
             raise UserError(f"start values need every input column: {', '.join(map(repr, lacking))} "
                             f"missing (given {', '.join(given)})", at)
-        return {h: csvfile.LABEL if h == "pose" else csvfile.TEXT if h == "line" else csvfile.FLOAT
-                for h in header}
+        return column_kinds(header)
 
     raw, sha = read_file_bytes(path, where)
     table = csvfile.read_table(raw, where, kinds_of)

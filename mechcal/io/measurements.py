@@ -230,6 +230,30 @@ def units_from_comments(comments, where) -> dict:
     return found
 
 
+def check_header(header, known, at: str, expected: str, suggest: bool = False) -> set:
+    """The names of a CSV header, each one ``known`` and none twice (else one line at ``at``).
+
+    ``expected`` ends the message of an unknown column; ``suggest`` adds the
+    nearest known name ("did you mean").
+    """
+    for h in header:
+        if h not in known:
+            hint = _did_you_mean(h, known) if suggest else ""
+            raise UserError(f"unknown column {csvfile.show(h)}{hint}; {expected}", at)
+    seen = set()
+    for h in header:
+        if h in seen:
+            raise UserError(f"column {h!r} appears twice in the header", at)
+        seen.add(h)
+    return seen
+
+
+def column_kinds(header) -> dict:
+    """How the reader takes each column: pose labels, line labels as text, numbers."""
+    return {h: csvfile.LABEL if h == "pose" else csvfile.TEXT if h == "line" else csvfile.FLOAT
+            for h in header}
+
+
 def _read_csv(path, where: str, mechanism, spec):
     channels = mechanism.input_names + mechanism.output_names
     known = channels + OPTIONAL_COLUMNS
@@ -238,18 +262,9 @@ def _read_csv(path, where: str, mechanism, spec):
     def kinds_of(header, header_line):
         nonlocal absent
         at = f"{where}: line {header_line}"
-        for h in header:
-            if h not in known:
-                hint = _did_you_mean(h, known)
-                raise UserError(f"unknown column {csvfile.show(h)}{hint}; expected {', '.join(channels)}", at)
-        seen = set()
-        for h in header:
-            if h in seen:
-                raise UserError(f"column {h!r} appears twice in the header", at)
-            seen.add(h)
+        seen = check_header(header, known, at, f"expected {', '.join(channels)}", suggest=True)
         absent = _absent(spec, seen, mechanism, where, at)
-        return {h: csvfile.LABEL if h == "pose" else csvfile.TEXT if h == "line" else csvfile.FLOAT
-                for h in header}
+        return column_kinds(header)
 
     raw, sha = read_file_bytes(path, where)
     table = csvfile.read_table(raw, where, kinds_of)

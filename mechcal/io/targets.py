@@ -24,7 +24,7 @@ from ..core import units as _units
 from ..core.data import channel_factors
 from ..errors import UserError
 from . import csvfile
-from .measurements import OPTIONAL_COLUMNS, read_file_bytes, units_from_comments
+from .measurements import OPTIONAL_COLUMNS, check_header, column_kinds, read_file_bytes, units_from_comments
 
 __all__ = ["Columns", "read_columns"]
 
@@ -73,20 +73,13 @@ def read_columns(path, mechanism, which: str = "outputs") -> Columns:
 
     def kinds_of(header, header_line):
         at = f"{where}: line {header_line}"
-        seen = set()
-        for h in header:
-            if h not in known:
-                raise UserError(f"unknown column {csvfile.show(h)}; expected the {which} of "
-                                f"{mechanism.name} ({', '.join(names)})", at)
-            if h in seen:
-                raise UserError(f"column {h!r} appears twice in the header", at)
-            seen.add(h)
+        expected = f"expected the {which} of {mechanism.name} ({', '.join(names)})"
+        seen = check_header(header, known, at, expected)
         missing = [n for n in names if n not in seen and n not in optional]
         if missing:
             raise UserError(f"missing column(s) {', '.join(map(repr, missing))} (the {which} of "
                             f"{mechanism.name}: {', '.join(names)})", at)
-        return {h: csvfile.LABEL if h == "pose" else csvfile.TEXT if h == "line" else csvfile.FLOAT
-                for h in header}
+        return column_kinds(header)
 
     raw, sha = read_file_bytes(Path(path), where)
     table = csvfile.read_table(raw, where, kinds_of)
