@@ -66,7 +66,10 @@ def test_hexapod_self_calibration_file(cli, tmp_path):
     data = mechcal.read_measurements(tmp_path / "hex.csv", mech, unmeasured="outputs")
     assert data.unmeasured == mech.output_names and np.isnan(data.V).all() and data.n == 250
     r = calibrate(mech, data, {f"s{i}": 1e-3 for i in range(1, 8)})
-    assert r.rank == 37 and r.verdict.code == "explains", r.verdict.reasons
+    # The design's workspace tilts by ±0.1 rad only: 250 such poses calibrate the hexapod no better
+    # than its nominal (docs/selfcal.md), and the verdict says so.
+    assert r.rank == 37 and r.verdict.code == "warning", r.verdict.reasons
+    assert any("not clearly better than the nominal" in why for why in r.verdict.reasons)
     assert [nd.text for nd in r.null_space] == [
         f"gauge: {frame} {what} {axis}" for frame in ("base", "platform")
         for what in ("translation", "rotation") for axis in "xyz"]

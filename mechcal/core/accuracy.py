@@ -18,8 +18,14 @@ prediction, with the nominal design:
   machine, and which the calibration's covariance leaves out alike).
 
 Both are RMS over the poses of the length outputs' error (the mechanism's
-length unit).  A calibration predicted to position worse than the nominal is
-a warning, never a silent success.
+length unit).  A calibration not predicted to position *clearly* better than
+the nominal (at most :data:`CLEARLY_BETTER` times its error) is a warning,
+never a silent success: one machine's measured error scatters about its
+prediction (benchmarks/selfcal_tilt.py: 0.44-1.45 times it for the
+calibrated model, 0.59-1.54 times for the nominal, 10-90 %), so a predicted
+ratio near 1 decides nothing.  There, over 100 hexapod self-calibrations,
+warning at a predicted ratio above 1 missed 9 of the 34 calibrations that
+positioned worse than the nominal; above 0.5 it missed 2.
 """
 
 from __future__ import annotations
@@ -32,6 +38,8 @@ from . import units as _units
 
 #: The prediction uses at most this many poses (evenly spaced over the data).
 MAX_POSES = 2000
+#: A calibration is predicted to be clearly better than the nominal below this ratio of errors.
+CLEARLY_BETTER = 0.5
 
 
 @dataclass(frozen=True)
@@ -55,6 +63,11 @@ class PredictedAccuracy:
     @property
     def worse_than_nominal(self) -> bool:
         return bool(np.isfinite(self.nominal) and self.calibrated >= self.nominal)
+
+    @property
+    def clearly_better(self) -> bool:
+        """Predicted at most :data:`CLEARLY_BETTER` times the nominal's error (True without a nominal)."""
+        return bool(not np.isfinite(self.nominal) or self.calibrated <= CLEARLY_BETTER * self.nominal)
 
 
 def tolerance_covariance(mechanism) -> np.ndarray | None:

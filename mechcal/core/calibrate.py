@@ -276,14 +276,15 @@ def _judge_accuracy(problem, result):
     if acc is None:
         return result
     verdict = result.verdict
-    if acc.worse_than_nominal and verdict is not None:
+    if not acc.clearly_better and verdict is not None:
         unit = mech.length_unit
+        how = "worse than" if acc.worse_than_nominal else "not clearly better than"
         verdict = with_warning(verdict, (
-            f"the calibrated model is predicted to position worse than the nominal design "
+            f"the calibrated model is predicted to position {how} the nominal design "
             f"({small_length(acc.calibrated, unit)} vs {small_length(acc.nominal, unit)} RMS, from the "
-            f"parameters' covariance and the design's manufacturing tolerances): the data do not determine "
-            f"the parameters well enough (more poses, a larger workspace; for self-calibration, "
-            f"larger rotations)"))
+            f"parameters' covariance and the design's manufacturing tolerances; this machine may well be "
+            f"worse): the data do not determine the parameters well enough (more poses, a larger "
+            f"workspace; for self-calibration, larger rotations)"))
     return replace(result, accuracy=acc, verdict=verdict)
 
 

@@ -211,18 +211,21 @@ def check_gross_errors(residual, data: Measurements, factor: float, unit: str) -
     a wrong row (a typo, a swapped row) by far more.  ``factor <= 0`` disables
     it (a robust loss fits around such poses instead).  Data where *every*
     pose is off are found by :func:`mechcal.stages.calibration.diagnosis.every_pose_off`
-    before the fit and by the verdict after it.
+    before the fit and by the verdict after it.  Each block of poses (a file,
+    with its own measured channels) has its own median: a self-measured pose's
+    residual (an encoder's, in rad) says nothing of what a measured position's
+    (in mm) should be.
     """
     if residual.size == 0 or factor <= 0:
         return
     per_pose = np.abs(residual).max(axis=1)
-    half = (per_pose.size - 1) // 2
-    ordered = np.partition(per_pose, [half, per_pose.size // 2])   # the median, cheaply
-    typical = 0.5 * float(ordered[half] + ordered[per_pose.size // 2])
-    if typical <= 0:
-        return
-    bad = np.flatnonzero(per_pose > factor * typical)
+    typical = np.zeros(per_pose.size)
+    for b in data.parts:
+        if b.stop > b.start:
+            typical[b.start:b.stop] = np.median(per_pose[b.start:b.stop])
+    bad = np.flatnonzero((typical > 0) & (per_pose > factor * typical))
     if bad.size:
+        typical = float(typical[bad[0]])
         worst = bad[np.argmax(per_pose[bad])]
         raise GrossError(
             f"gross error: {bad.size} pose(s) have residuals more than {factor:g} times the median "

@@ -171,8 +171,8 @@ class Result:
         from: what rebuilds the model from saved results.
     accuracy : PredictedAccuracy or None
         The calibrated model's predicted positioning error beside the nominal
-        design's (:mod:`mechcal.core.accuracy`); worse than the nominal is a
-        warning of the verdict.
+        design's (:mod:`mechcal.core.accuracy`); not clearly better than the
+        nominal is a warning of the verdict.
     """
 
     mechanism: str

@@ -170,8 +170,11 @@ def calibrability(svd: StepSVD, kinds, units_own) -> dict:
     kinds, units_own : sequences of str
         Kind and unit of each free parameter.
 
-    Rank-deficient systems have ``C = inf``.
+    Rank-deficient systems have ``C = inf`` (also where rounding leaves the
+    null directions' singular values a little above 0).
     """
+    if svd.rank < len(svd.sigma):
+        return {"own_units": float("inf"), "si": float("inf"), "scaled": float("inf")}
     to_si = np.array([_units.factor(u, _units.SI[k]) for k, u in zip(kinds, units_own)])
     # Scaled R = W Σ Vᵀ, so R = W Σ Vᵀ / scale, and in SI (d_si = d * to_si) R / to_si;
     # W is orthogonal and drops out of the singular values.
