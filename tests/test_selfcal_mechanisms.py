@@ -177,3 +177,26 @@ def test_plugin_check_passes(cli, tmp_path):
     proc = cli("plugins", "--check", "planar_4rpr", cwd=tmp_path)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "planar_4rpr: OK" in proc.stdout and "FAILED" not in proc.stdout
+
+
+def test_encoder_self_poses_with_a_few_external_ones(encoder):
+    """Mixed data: the pre-fit gross-error check compares each file's poses among themselves (the
+    encoder's residual in rad is no yardstick for a measured position's in mm); six external poses
+    fix what the encoder cannot see, and the calibrability of the self poses alone is inf."""
+    from dataclasses import replace
+
+    from mechcal.simulation import random_targets
+
+    rng = np.random.default_rng(5)
+    plate = encoder.design.extras["pin_plate"]
+    noise = {"xV": 0.002, "yV": 0.002, "phi54": 5e-6}
+    self_data = mechcal.simulate(encoder, random_targets(encoder, 99, plate["x"], plate["y"], rng),
+                                 noise=noise, unmeasured=["xV", "yV"], machine_seed=3, seed=4)
+    external = mechcal.simulate(encoder, random_targets(encoder, 6, plate["x"], plate["y"], rng),
+                                noise=noise, machine_seed=3, seed=5).data
+    external = replace(external, pose=external.pose + 1000)
+    alone = quiet(mechcal.calibrate, encoder, self_data.data, sigma={"phi54": 5e-6})
+    assert alone.rank == 6 and set(alone.calibrability.values()) == {float("inf")}
+    mixed = quiet(mechcal.calibrate, encoder, [self_data.data, external], sigma=noise)
+    assert mixed.rank == 11 and mixed.success and np.isfinite(mixed.calibrability["scaled"])
+    assert np.all(np.abs(mixed.d - self_data.d_true) / mixed.std_error < 4.5)
