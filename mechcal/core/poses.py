@@ -68,13 +68,23 @@ def whitener(cov, A):
                           "channels", np.arange(len(cov))) from None
 
 
-def _solve_lower(L, x):
-    return x if L is None else np.linalg.solve(L, x)
+def _inverse(L):
+    """``L⁻¹`` per pose, or None for unit weights: one factorisation for every right-hand side
+    (the whitening is applied to ``f``, ``df/dd``, ``A`` and each trial step's ``f``)."""
+    return None if L is None else np.linalg.inv(L)
 
 
-def _reduced_qr(A, what):
-    """``Q, R`` of every pose's ``A (n, m, u)``; poses whose ``A`` is rank deficient raise."""
-    Q, R = np.linalg.qr(A)
+def _whiten(Linv, x):
+    """``L⁻¹ x`` per pose: ``x (n, m)`` or ``(n, m, k)``."""
+    if Linv is None:
+        return x
+    if x.ndim == 2:
+        return np.einsum("nij,nj->ni", Linv, x)
+    return Linv @ x
+
+
+def _check_rank(R, what):
+    """Poses whose ``R (n, ≥u, u)`` (of ``A``'s QR) is rank deficient raise a DomainError."""
     diag = np.abs(np.diagonal(R, axis1=1, axis2=2))
     size = np.maximum(diag.max(axis=1, initial=0.0), 1e-300)
     bad = ~(diag > POSE_RCOND * size[:, None]).all(axis=1) | ~np.isfinite(diag).all(axis=1)
@@ -82,6 +92,12 @@ def _reduced_qr(A, what):
         rows = np.flatnonzero(bad)
         raise DomainError(f"{len(rows)} pose(s) do not determine their unmeasured outputs "
                           f"({what}): poses {describe_rows(rows)}", rows)
+
+
+def _reduced_qr(A, what):
+    """``Q, R`` of every pose's ``A (n, m, u)``; poses whose ``A`` is rank deficient raise."""
+    Q, R = np.linalg.qr(A)
+    _check_rank(R, what)
     return Q, R
 
 
@@ -99,8 +115,8 @@ def solve_outputs(mechanism, d, S, V, unknown, sigma_v=None, sigma_s=None, *, wh
     for _ in range(POSE_ITERATIONS):
         f, Js, Jv = mechanism.evaluate_poses(d, S[active], V[active])
         A = Jv[:, :, unknown]
-        L = whitener(covariance(sigma_v, sigma_s, measured, Jv, Js), A)
-        fw, Aw = _solve_lower(L, f[..., None])[..., 0], _solve_lower(L, A)
+        Linv = _inverse(whitener(covariance(sigma_v, sigma_s, measured, Jv, Js), A))
+        fw, Aw = _whiten(Linv, f), _whiten(Linv, A)
         Q, R = _reduced_qr(Aw, what)
         step = -np.linalg.solve(R, np.einsum("nmu,nm->nu", Q, fw)[..., None])[..., 0]
         before = np.einsum("nm,nm->n", fw, fw)
@@ -111,7 +127,7 @@ def solve_outputs(mechanism, d, S, V, unknown, sigma_v=None, sigma_s=None, *, wh
             trial[:, unknown] = x + t[:, None] * step
             with np.errstate(all="ignore"):
                 ft = mechanism.evaluate_f(d, S[active], trial)[0]
-            ftw = _solve_lower(L, ft[..., None])[..., 0]
+            ftw = _whiten(Linv, ft)
             after = np.einsum("nm,nm->n", ftw, ftw)
             worse = ~(after <= before * (1 + JITTER) + 1e-300)
             if not worse.any():
@@ -129,20 +145,27 @@ def solve_outputs(mechanism, d, S, V, unknown, sigma_v=None, sigma_s=None, *, wh
                       f"{what or 'these parameters'}: poses {describe_rows(active)}", active)
 
 
-def project(f, Jd, Js, Jv, unknown, sigma_v=None, sigma_s=None, *, what=""):
+def project(f, Jd, Js, Jv, unknown, sigma_v=None, sigma_s=None, *, what="", whitened=False):
     """Reduced whitened residuals ``(n, m-u)`` and Jacobian ``(n, m-u, p)`` at solved poses.
 
-    Also returns ``(Aw, Jw, fw)`` for the pose uncertainties.
+    With ``whitened`` also ``(Aw, Jw, fw)``, for the pose uncertainties (else None: the
+    iterations need only ``Q2ᵀ L⁻¹``, applied to ``df/dd`` once, ``m - u`` rows instead of ``m``).
     """
     measured = np.ones(Jv.shape[2], bool)
     measured[unknown] = False
+    u = len(unknown)
     A = Jv[:, :, unknown]
-    L = whitener(covariance(sigma_v, sigma_s, measured, Jv, Js), A)
-    fw, Jw, Aw = _solve_lower(L, f[..., None])[..., 0], _solve_lower(L, Jd), _solve_lower(L, A)
-    _reduced_qr(Aw, what)
-    Q = np.linalg.qr(Aw, mode="complete")[0]
-    Q2 = Q[:, :, len(unknown):]
-    return np.einsum("nmk,nm->nk", Q2, fw), np.einsum("nmk,nmp->nkp", Q2, Jw), (Aw, Jw, fw)
+    Linv = _inverse(whitener(covariance(sigma_v, sigma_s, measured, Jv, Js), A))
+    Aw = _whiten(Linv, A)
+    Q, R = np.linalg.qr(Aw, mode="complete")
+    _check_rank(R[:, :u, :], what)
+    P = Q[:, :, u:].transpose(0, 2, 1)                       # Q2ᵀ (n, m-u, m)
+    if Linv is not None:
+        P = P @ Linv                                         # Q2ᵀ L⁻¹
+    r, J = np.einsum("nkm,nm->nk", P, f), P @ Jd
+    if not whitened:
+        return r, J, None
+    return r, J, (Aw, _whiten(Linv, Jd), _whiten(Linv, f))
 
 
 def output_covariance(Aw, Jw, free, cov_free, s2):

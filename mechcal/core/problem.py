@@ -328,7 +328,8 @@ class CalibrationProblem:
                 continue
             Vs = self.estimate_outputs(d, sl, unknown)
             f, Jd, Js, Jv = mech.evaluate(d, self.data.S[sl], Vs)
-            _, _, (Aw, Jw, _) = project(f, Jd, Js, Jv, unknown, *self._sigma(), what=mech.name)
+            _, _, (Aw, Jw, _) = project(f, Jd, Js, Jv, unknown, *self._sigma(), what=mech.name,
+                                        whitened=True)
             cov = output_covariance(Aw, Jw, free, cov_free, s2)
             V[sl, unknown] = Vs[:, unknown]
             se[sl, unknown] = np.sqrt(np.maximum(np.diagonal(cov, axis1=1, axis2=2), 0.0))
