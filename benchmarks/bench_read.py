@@ -53,7 +53,7 @@ def legacy_read(path, mechanism, units=None):
     """``read_measurements`` for CSV as it was before the columnar reader (for comparison only)."""
     from pathlib import Path
 
-    from mechcal.core.data import Measurements, _channel_factors
+    from mechcal.core.data import Measurements, channel_factors
     from mechcal.errors import UserError
 
     path = Path(path)
@@ -67,8 +67,8 @@ def legacy_read(path, mechanism, units=None):
         else np.zeros((len(lines), 0))
     V = np.column_stack([columns[n] for n in mechanism.output_names]) if mechanism.output_names \
         else np.zeros((len(lines), 0))
-    S = S * _channel_factors(mechanism.input_kinds, mechanism, length, angle)
-    V = V * _channel_factors(mechanism.output_kinds, mechanism, length, angle)
+    S = S * channel_factors(mechanism.input_kinds, mechanism, length, angle)
+    V = V * channel_factors(mechanism.output_kinds, mechanism, length, angle)
     pose = columns.get("pose")
     pose = np.arange(len(S)) if pose is None else pose.astype(int)
     if len(np.unique(pose)) != len(pose):
