@@ -53,7 +53,7 @@ def parse_quantity(text, kind: str, to_unit: str, where: str) -> float:
 def _commanded(fn):
     """``fn`` of :mod:`mechcal.core.targets` over the commanded outputs, the derived ones NaN."""
     def targets(mechanism, *args):
-        derived = tuple(getattr(mechanism, "derived_outputs", ()) or ())
+        derived = tuple(mechanism.derived_outputs)
         cols = [j for j, n in enumerate(mechanism.output_names) if n not in derived]
         view = SimpleNamespace(name=mechanism.name, design=mechanism.design,
                                output_names=tuple(mechanism.output_names[j] for j in cols))
@@ -263,7 +263,7 @@ def simulate(mechanism, targets, *, noise=0.0, encoder_noise=0.0, machine_seed=0
     noise = _levels(noise, mechanism.output_names, "noise")
     encoder_noise = _levels(encoder_noise, mechanism.input_names, "encoder_noise")
     absent = _unmeasured(mechanism, unmeasured)
-    derived = tuple(getattr(mechanism, "derived_outputs", ()) or ())
+    derived = tuple(mechanism.derived_outputs)
     if S_given is None and targets.ndim == 2 and targets.shape[1] == len(mechanism.output_names):
         bad = ~np.isfinite(targets) & ~np.isin(mechanism.output_names, derived)
         if bad.any():

@@ -65,7 +65,8 @@ def test_table_is_the_correction_a_nominal_controller_adds(cli, example_results,
     from mechcal.io.exports import table_csv
     from mechcal.results.export import compensation_table
 
-    axes, grid, corr, _ = compensation_table(mechcal.load_results(example_results), nodes=[11, 9])
+    axes, grid, corr, _, outside = compensation_table(mechcal.load_results(example_results), nodes=[11, 9])
+    assert not outside.any()                                 # the plate's box: inside the poses' hull
     (tmp_path / "fine.csv").write_bytes(table_csv(axes, grid, corr, ["grid: xV, yV"]))
     fine = read_table_csv(tmp_path / "fine.csv")
     P = np.random.default_rng(0).uniform([-550, -450], [550, 450], (300, 2))
@@ -85,6 +86,22 @@ def test_table_by_spacing_and_range(cli, example_results, tmp_path):
     table = read_table_csv(tmp_path / "t.csv")
     assert np.array_equal(table.nodes[0], np.arange(-500.0, 501.0, 100.0))
     assert np.array_equal(table.nodes[1], np.arange(-400.0, 401.0, 100.0))
+
+
+def test_table_nodes_outside_the_calibrated_region_are_flagged(cli, example_results, tmp_path):
+    """Beyond the calibration poses the table extrapolates: a warning with the count, a flag per node."""
+    proc = cli("export", example_results, "-f", "table", "--nodes", "5", "5", "--range", "-600", "600",
+               "-500", "500", "-o", tmp_path / "t.csv", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "16 of 25 nodes outside the calibrated region" in proc.stderr, proc.stderr
+    text = (tmp_path / "t.csv").read_text().splitlines()
+    header = next(line for line in text if not line.startswith("#")).split(",")
+    rows = [line.split(",") for line in text[text.index(",".join(header)) + 1:]]
+    flags = np.array([float(r[header.index("outside_calibrated")]) for r in rows]).reshape(5, 5)
+    border = np.ones((5, 5), bool)
+    border[1:-1, 1:-1] = False
+    assert np.array_equal(flags.astype(bool), border)
+    assert "outside_calibrated" not in read_table_csv(tmp_path / "t.csv").corrections
 
 
 @pytest.mark.parametrize("args, needles", [

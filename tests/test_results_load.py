@@ -90,6 +90,17 @@ def test_refuses_what_it_cannot_rebuild(example_results, tmp_path, change, needl
     assert "\n" not in str(info.value) and str(folder / "results.nc") in str(info.value)
 
 
+def test_a_damaged_file_without_an_attribute_is_a_clear_error(cli, example_results, tmp_path):
+    """An attribute the command path reads (the calibrated region's) missing: one line naming the file."""
+    folder = copy_results(example_results, tmp_path / "results")
+    _set_attr(folder, "region_method")
+    (tmp_path / "t.csv").write_text("# units: length=mm, angle=rad\nxV,yV\n0,0\n", encoding="utf-8")
+    proc = cli("command", folder, "t.csv", "-o", tmp_path / "c.csv", cwd=tmp_path)
+    assert proc.returncode == 2 and len(proc.stderr.splitlines()) == 1, proc.stderr
+    assert "results.nc has no attribute 'region_method'" in proc.stderr and "Traceback" not in proc.stderr
+    assert str(folder / "results.nc") in proc.stderr and not (tmp_path / "c.csv").exists()
+
+
 def test_refuses_a_model_that_does_not_reproduce_the_residuals(example_results, tmp_path):
     """A plugin whose model changed since the run: its f no longer gives the stored residuals."""
     folder = copy_results(example_results, tmp_path / "results")

@@ -108,7 +108,7 @@ def _read_poses(mech, path, flag, units, unmeasured, like):
         absent = [n for n in mech.output_names if n not in present]
         data = read_measurements(path, mech, units, unmeasured=absent or None)
     else:
-        derived = tuple(getattr(mech, "derived_outputs", ()) or ())
+        derived = tuple(mech.derived_outputs)
         missing = [n for n in mech.output_names if n not in present and n not in derived]
         if missing:
             raise UserError(f"a target file needs the outputs {', '.join(missing)}", where)
@@ -235,7 +235,7 @@ def _candidates(args, prep, mech, unmeasured):
     plate = mech.design.extras.get("pin_plate")
     if hasattr(mech, "random_poses"):
         targets, how = mech.random_poses(args.random, rng), "the design's workspace"
-    elif isinstance(plate, dict) and len(mech.output_names) - len(getattr(mech, "derived_outputs", ())) == 2:
+    elif isinstance(plate, dict) and len(mech.output_names) - len(mech.derived_outputs) == 2:
         targets = random_targets(mech, args.random, plate["x"], plate["y"], rng)
         how = f"the pin plate's rectangle x {plate['x']}, y {plate['y']}"
     else:

@@ -18,7 +18,9 @@ def add(sub) -> None:
     p.add_argument("--format", "-f", required=True, choices=FORMATS)
     p.add_argument("--output", "-o", required=True, help="the file to write")
     grid = p.add_mutually_exclusive_group()
-    grid.add_argument("--spacing", type=float, help="table: the grid's spacing (the results' length unit)")
+    grid.add_argument("--spacing", type=float,
+                      help="table: the grid's spacing (the results' unit of the axes' kind: length, or angle "
+                           "where every axis is one)")
     grid.add_argument("--nodes", type=int, nargs="+",
                       help="table: nodes per axis (one number, or one per axis)")
     p.add_argument("--range", type=float, nargs="+", metavar="LOW HIGH",
@@ -68,12 +70,15 @@ def _table(loaded, args, source) -> bytes:
 
     from ..core import units as _units
     from ..errors import UserError
-    from ..io.exports import table_csv
+    from ..io.exports import OUTSIDE_COLUMN, table_csv
     from ..results.export import compensation_table
 
     mech = loaded.mechanism
-    unit = loaded.attrs.get("length_unit", mech.length_unit)
-    to_mech = _units.factor(unit, mech.length_unit)
+    units = {"length": loaded.attrs.get("length_unit", mech.length_unit),
+             "angle": loaded.attrs.get("angle_unit", mech.angle_unit)}
+    # --range and --spacing are in the data's unit of the grid axes' kind (angles on an all-angle machine).
+    kind = mech.output_kinds[loaded.positional_outputs[0]]
+    to_mech = _units.factor(units[kind], mech.length_unit if kind == "length" else mech.angle_unit)
     k = len(loaded.positional_outputs)
     box = None
     if args.range is not None:
@@ -85,10 +90,9 @@ def _table(loaded, args, source) -> bytes:
     if nodes is not None and len(nodes) not in (1, k):
         raise UserError(f"--nodes: one number or one per grid axis ({k}), got {len(nodes)}")
     spacing = None if args.spacing is None else args.spacing * to_mech
-    axes, grid, corrections, held = compensation_table(loaded, spacing=spacing, nodes=nodes, box=box,
-                                                       compensate=args.compensate)
+    axes, grid, corrections, held, outside = compensation_table(loaded, spacing=spacing, nodes=nodes,
+                                                                box=box, compensate=args.compensate)
     kinds = dict(zip(mech.output_names, mech.output_kinds))
-    units = {"length": unit, "angle": loaded.attrs.get("angle_unit", mech.angle_unit)}
     factor = {n: _units.factor(mech.length_unit if kinds[n] == "length" else mech.angle_unit,
                                units[kinds[n]]) for n in mech.output_names}
     grid = grid * np.array([factor[a] for a in axes])
@@ -100,7 +104,14 @@ def _table(loaded, args, source) -> bytes:
                 "uses the nominal model adds to its target to reach it"]
     if held:
         comments.append("held: " + ", ".join(f"{n} = {v * factor[n]!r}" for n, v in held.items()))
-    return table_csv(axes, grid, corrections, comments)
+    if outside.any():
+        import warnings
+
+        warnings.warn(f"{int(outside.sum())} of {len(grid)} nodes outside the calibrated region (the "
+                      f"calibration poses' {loaded.region.method}): the model extrapolates there; flagged "
+                      f"{OUTSIDE_COLUMN}", UserWarning, stacklevel=2)
+    comments.append(f"{OUTSIDE_COLUMN}: 1 where the node lies outside the calibrated region (extrapolated)")
+    return table_csv(axes, grid, {**corrections, OUTSIDE_COLUMN: outside.astype(float)}, comments)
 
 
 def _urdf(loaded, args, source) -> bytes:

@@ -254,7 +254,7 @@ def make_result(mechanism, problem, history, status, nfev, d_start, validation=N
         extra={"calibration_poses": {
             "inputs": mechanism.input_names, "input_units": mechanism.units_of(mechanism.input_kinds),
             "outputs": mechanism.output_names, "output_units": mechanism.units_of(mechanism.output_kinds),
-            "derived": tuple(getattr(mechanism, "derived_outputs", ()) or ()), "S": data.S, "V": data.V},
+            "derived": tuple(mechanism.derived_outputs), "S": data.S, "V": data.V},
                **(extra or {})},
         weights=weights, loss=problem.loss, n_equations=problem.n_equations, gauge=gauge,
         design=getattr(mechanism, "design", None))

@@ -108,6 +108,9 @@ class Mechanism(ABC):
         True if ``f = v - g(d, s)`` (measured minus computed outputs).
     vectorized_designs : bool
         True if :meth:`evaluate` accepts a population ``d (P, p)``.
+    derived_outputs : tuple of str
+        Outputs that are readings, not commands (an encoder on a passive joint):
+        targets leave them NaN and the machine reads what it reads there.
     """
 
     name: ClassVar[str] = ""
@@ -117,6 +120,7 @@ class Mechanism(ABC):
     options_model: ClassVar[Any] = None
     explicit: bool = False
     vectorized_designs: ClassVar[bool] = True
+    derived_outputs: tuple = ()
 
     parameters: Mapping[str, str]
     inputs: Mapping[str, str]

@@ -258,7 +258,7 @@ def candidates_from_targets(mechanism, targets, *, d=None, pose=None, unmeasured
     labels = np.arange(T.shape[0]) if pose is None else np.asarray(pose)
     if labels.shape != (T.shape[0],):
         raise UserError(f"pose: expected {T.shape[0]} labels, got shape {labels.shape}", source)
-    derived = np.isin(names, tuple(getattr(mechanism, "derived_outputs", ()) or ()))
+    derived = np.isin(names, tuple(mechanism.derived_outputs))
     bad = ~np.isfinite(T) & ~derived
     if bad.any():
         rows, cols = np.nonzero(bad)

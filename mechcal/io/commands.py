@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core import units as _units
+from ..core.commanding import positional_columns
 from ..core.data import channel_factors, report_factors
 from ..errors import UserError
 from . import csvfile
@@ -85,7 +86,7 @@ def read_targets(path, mechanism) -> Targets:
     """
     where = str(path)
     outputs, inputs = list(mechanism.output_names), list(mechanism.input_names)
-    derived = set(getattr(mechanism, "derived_outputs", ()) or ())
+    derived = set(mechanism.derived_outputs)
     known = outputs + inputs + ["pose", "line"]
     header_line = 0
 
@@ -164,14 +165,20 @@ def commands_csv(mechanism, commands, targets: Targets, header: str) -> bytes:
     cols["pose"] = targets.pose if targets.pose is not None else np.arange(n)
     for j, name in enumerate(mechanism.input_names):
         cols[name] = commands.inputs[:, j] * factors[j]
-    to_um = _units.factor(mechanism.length_unit, "um")
-    cols["predicted_error_um"] = commands.total_error * to_um
+    # The error is of the positional outputs: lengths, or angles on a machine that has no length output.
+    positional = positional_columns(mechanism.output_names, mechanism.output_kinds, mechanism.derived_outputs)
+    if all(mechanism.output_kinds[j] == "angle" for j in positional):
+        small, to_small = "urad", _units.factor(mechanism.angle_unit, "urad")
+    else:
+        small, to_small = "um", _units.factor(mechanism.length_unit, "um")
+    error = f"predicted_error_{small}"
+    cols[error] = commands.total_error * to_small
     cols["outside_calibrated"] = commands.outside_calibrated.astype(np.int8)
     u = targets.units
     comments = [header, f"units: length={u['length']}, angle={u['angle']}",
-                "predicted_error_um: 1-sigma position error at the target (radial, um) from the parameters' "
+                f"{error}: 1-sigma position error at the target (radial, {small}) from the parameters' "
                 "covariance" + ("" if np.isnan(commands.remaining_error) else
                                 f", with the compensation's remaining error "
-                                f"{commands.remaining_error * to_um:.3g} um (cross-validated)"),
+                                f"{commands.remaining_error * to_small:.3g} {small} (cross-validated)"),
                 "outside_calibrated: 1 where the target lies outside the region of the calibration poses"]
     return csv_bytes(cols, comments)

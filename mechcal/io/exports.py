@@ -20,7 +20,7 @@ from . import csvfile
 from .commands import csv_bytes
 from .measurements import read_file_bytes, units_from_comments
 
-__all__ = ["design_yaml", "table_csv", "read_table_csv", "Table", "urdf_xml", "UrdfJoint"]
+__all__ = ["design_yaml", "table_csv", "read_table_csv", "Table", "urdf_xml", "UrdfJoint", "OUTSIDE_COLUMN"]
 
 
 def design_yaml(mapping: dict, comments=()) -> bytes:
@@ -62,6 +62,10 @@ class Table:
                 for name, values in self.corrections.items()}
 
 
+#: The compensation table's flag of nodes outside the calibrated region (not a correction).
+OUTSIDE_COLUMN = "outside_calibrated"
+
+
 def table_csv(axes, grid, corrections: dict, comments=()) -> bytes:
     """The table: the axes' columns (``grid (N, k)``), then ``corrections`` (name -> ``(N,)``)."""
     columns = {name: grid[:, j] for j, name in enumerate(axes)}
@@ -93,7 +97,7 @@ def read_table_csv(path) -> Table:
     index = tuple(np.searchsorted(n, values[a]) for n, a in zip(nodes, axes))
     corrections = {}
     for name in values:
-        if name in axes:
+        if name in axes or name == OUTSIDE_COLUMN:
             continue
         grid = np.full(shape, np.nan)
         grid[index] = values[name]

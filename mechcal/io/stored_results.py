@@ -33,6 +33,19 @@ def results_path(path) -> Path:
     return path
 
 
+class RecordedAttributes(dict):
+    """The global attributes of a results file; a missing one is a :class:`UserError` naming the file
+    (results of an older version of mechcal, or a damaged file), never a bare ``KeyError``."""
+
+    def __init__(self, values, path):
+        super().__init__(values)
+        self.path = str(path)
+
+    def __missing__(self, key):
+        raise UserError(f"results.nc has no attribute {key!r} (not written by this version of mechcal, "
+                        f"or damaged)", self.path)
+
+
 @dataclass(frozen=True)
 class StoredResults:
     """The variables and attributes of a results file.
@@ -128,7 +141,7 @@ def read_stored_results(path) -> StoredResults:
         raise UserError("not a results file of mechcal (results.nc is netCDF-4/HDF5)", where) from None
     csv_path = file.parent / PARAMETERS_FILE
     rows = _parameters_csv(csv_path) if csv_path.is_file() else None
-    return StoredResults(file, attrs, variables, sha, rows)
+    return StoredResults(file, RecordedAttributes(attrs, file), variables, sha, rows)
 
 
 def _parameters_csv(path: Path) -> list:

@@ -67,7 +67,7 @@ def read_columns(path, mechanism, which: str = "outputs") -> Columns:
     where = str(path)
     names = list(mechanism.output_names if which == "outputs" else mechanism.input_names)
     kinds = list(mechanism.output_kinds if which == "outputs" else mechanism.input_kinds)
-    optional = set(getattr(mechanism, "derived_outputs", ()) or ()) if which == "outputs" else set()
+    optional = set(mechanism.derived_outputs) if which == "outputs" else set()
     ignored = set(mechanism.input_names if which == "outputs" else mechanism.output_names) - set(names)
     known = names + list(OPTIONAL_COLUMNS) + sorted(ignored)
 

@@ -14,7 +14,6 @@ The steps, in order (``mechcal validate`` stops after the checks, writing nothin
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,7 +22,7 @@ from .._version import __version__
 from ..core.data import combine
 from ..errors import FitFailed, UserError, checkpoint
 from ..io import yamlfile
-from ..io.measurements import read_measurements
+from ..io.measurements import read_file_bytes, read_measurements
 from ..io.results import write_results
 from ..plugins import load_mechanism, registry
 from ..report import collect, format_report, report_files
@@ -77,13 +76,10 @@ def load_pipeline_file(path_or_dict):
 
 
 def _file_digest(path: Path, where: str, key: str) -> str:
+    """The SHA-256 of a file the pipeline names (``where``, ``key``: where it names it)."""
     if not path.is_file():
         raise UserError(f"file not found: {path}", where, key=key)
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+    return read_file_bytes(path, str(path))[1]
 
 
 def prepare(path_or_dict, quiet: bool = True) -> Prepared:
@@ -101,9 +97,12 @@ def prepare(path_or_dict, quiet: bool = True) -> Prepared:
                         where, key="mechanism")
     if spec.symbolic is not None:
         symbolic = base / spec.symbolic
-        prov["mechanism_file_sha256"] = _file_digest(symbolic, where, "mechanism.symbolic")
-        # the file's text too: results that rebuild their mechanism without it (mechcal.load_results)
-        prov["mechanism_file_text"] = symbolic.read_bytes().decode("utf-8", "replace")
+        if not symbolic.is_file():
+            raise UserError(f"file not found: {symbolic}", where, key="mechanism.symbolic")
+        # The digest and the text from one read: results that rebuild their mechanism without the
+        # file (mechcal.load_results) check the text against the digest.
+        raw_mech, prov["mechanism_file_sha256"] = read_file_bytes(symbolic, str(symbolic))
+        prov["mechanism_file_text"] = raw_mech.decode("utf-8", "replace")
     if spec.design is not None:
         design = base / spec.design
         prov["design_sha256"] = _file_digest(design, where, "mechanism.design")
@@ -203,7 +202,8 @@ def run_pipeline(path_or_dict, output=None, quiet=True, relative_to=None, keep_f
         raise FitFailed(f"{failed.text()} (nothing written; --keep-failed writes the failed results)",
                         cal.source, result)
     threshold = prep.pipeline.report.correlation_threshold
-    evidence = collect(result, run.mechanism, run.data)
+    # The evidence (errors at the design values, per data set) serves the reports only.
+    evidence = collect(result, run.mechanism, run.data) if report or not quiet else None
     html = report_files(result, correlation_threshold=threshold, evidence=evidence) if report else None
     files = write_results(result, out, report=html)
     if not quiet:

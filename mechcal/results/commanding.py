@@ -73,13 +73,13 @@ class Commander:
     @property
     def commanded_outputs(self) -> list[int]:
         """The outputs a target gives (a mechanism's ``derived_outputs`` are readings, not commanded)."""
-        return commanded_columns(self.mechanism.output_names, getattr(self.mechanism, "derived_outputs", ()))
+        return commanded_columns(self.mechanism.output_names, self.mechanism.derived_outputs)
 
     @property
     def positional_outputs(self) -> list[int]:
         """The commanded outputs of length kind (all commanded ones where none is a length)."""
         m = self.mechanism
-        return positional_columns(m.output_names, m.output_kinds, getattr(m, "derived_outputs", ()))
+        return positional_columns(m.output_names, m.output_kinds, m.derived_outputs)
 
     @property
     def needs_start(self) -> bool:

@@ -105,6 +105,10 @@ def compensation_table(loaded, *, spacing=None, nodes=None, box=None, compensate
         ``d<output>`` per commanded output.
     held : dict
         The commanded outputs that are not grid axes, held at the calibration poses' median.
+    outside : ndarray of bool (N,)
+        Nodes outside the calibrated region (the calibration poses' hull, as
+        :meth:`LoadedResults.command` flags targets): the model extrapolates there.
+        All False where the results record no poses.
     """
     mech = loaded.mechanism
     if loaded.needs_start:
@@ -139,7 +143,9 @@ def compensation_table(loaded, *, spacing=None, nodes=None, box=None, compensate
         raise UserError(f"the nominal model has no forward kinematics at {int(bad.sum())} node(s) (rows "
                         f"{describe_rows(np.flatnonzero(bad))}): a smaller range", key="--range")
     corrections = {f"d{mech.output_names[j]}": V_nom[:, j] - T[:, j] for j in commanded}
-    return [mech.output_names[j] for j in cols], grid, corrections, held
+    region = loaded.region
+    outside = np.zeros(len(grid), bool) if region is None else ~region.inside(T)
+    return [mech.output_names[j] for j in cols], grid, corrections, held, outside
 
 
 # --------------------------------------------------------------------------- URDF

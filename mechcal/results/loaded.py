@@ -93,11 +93,6 @@ class LoadedResults(Commander):
         """The calibration poses' outputs ``(n, q)`` (mechanism units), where recorded."""
         return self.stored.variables.get("calibration_outputs")
 
-    @functools.cached_property
-    def nominal_mechanism(self):
-        """The mechanism with the start design (the model a controller without calibration uses)."""
-        return _build(self.stored, self.design, self.stored.attrs["mechanism"])
-
     def __repr__(self) -> str:
         comp = "" if self.compensation is None else f", compensation {self.compensation.method}"
         return (f"<LoadedResults {self.stored.path}: {self.mechanism.name}, {len(self.parameters)} "
@@ -174,6 +169,8 @@ def _check_format(attrs, where):
 
 def design_of(attrs, where) -> Design:
     """The design the fit started from, as the results record it (attribute ``design``)."""
+    if "design" not in attrs:
+        raise UserError("records no design (attribute 'design')", where)
     try:
         rec = json.loads(attrs["design"])
         return Design(nominal={str(k): float(v) for k, v in rec["nominal"].items()},

@@ -140,7 +140,7 @@ def positioning(mech, d, truth) -> dict:
     Derived outputs (readings the machine is not sent to) are left out.
     """
     err = truth.targets - mech.forward(d, truth.data.S)
-    derived = set(getattr(mech, "derived_outputs", ()) or ())
+    derived = set(mech.derived_outputs)
     out = {}
     for kind, unit, label in (("length", "um", ""), ("angle", "urad", "angle_")):
         cols = [j for j, (n, k) in enumerate(zip(mech.output_names, mech.output_kinds))

@@ -194,7 +194,7 @@ class ExtendedMechanism(Mechanism):
         self.outputs = dict(zip(base.output_names, base.output_kinds))
         self.constraints = dict(zip(base.constraint_names, base.constraint_kinds))
         self.explicit = base.explicit
-        self.derived_outputs = tuple(getattr(plain, "derived_outputs", ()) or ())
+        self.derived_outputs = tuple(plain.derived_outputs)
         self.p_base = len(base.parameter_names)
         nominal = {n: float(v) for n, v in zip(base.parameter_names, base.nominal)}
         nominal.update((n, 0.0) for n in kinds)
@@ -275,10 +275,6 @@ class ExtendedMechanism(Mechanism):
 
     def initial_outputs(self, d, S):
         return self.plain.forward(np.asarray(d, float)[:self.p_base], S)
-
-    def plain_part(self, d):
-        """The base dimensions of an extended parameter vector."""
-        return np.asarray(d, float)[:self.p_base]
 
 
 def term_records(terms) -> list:

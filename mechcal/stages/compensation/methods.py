@@ -55,7 +55,7 @@ class Setup:
 
         s = sigma_in_mechanism_units(mechanism, sigma, data) or {}
         weights = np.array([1.0 / s[n] if s.get(n) else 1.0 for n in mechanism.output_names])
-        derived = set(getattr(mechanism, "derived_outputs", ()) or ())
+        derived = set(mechanism.derived_outputs)
         commanded = np.array([j for j, n in enumerate(mechanism.output_names) if n not in derived])
         labels = fold_labels(data.n, folds, seed, spanning(mechanism, data))
         return cls(mechanism, data, np.asarray(result.d, float), np.asarray(result.free, bool), sigma,
@@ -93,7 +93,7 @@ class Setup:
 
 def spanning(mechanism, data) -> np.ndarray:
     """The poses never held out: the least and greatest of each input and commanded output."""
-    derived = set(getattr(mechanism, "derived_outputs", ()) or ())
+    derived = set(mechanism.derived_outputs)
     cols = [j for j, n in enumerate(mechanism.output_names) if n not in derived]
     return boundary_poses(np.column_stack([data.S, data.V[:, cols]]))
 

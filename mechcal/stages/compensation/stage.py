@@ -45,7 +45,7 @@ def requirements(settings: CompensationSettings, mechanism, data, n_free: int, d
     if s.method in ("auto", "residual_map"):
         rm = s.residual_map
         k = len(mechanism.input_names) if rm.space == "inputs" else \
-            len(mechanism.output_names) - len(getattr(mechanism, "derived_outputs", ()) or ())
+            len(mechanism.output_names) - len(mechanism.derived_outputs)
         need = minimum_centres(k, rm.neighbors)
         if train < need:
             key = "residual_map.neighbors" if rm.neighbors and rm.neighbors >= k + 2 else "residual_map"
