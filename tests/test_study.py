@@ -21,6 +21,7 @@ import xarray as xr
 from _cli_util import REPO, assert_user_error, snapshot
 
 import mechcal
+from mechcal.errors import UserError
 from mechcal.simulation import grid, random_targets
 from mechcal.study import load_study, run_study, without_timing
 from mechcal.study.execute import EXIT_AFTER_ENV
@@ -367,3 +368,17 @@ def test_simulate_file_errors(tmp_path, cli, args, needles):
     before = snapshot(tmp_path)
     proc = cli("simulate", "-m", "trijoint_900h", *args, "-o", "out.csv", cwd=tmp_path)
     assert_user_error(proc, tmp_path, before, needles)
+
+
+def test_random_targets_of_a_mechanism_with_its_own_workspace(tmp_path, mechcal_cache_dir):
+    """As `mechcal simulate`: a mechanism that samples its own workspace takes no planar x, y ranges."""
+    from types import SimpleNamespace
+
+    from mechcal.study.targets import target_set
+
+    mech = mechcal.load_mechanism("planar_4rpr")
+    spec = SimpleNamespace(targets="random", count=5, seed=0, x=None, y=None)
+    T, _ = target_set(mech, spec, tmp_path, "simulate")
+    assert T.shape == (5, 3) and np.array_equal(T, target_set(mech, spec, tmp_path, "simulate")[0])
+    with pytest.raises(UserError, match="draws random targets from its design's workspace"):
+        target_set(mech, SimpleNamespace(**{**vars(spec), "x": [0.0, 1.0]}), tmp_path, "simulate")

@@ -29,9 +29,11 @@ def target_set(mechanism, spec, base: Path, key: str):
         if not plate:
             raise UserError("the design has no 'pin_plate' section", key=f"{key}.targets")
         targets = sim.pin_plate(mechanism)
-    elif kind == "random" and getattr(mechanism, "random_poses", None) is not None \
-            and spec.x is None and spec.y is None:
+    elif kind == "random" and getattr(mechanism, "random_poses", None) is not None:
         # The mechanism's own sampler over its design's workspace (as `mechcal simulate` draws).
+        if spec.x is not None or spec.y is not None:
+            raise UserError(f"{mechanism.name} draws random targets from its design's workspace; x and y "
+                            f"are for planar ranges", key=key)
         targets = np.asarray(mechanism.random_poses(spec.count, np.random.default_rng([spec.seed, 1])),
                              float)
     else:
