@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import units as _units
+from .commanding import sensitivities
 
 #: The prediction uses at most this many poses (evenly spaced over the data).
 MAX_POSES = 2000
@@ -89,7 +90,7 @@ def tolerance_covariance(mechanism) -> np.ndarray | None:
 def output_sensitivities(mechanism, d, S, V, free):
     """``G_j = -(∂f/∂v)⁺ ∂f/∂d`` for the length outputs: ``(n, q_length, p_free)``."""
     _, Jd, Jv, _ = mechanism.jacobians(d, S, V)
-    G = -np.linalg.pinv(Jv) @ Jd[:, :, free]
+    G = sensitivities(Jd[:, :, free], Jv)
     lengths = [j for j, k in enumerate(mechanism.output_kinds) if k == "length"]
     return G[:, lengths]
 
