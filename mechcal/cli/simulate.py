@@ -154,7 +154,7 @@ def _simulate(args) -> int:
             + (f" at pitch {getattr(unmodelled, pitch_of[a])} {L}" if a in pitch_of else "")
             for a in unmodelled.active)
     # The data and its truth are written as a pair: both or neither.
-    text = _without_columns(measurements_csv(mech, sim.data, header), unmeasured)
+    text = measurements_csv(mech, sim.data, header, omit=unmeasured or ())
     atomic_files([(out, text), (truth_path, yaml.safe_dump(truth, sort_keys=False).encode())])
     print(f"Wrote {out} ({sim.data.n} poses) and {truth_path}")
     return 0
@@ -225,20 +225,6 @@ def _random_poses(mech, args):
     if ws is not None and np.shape(ws) == (len(mech.output_names), 2):
         spec["workspace"] = {n: [float(lo), float(hi)] for n, (lo, hi) in zip(mech.output_names, ws)}
     return targets, spec
-
-
-def _without_columns(text: bytes, names) -> bytes:
-    """The CSV ``text`` without the columns ``names`` (comments kept as they are)."""
-    if not names:
-        return text
-    lines = text.decode().splitlines(keepends=True)
-    header = next(i for i, line in enumerate(lines) if not line.startswith("#"))
-    columns = lines[header].rstrip("\n").split(",")
-    keep = [j for j, c in enumerate(columns) if c not in names]
-    for i in range(header, len(lines)):
-        cells = lines[i].rstrip("\n").split(",")
-        lines[i] = ",".join(cells[j] for j in keep) + "\n"
-    return "".join(lines).encode()
 
 
 #: The most poses one simulation may make (a bound on what the command line can be asked to compute).

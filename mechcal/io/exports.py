@@ -17,7 +17,7 @@ import numpy as np
 
 from ..errors import UserError
 from . import csvfile
-from .commands import csv_bytes
+from .csvwrite import csv_bytes
 from .measurements import read_file_bytes, units_from_comments
 
 __all__ = ["design_yaml", "table_csv", "read_table_csv", "Table", "urdf_xml", "UrdfJoint", "OUTSIDE_COLUMN"]

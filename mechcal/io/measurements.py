@@ -30,6 +30,7 @@ from ..core.data import Measurements, channel_factors
 from ..errors import UserError
 from . import csvfile
 from .atomic import atomic_write
+from .csvwrite import csv_bytes
 
 _UNITS_COMMENT = re.compile(r"^#\s*units\s*:\s*(.*)$", re.IGNORECASE)
 OPTIONAL_COLUMNS = ("pose", "line")
@@ -349,24 +350,26 @@ def _netcdf_pose(var, where) -> np.ndarray:
     return labels
 
 
-def measurements_csv(mechanism, data: Measurements, header_comment="") -> bytes:
-    """``data`` as CSV bytes in its own units, with a units comment."""
+def measurements_csv(mechanism, data: Measurements, header_comment="", omit=()) -> bytes:
+    """``data`` as CSV bytes in its own units, with a units comment; without the columns ``omit``
+    (a self-calibration file leaves its unmeasured outputs out)."""
     fl = 1.0 / channel_factors(mechanism.input_kinds, mechanism, data.length_unit, data.angle_unit)
     fo = 1.0 / channel_factors(mechanism.output_kinds, mechanism, data.length_unit, data.angle_unit)
-    cols = ["pose", *mechanism.input_names, *mechanism.output_names]
-    cols += ["line"] if data.line is not None else []
-    out = io.StringIO()
-    if header_comment:
-        for line in header_comment.splitlines():
-            out.write(f"# {line}\n")
-    out.write(f"# units: length={data.length_unit}, angle={data.angle_unit}\n")
-    out.write(",".join(cols) + "\n")
     S, V = data.S * fl, data.V * fo
+    columns = {"pose": np.asarray(data.pose, dtype=np.int64)}
+    columns.update((n, S[:, j]) for j, n in enumerate(mechanism.input_names) if n not in omit)
+    columns.update((n, V[:, j]) for j, n in enumerate(mechanism.output_names) if n not in omit)
+    comments = [*(header_comment.splitlines() if header_comment else []),
+                f"units: length={data.length_unit}, angle={data.angle_unit}"]
+    if data.line is None:
+        return csv_bytes(columns, comments)
+    # Line labels are text: these (small) files are formatted here, floats as repr (shortest, exact).
+    out = io.StringIO()
+    out.write("".join(f"# {c}\n" for c in comments) + ",".join([*columns, "line"]) + "\n")
+    values = list(columns.values())
     for i in range(data.n):
-        vals = [str(int(data.pose[i]))] + [repr(float(x)) for x in S[i]] + [repr(float(x)) for x in V[i]]
-        if data.line is not None:
-            vals.append(str(data.line[i]))
-        out.write(",".join(vals) + "\n")
+        cells = [str(int(values[0][i]))] + [repr(float(v[i])) for v in values[1:]] + [str(data.line[i])]
+        out.write(",".join(cells) + "\n")
     return out.getvalue().encode()
 
 
