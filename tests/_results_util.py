@@ -95,3 +95,32 @@ def serial_results(tmp_path_factory):
     sim = mechcal.simulate(mech, None, inputs=Q, noise=0.005, machine_seed=4, seed=5)
     res, _ = _pipeline_results(folder, mech, sim.data, "{name: serial_mdh}", free="identifiable")
     return res, Q
+
+
+@pytest.fixture(scope="session")
+def compensated_results(tmp_path_factory):
+    """The unmodelled example calibrated and compensated by an output-space residual map: its folder."""
+    import mechcal
+    from mechcal.io.results import write_results
+
+    mech = mechcal.load_mechanism("trijoint_900h")
+    data = mechcal.read_measurements(str(EXAMPLE / "unmodelled_calibration.csv"), mech)
+    sigma = {"xV": 0.002, "yV": 0.002}
+    with pytest.warns(mechcal.FitWarning):
+        result = mechcal.calibrate(mech, data, sigma=sigma)
+    result = mechcal.compensate(mech, data, result, method="residual_map", folds=2,
+                                residual_map={"smoothing": 1e-3}, sigma=sigma)
+    folder = tmp_path_factory.mktemp("compensated") / "results"
+    write_results(result, folder)
+    return folder
+
+
+def stored_map(loaded, T):
+    """The residual map ``e(T)`` of loaded results, rebuilt independently from its stored centres and
+    values (scipy's RBFInterpolator, as the map is defined)."""
+    from scipy.interpolate import RBFInterpolator
+
+    ds = loaded.dataset
+    rbf = RBFInterpolator(ds["map_centres"].values, ds["map_values"].values, kernel="thin_plate_spline",
+                          degree=1, smoothing=float(ds.attrs["map_smoothing_selected"]))
+    return rbf((T - ds["map_offset"].values) / ds["map_scale"].values)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from _cli_util import cli, cli_env  # noqa: F401  (fixtures of the command-line tests)
-from _results_util import example_results, serial_results, xy_table_results  # noqa: F401
+from _results_util import compensated_results, example_results, serial_results, xy_table_results  # noqa: F401
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -7,6 +7,7 @@ import csv
 import numpy as np
 import pytest
 from _cli_util import assert_user_error, snapshot
+from _results_util import stored_map
 
 import mechcal
 from mechcal.core.commanding import Region, predicted_error
@@ -157,42 +158,22 @@ def test_a_redundant_arm_needs_start_values(cli, serial_results, tmp_path):
     assert np.abs(rows[:, 1:7] - Q[:10]).max() < 0.5        # the solution near the start
 
 
-def test_compensated_commands_apply_the_stored_map(example_results, tmp_path):
+def test_compensated_commands_apply_the_stored_map(compensated_results):
     """A residual map in output space: the calibrated model is sent to t - e(t), e rebuilt here from
     the map's stored centres and values (scipy's RBFInterpolator, as the map is defined)."""
-    from scipy.interpolate import RBFInterpolator
-
-    from mechcal.io.results import write_results
-
     mech = mechcal.load_mechanism("trijoint_900h")
-    folder = example_results.parent / "compensated"
-    if not folder.exists():
-        data = mechcal.read_measurements(str(_example("unmodelled_calibration.csv")), mech)
-        sigma = {"xV": 0.002, "yV": 0.002}
-        with pytest.warns(mechcal.FitWarning):
-            result = mechcal.calibrate(mech, data, sigma=sigma)
-        result = mechcal.compensate(mech, data, result, method="residual_map", folds=2,
-                                    residual_map={"smoothing": 1e-3}, sigma=sigma)
-        write_results(result, folder)
-    loaded = mechcal.load_results(folder)
+    loaded = mechcal.load_results(compensated_results)
     assert loaded.compensation is not None and loaded.compensation.method == "residual_map"
     T = pin_plate(mech) * 0.9
     c = loaded.command(T)
     assert c.compensation == "residual_map" and np.isfinite(c.remaining_error)
-    ds = loaded.dataset
-    rbf = RBFInterpolator(ds["map_centres"].values, ds["map_values"].values, kernel="thin_plate_spline",
-                          degree=1, smoothing=float(ds.attrs["map_smoothing_selected"]))
-    e = rbf((T - ds["map_offset"].values) / ds["map_scale"].values)
+    e = stored_map(loaded, T)
     assert np.abs(loaded.forward(c.inputs) - (T - e)).max() < 1e-9
     plain = loaded.command(T, compensate=False)
     assert np.abs(loaded.forward(plain.inputs) - T).max() < 1e-9
     assert np.all(c.total_error > c.predicted_error)
 
 
-def _example(name):
-    from _cli_util import EXAMPLE
-
-    return EXAMPLE / name
 
 
 def test_region_is_the_convex_hull():

@@ -7,7 +7,8 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from _cli_util import EXAMPLE, assert_user_error, snapshot
+from _cli_util import assert_user_error, snapshot
+from _results_util import stored_map
 
 import mechcal
 from mechcal.io.exports import read_table_csv, urdf_xml
@@ -174,32 +175,18 @@ def test_rpy_reproduces_rotations_also_at_the_gimbal_lock():
         assert np.abs(_rot("z", y) @ _rot("y", p) @ _rot("x", r) - R).max() < 1e-15 * 8
 
 
-def test_table_of_compensated_results_reproduces_the_map_at_the_nodes(cli, trijoint, tmp_path):
+def test_table_of_compensated_results_reproduces_the_map_at_the_nodes(cli, compensated_results, trijoint,
+                                                                        tmp_path):
     """With a residual map in output space the table's correction at each node is FK_nom(IK_cal(t - e(t)))
     - t, e rebuilt here from the map's stored centres and values (scipy's RBFInterpolator)."""
-    from scipy.interpolate import RBFInterpolator
-
-    from mechcal.io.results import write_results
-
-    folder = tmp_path / "compensated"
-    data = mechcal.read_measurements(str(EXAMPLE / "unmodelled_calibration.csv"), trijoint)
-    sigma = {"xV": 0.002, "yV": 0.002}
-    with pytest.warns(mechcal.FitWarning):
-        result = mechcal.calibrate(trijoint, data, sigma=sigma)
-    result = mechcal.compensate(trijoint, data, result, method="residual_map", folds=2,
-                                residual_map={"smoothing": 1e-3}, sigma=sigma)
-    write_results(result, folder)
-    proc = cli("export", folder, "-f", "table", "--nodes", "6", "5", "--range", "-500", "500", "-400", "400",
-               "-o", tmp_path / "t.csv", cwd=tmp_path)
+    proc = cli("export", compensated_results, "-f", "table", "--nodes", "6", "5", "--range", "-500", "500",
+               "-400", "400", "-o", tmp_path / "t.csv", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     table = read_table_csv(tmp_path / "t.csv")
-    loaded = mechcal.load_results(folder)
-    ds = loaded.dataset
+    loaded = mechcal.load_results(compensated_results)
     X, Y = np.meshgrid(*table.nodes, indexing="ij")
     T = np.column_stack([X.ravel(), Y.ravel()])
-    rbf = RBFInterpolator(ds["map_centres"].values, ds["map_values"].values, kernel="thin_plate_spline",
-                          degree=1, smoothing=float(ds.attrs["map_smoothing_selected"]))
-    e = rbf((T - ds["map_offset"].values) / ds["map_scale"].values)
+    e = stored_map(loaded, T)
     expected = trijoint.forward(trijoint.nominal, trijoint.inverse(loaded.d, T - e)) - T
     for j, name in enumerate(("dxV", "dyV")):
         assert np.allclose(table.corrections[name].ravel(), expected[:, j], rtol=0, atol=1e-9)
