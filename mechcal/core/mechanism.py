@@ -60,6 +60,7 @@ import numpy as np
 
 from ..errors import DomainError, UserError, describe_rows
 from .design import Design
+from .frames import Frames
 from .kinematics import solve_per_pose
 from .names import GROUPS, declaration_problems
 
@@ -111,6 +112,10 @@ class Mechanism(ABC):
     derived_outputs : tuple of str
         Outputs that are readings, not commands (an encoder on a passive joint):
         targets leave them NaN and the machine reads what it reads there.
+    frames : Frames or None
+        The base-frame parameters and the measured points' parameters
+        (:mod:`mechcal.core.frames`); where declared, the solver estimates them
+        in closed form before the fit (``solver: {initial: auto}``).
     """
 
     name: ClassVar[str] = ""
@@ -121,6 +126,7 @@ class Mechanism(ABC):
     explicit: bool = False
     vectorized_designs: ClassVar[bool] = True
     derived_outputs: tuple = ()
+    frames: Frames | None = None
 
     parameters: Mapping[str, str]
     inputs: Mapping[str, str]
@@ -131,6 +137,10 @@ class Mechanism(ABC):
         problems = declaration_problems(self.declarations(self))
         if problems:
             raise TypeError(f"{type(self).__name__}: {problems[0]}")
+        if self.frames is not None:
+            frame_problems = self.frames.check(self)
+            if frame_problems:
+                raise TypeError(f"{type(self).__name__}: {frame_problems[0]}")
         self.design = design
         self._declared = None
         self._declared = {d.key: d.__get__(self, type(self)) for d in _DECLARED}

@@ -65,6 +65,7 @@ from typing import Annotated, Literal
 import numpy as np
 from pydantic import BeforeValidator, model_validator
 
+from ...core.frames import FramePoint, Frames
 from ...errors import DomainError, UserError, describe_rows
 from ...hookspecs import hookimpl
 from ...io.designs import options_of, packaged_design
@@ -172,6 +173,11 @@ class SerialMDH(SymbolicMechanism):
         self.inputs = {f"q{i}": "angle" if j == "R" else "length" for i, j in enumerate(joints, start=1)}
         outs = ("x", "y", "z") + (("rx", "ry", "rz") if self.measure == "pose" else ())
         self.outputs = {o: "length" if k < 3 else "angle" for k, o in enumerate(outs)}
+        pose = self.measure == "pose"
+        self.frames = Frames(base=BASE_NAMES, points=(FramePoint(
+            outputs=("x", "y", "z"), parameters=TOOL_NAMES,
+            rotation_outputs=("rx", "ry", "rz") if pose else None,
+            rotation_parameters=TOOL_ROTATION_NAMES if self.tool_orientation else None),))
         super().__init__(design)
 
     @classmethod
