@@ -32,6 +32,9 @@ class Design:
         their defaults filled in by the mechanism's options model.
     extras : dict
         Other sections, kept as read: ``pin_plate``, ``manufacturing_errors``, ...
+    input_ranges : dict of str to (float, float)
+        Travel limits of inputs ``name -> (low, high)`` in the design's units
+        (by the input's kind); inputs not listed are unlimited.
     source : str
         Where the design came from (a path or ``"<design>"``), for messages.
     """
@@ -40,6 +43,7 @@ class Design:
     units: Mapping[str, str] = field(default_factory=lambda: {"length": "mm", "angle": "rad"})
     options: Mapping[str, Any] = field(default_factory=dict)
     extras: Mapping[str, Any] = field(default_factory=dict)
+    input_ranges: Mapping[str, tuple] = field(default_factory=dict)
     source: str = "<design>"
 
     def values(self, names, kinds, target_units) -> np.ndarray:

@@ -59,6 +59,7 @@ from typing import Any, ClassVar, Mapping
 import numpy as np
 
 from ..errors import DomainError, UserError, describe_rows
+from . import units as _units
 from .design import Design
 from .frames import Frames
 from .kinematics import solve_per_pose
@@ -199,6 +200,19 @@ class Mechanism(ABC):
     @property
     def parameter_units(self) -> tuple[str, ...]:
         return self.units_of(self.parameter_kinds)
+
+    @property
+    def input_ranges(self) -> dict:
+        """Travel limits ``name -> (low, high)`` in the mechanism's units (the design's ``input_ranges``)."""
+        ranges = getattr(self.design, "input_ranges", None) or {}
+        kinds = dict(zip(self.input_names, self.input_kinds))
+        units = getattr(self.design, "units", None) or {}
+        out = {}
+        for name, (lo, hi) in ranges.items():
+            kind = kinds[name]
+            f = _units.factor(units.get(kind, self.units_of((kind,))[0]), self.units_of((kind,))[0])
+            out[name] = (float(lo) * f, float(hi) * f)
+        return out
 
     @property
     def shape(self) -> dict:
