@@ -6,13 +6,17 @@ Jacobian (``df/dd`` reshaped to ``(2n, 10)``).  Repetitions of all methods are
 interleaved (rotating order) so that machine noise hits them alike; the
 headline is the ratio of the medians, mechcal / scipy.
 
-scipy is run in two ways:
+scipy is run in three ways (all through ``benchmarks/scipy_harness.py``):
 
 * ``scipy-shared``: ``fun`` calls ``f_and_df_dd`` once and keeps ``df/dd`` for
   ``jac`` at the same ``x`` (the same one-call evaluation mechcal uses);
-* ``scipy-split``: ``fun`` calls ``Mechanism.f`` and ``jac`` calls ``f_and_df_dd``.
+* ``scipy-split``: ``fun`` calls ``Mechanism.f`` and ``jac`` calls ``f_and_df_dd``;
+* ``scipy-indep``: as ``scipy-shared`` on the hand-written numpy model of the
+  machine (``benchmarks/independent_models.py``), checked against mechcal's
+  ``f_and_df_dd`` to 1e-10 and timed beside it in the same run.
 
-The faster of the two is the baseline of the headline ratio.
+The faster of the first two is the baseline of the headline ratio; a second
+headline line gives the ratio to ``scipy-indep``.
 
 Run from the repository root::
 
@@ -34,44 +38,29 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from _common import blas_threads, git_state  # noqa: E402
-from scipy.optimize import least_squares  # noqa: E402
+from scipy_harness import Residuals, check_model, independent_model, least_squares_run  # noqa: E402
 
 import mechcal  # noqa: E402
 from mechcal.simulation import pin_plate  # noqa: E402
 
 
-def make_scipy_solvers(mech, S, V, tol):
-    """The two scipy variants as zero-argument callables returning the OptimizeResult."""
-    p = mech.nominal.size
+def make_scipy_solvers(mech, data, tol, report_cost=False):
+    """The scipy variants as zero-argument callables returning a :class:`scipy_harness.ScipyRun`."""
+    plain = Residuals(mech, data)                              # mechcal's model, unit weights
+    independent = Residuals(mech, data, model=independent_model(mech))
+    opts = dict(method="lm", max_nfev=None, report_cost=report_cost, **tol)
 
     def shared():
-        cache = {}
-
-        def fun(x):
-            f, J = mech.f_and_df_dd(x, S, V)
-            cache["x"] = x.copy()
-            cache["J"] = J
-            return f.ravel()
-
-        def jac(x):
-            if "x" in cache and np.array_equal(cache["x"], x):
-                return cache["J"].reshape(-1, p)
-            return mech.f_and_df_dd(x, S, V)[1].reshape(-1, p)
-
-        return least_squares(fun, mech.nominal.copy(), jac=jac, method="lm",
-                             ftol=tol["ftol"], xtol=tol["xtol"], gtol=tol["gtol"], x_scale="jac")
+        return least_squares_run(plain.f_and_jac, plain.x0, **opts)
 
     def split():
-        def fun(x):
-            return mech.f(x, S, V).ravel()
+        return least_squares_run(None, plain.x0, fun=plain.residuals, jac=lambda x: plain.f_and_jac(x)[1],
+                                 **opts)
 
-        def jac(x):
-            return mech.f_and_df_dd(x, S, V)[1].reshape(-1, p)
+    def hand_written():
+        return least_squares_run(independent.f_and_jac, independent.x0, **opts)
 
-        return least_squares(fun, mech.nominal.copy(), jac=jac, method="lm",
-                             ftol=tol["ftol"], xtol=tol["xtol"], gtol=tol["gtol"], x_scale="jac")
-
-    return {"scipy-shared": shared, "scipy-split": split}
+    return {"scipy-shared": shared, "scipy-split": split, "scipy-indep": hand_written}
 
 
 def timed(fn):
@@ -116,16 +105,19 @@ def main(argv=None):
     tol = {"ftol": args.ftol, "xtol": args.xtol, "gtol": args.gtol}
 
     methods = {"mechcal": lambda: mechcal.calibrate(mech, sim.data, ftol=args.ftol, xtol=args.xtol)}
-    methods.update(make_scipy_solvers(mech, S, V, tol))
+    methods.update(make_scipy_solvers(mech, sim.data, tol))
     names = list(methods)
 
-    # --- correctness: same solution?
+    # --- correctness: same solution? (and the hand-written model against mechcal's)
+    model_lines = []
+    check = check_model(independent_model(mech), mech, mech.nominal, S, V, out=model_lines.append,
+                        label="trijoint_900h pin plate, at the nominal (the start of the fit)")
     r = methods["mechcal"]()
     se = r.std_error
     sols = {"mechcal": (r.d, float(r.residual_rms[-1]), r.nfev, "-", r.success, r.message)}
-    for name in names[1:]:
-        res = methods[name]()
-        rms = float(np.sqrt(np.mean(res.fun**2)))
+    for name, run in make_scipy_solvers(mech, sim.data, tol, report_cost=True).items():
+        res = run()
+        rms = float(np.sqrt(res.cost / (2 * n)))              # cost: |r|² over the 2n residuals
         sols[name] = (res.x, rms, res.nfev, res.njev, res.success, res.message)
 
     # --- timing, interleaved, rotating order
@@ -160,6 +152,10 @@ def main(argv=None):
     print(f"cpus {os.cpu_count()}, BLAS threads: {blas_threads()}")
     print(f"tolerances: ftol {args.ftol:g}, xtol {args.xtol:g} (both); gtol {args.gtol:g} (scipy); "
           f"scipy method='lm', x_scale='jac'")
+    print("scipy variants (benchmarks/scipy_harness.py): shared = one f_and_df_dd call for fun and jac; "
+          "split = m.f, then f_and_df_dd; indep = the hand-written model (independent_models.py), shared")
+    for line in model_lines:
+        print(line)
     print()
     print("Solutions (starting from m.nominal)")
     hdr = f"  {'method':<14}{'success':>8}{'nfev':>6}{'njev':>6}{'final RMS [um]':>16}" \
@@ -197,13 +193,19 @@ def main(argv=None):
     floor = r.nfev * t_fdd
     print(f"  mechcal: {r.nfev} x f_and_df_dd = {floor * 1e3:.3f} ms of {med['mechcal'] * 1e3:.3f} ms "
           f"({100 * floor / med['mechcal']:.0f}% evaluation, the rest solver + result assembly)")
-    best = min(names[1:], key=lambda k: med[k])
+    best = min(("scipy-shared", "scipy-split"), key=lambda k: med[k])
     ratio = med["mechcal"] / med[best]
     verdict = ("meets the aim" if ratio <= 0.5
                else "meets the target" if ratio <= 1.0 else "MISSES the target")
+    ratio_ind = med["mechcal"] / med["scipy-indep"]
+    mismatch = "" if check.ok else "; VALUES MISMATCH"
+    print(f"  independent model: {check.t_model * 1e3:.4f} ms per call vs m.f_and_df_dd "
+          f"{check.t_mechcal * 1e3:.4f} ms (ratio {check.ratio:.2f}{mismatch})")
     print()
     print(f"HEADLINE: mechcal / scipy (fastest variant, {best}) = {ratio:.3f}  "
           f"(target <= 1.0, aim 0.5): {verdict}")
+    print(f"HEADLINE (independent baseline): mechcal / scipy-indep (scipy on the hand-written model) = "
+          f"{ratio_ind:.3f}")
 
     if args.profile:
         print()
