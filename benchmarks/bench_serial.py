@@ -38,7 +38,8 @@ import yaml
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from scipy.optimize import least_squares  # noqa: E402
+from _common import git_state  # noqa: E402
+from scipy_harness import Residuals, check_model, independent_model, least_squares_run  # noqa: E402
 
 import mechcal  # noqa: E402
 from mechcal.core.identifiability import identifiable_subset, scaled_rank  # noqa: E402
@@ -60,36 +61,19 @@ def rms3d(P, Q) -> float:
     return float(np.sqrt(np.mean(np.sum(e**2, axis=1))))
 
 
-def scipy_problem(mech, data, free, d_fixed):
-    idx = np.flatnonzero(free)
-    S, V = data.S, data.V
-
-    def full(x):
-        d = d_fixed.copy()
-        d[idx] = x
-        return d
-
-    calls = {"f": 0, "J": 0}
-
-    def fun(x):
-        calls["f"] += 1
-        return mech.f(full(x), S, V).ravel()
-
-    def jac(x):
-        calls["J"] += 1
-        return mech.f_and_df_dd(full(x), S, V)[1][:, :, idx].reshape(-1, idx.size)
-
-    return fun, jac, full, calls
-
-
-def run_scipy(mech, data, free, d0, jac_kind, tight=False):
-    """scipy's LM on the same residuals; returns the solution, scipy's result and the
-    calls actually made (scipy's ``nfev`` leaves out those of its finite differences)."""
-    fun, jac, full, calls = scipy_problem(mech, data, free, d0)
-    tol = dict(xtol=1e-15, ftol=1e-15, gtol=1e-15) if tight else {}
-    sol = least_squares(fun, d0[free], jac=jac if jac_kind == "analytic" else "2-point",
-                        method="lm", **tol)
-    return full(sol.x), sol, calls
+def run_scipy(mech, data, free, d0, jac_kind, tight=False, model=None):
+    """scipy's LM on the same residuals (benchmarks/scipy_harness.py); returns the solution, the
+    harness's :class:`ScipyRun` and the calls made (scipy's ``nfev`` leaves out those of its finite
+    differences).  ``analytic``: f and df/dd from one call, ``jac`` reuses it; ``model``: a
+    hand-written model instead of mechcal's."""
+    res = Residuals(mech, data, free, None, d0, model=model)
+    tol = dict(xtol=1e-15, ftol=1e-15, gtol=1e-15) if tight else dict(xtol=1e-8, ftol=1e-8, gtol=1e-8)
+    if jac_kind == "analytic":
+        run = least_squares_run(res.f_and_jac, res.x0, method="lm", max_nfev=None, **tol)
+    else:
+        run = least_squares_run(None, res.x0, fun=res.residuals, jac="2-point", method="lm", max_nfev=None,
+                                cost=lambda x: float(np.sum(res.residuals(x) ** 2)), **tol)
+    return res.full(run.x), run, run.calls
 
 
 def main(argv=None):
@@ -101,6 +85,11 @@ def main(argv=None):
     names = mech.parameter_names
     print(f"serial_mdh ({''.join(mech.joints)}, {mech.measure}): {len(names)} parameters, "
           f"{cal.n} calibration and {val.n} validation poses from {args.folder}")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    print(f"mechcal at {git_state(root)}; scipy through benchmarks/scipy_harness.py (x_scale='jac')")
+    model = independent_model(mech)
+    check_model(model, mech, mech.nominal, cal.S, cal.V,
+                label="serial_mdh, calibration poses, at the nominal")
 
     # 1. identifiability ------------------------------------------------------
     t = time.perf_counter()
@@ -148,7 +137,7 @@ def main(argv=None):
     print(f"  mechcal / best achievable = {ratio:.6f} ({(ratio - 1) * 100:+.4f} %; target within 2 %)")
     dd = np.abs(res.d - d_best)[free]
     print(f"  mechcal vs the LS optimum: max |parameter difference| {dd.max():.2g} "
-          f"(cost {0.5 * np.sum(res.residual**2):.8g} vs {sol_best.cost:.8g})")
+          f"(cost {0.5 * np.sum(res.residual**2):.8g} vs {0.5 * sol_best.cost:.8g})")
 
     # 4. speed --------------------------------------------------------------------
     d0 = mech.nominal.copy()
@@ -156,6 +145,7 @@ def main(argv=None):
         "mechcal.calibrate": lambda: mechcal.calibrate(mech, cal, free=rep.kept_names),
         "scipy lm, finite differences": lambda: run_scipy(mech, cal, free, d0, "2-point"),
         "scipy lm, analytic Jacobian": lambda: run_scipy(mech, cal, free, d0, "analytic"),
+        "scipy lm, hand-written model": lambda: run_scipy(mech, cal, free, d0, "analytic", model=model),
     }
     times = {k: [] for k in methods}
     outputs = {}
@@ -179,12 +169,12 @@ def main(argv=None):
             d_k, evals = out.d, f"{out.nfev}"
         else:
             d_k, _, calls = out
-            evals = f"{calls['f']}" + (f"+{calls['J']}J" if calls["J"] else "")
+            evals = f"{calls['evals']}fJ" if "evals" in calls else f"{calls['fun']}"
         med = np.median(times[k])
         print(f"  {k:<30} {med * 1e3:9.3f} {evals:>7} {rms3d(mech.forward(d_k, val.S), p_true):11.5f} "
               f"{med / base:10.2f}x")
     print("  (evals: mechcal: linearisations, each f and df/dd on all poses; scipy: calls of the "
-          "residuals + of the analytic Jacobian, counted)")
+          "residuals (finite differences), or fJ: evaluations of f and df/dd together, jac reusing fun's)")
 
 
 if __name__ == "__main__":
