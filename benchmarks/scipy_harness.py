@@ -380,12 +380,17 @@ def _rel(a, b) -> float:
 
 
 def _rel_columns(a, b) -> float:
-    """The largest per-column relative error of Jacobians ``(n, m, p)`` (zero columns: against all)."""
+    """The largest per-column relative error of Jacobians ``(n, m, p)``.
+
+    Each column against its own largest value, but at least ``1e-3`` of the whole
+    Jacobian's: a column that vanishes at this design (a tool point on a joint axis)
+    holds rounding only (1e-13 of the positions), which no relative error can compare.
+    """
     a, b = np.asarray(a, float), np.asarray(b, float)
     diff = np.abs(a - b).max(axis=(0, 1))
     ref = np.abs(b).max(axis=(0, 1))
-    whole = float(ref.max()) if ref.size else 1.0
-    return float(np.max(diff / np.where(ref > 0, ref, whole), initial=0.0))
+    floor = 1e-3 * float(ref.max(initial=0.0)) or 1.0
+    return float(np.max(diff / np.maximum(ref, floor), initial=0.0))
 
 
 def _central_differences(model, d, S, V):
