@@ -32,7 +32,7 @@ converged on.
 Run from the repository root::
 
     python benchmarks/bench_convergence.py [--quick] [--cases 300] [--seed 1] [--jobs 1] [--csv PATH]
-        [--step-control lm|dogleg] [--max-iterations N]
+        [--step-control lm|dogleg] [--max-iterations N] [--offsets magnitude|per-axis]
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path[:0] = [p for p in (HERE, os.path.dirname(HERE)) if p not in sys.path]
 
 from _common import blas_threads, git_state  # noqa: E402
-from convergence_cases import COMBOS, FAMILIES, MEASURES, combo_of, design_of, make_case  # noqa: E402
+from convergence_cases import COMBOS, FAMILIES, MEASURES, OFFSETS, combo_of, design_of, make_case  # noqa: E402
 from scipy_harness import Residuals, check_model, independent_model, least_squares_run, whitened_cost  # noqa: E402
 
 import mechcal  # noqa: E402
@@ -128,7 +128,7 @@ def run_case(job) -> dict:
     index, seed, opts = job
     family, measure = combo_of(index)
     mech = mechanism(family, measure)
-    case = make_case(mech, family, measure, index, seed)
+    case = make_case(mech, family, measure, index, seed, opts["offsets"])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         rep = identifiable_subset(mech, case.data, sigma=case.sigma)
@@ -296,7 +296,7 @@ def write_csv(rows, path):
     os.replace(tmp, path)
 
 
-def model_checks(indices, seed, rounds):
+def model_checks(indices, seed, rounds, offsets):
     """The hand-written arm model against mechcal on the first case of each family and measurement."""
     ok = True
     seen = set()
@@ -306,7 +306,7 @@ def model_checks(indices, seed, rounds):
             continue
         seen.add(combo)
         mech = mechanism(*combo)
-        case = make_case(mech, *combo, i, seed)
+        case = make_case(mech, *combo, i, seed, offsets)
         c = check_model(independent_model(mech), mech, mech.nominal, case.data.S, case.data.V, rounds=rounds,
                         label=f"{combo[0]} ({''.join(mech.joints)}) {combo[1]}, case {i}, at the nominal")
         ok &= c.ok
@@ -325,6 +325,9 @@ def main(argv=None):
                     help="passed to mechcal.calibrate(step_control=...) (where it has the keyword)")
     ap.add_argument("--max-iterations", type=int, default=None,
                     help="mechcal's iteration limit (default: mechcal's own)")
+    ap.add_argument("--offsets", choices=OFFSETS, default="magnitude",
+                    help="base and tool offsets: uniform length/angle up to the limits (default), or each "
+                         "coordinate uniform within them (larger)")
     args = ap.parse_args(argv)
     if args.cases < 1 or args.jobs < 1:
         ap.error("--cases and --jobs must be >= 1")
@@ -335,17 +338,18 @@ def main(argv=None):
         return 2
     n = 20 if args.quick else args.cases
     opts = {"has_initial": "initial" in keywords, "step_control": args.step_control,
-            "max_iterations": args.max_iterations}
+            "max_iterations": args.max_iterations, "offsets": args.offsets}
     print("bench_convergence: mechcal's solver from the design vs scipy least_squares, simulated serial arms")
     print(f"mechcal {mechcal.__version__} at {git_state(os.path.dirname(HERE))}; numpy {np.__version__}, "
           f"scipy {__import__('scipy').__version__}; BLAS threads: {blas_threads()}; {os.cpu_count()} CPUs, "
           f"{args.jobs} job(s)")
     start = "(keyword)" if opts["has_initial"] else "(no initial keyword: the default start)"
-    print(f"{n} cases, seed {args.seed}; mechcal: initial=design {start}, initial=auto "
+    print(f"{n} cases, seed {args.seed}, offsets {args.offsets}; mechcal: initial=design {start}, "
+          f"initial=auto "
           f"{'yes' if opts['has_initial'] else 'n/a'}, step_control {args.step_control or 'default'}, "
           f"max_iterations {args.max_iterations or 'default'}; scipy lm/trf: ftol=xtol=gtol={SCIPY_TOL:g}, "
           f"x_scale='jac', max_nfev={MAX_NFEV}, analytic Jacobian, from the design")
-    if not model_checks(range(n), args.seed, 3 if args.quick else 5):
+    if not model_checks(range(n), args.seed, 3 if args.quick else 5, args.offsets):
         print("the hand-written model disagrees with mechcal: stopping", file=sys.stderr)
         return 1
     jobs = [(i, args.seed, opts) for i in range(n)]

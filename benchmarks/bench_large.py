@@ -15,8 +15,9 @@ of one job only:
    linearisation cannot avoid), so ``time / (nfev x sweep)`` is the solver's
    overhead factor, robust to machine speed;
 4. ``scipy``     : (unless ``--no-scipy``) scipy.optimize.least_squares(method='lm')
-   on the full stacked residuals and analytic Jacobian, the same run's
-   reference for time and memory.
+   on the full stacked residuals and analytic Jacobian (``scipy_harness.py``:
+   one evaluation for ``fun`` and ``jac``), the same run's reference for time
+   and memory.
 
 Aims: calibration <= 10 s, peak RSS of the calibration process <= 500 MB.
 
@@ -132,31 +133,16 @@ def child_calibrate(args):
 
 def child_scipy(args):
     import numpy as np
-    from scipy.optimize import least_squares
+    from scipy_harness import Residuals, least_squares_run
 
     mechcal, mech, data, d_true = _load(args)
-    S, V, p = data.S, data.V, mech.nominal.size
-    cache = {}
-
-    def fun(x):
-        cache.clear()            # drop the old Jacobian before computing the new one
-        f, J = mech.f_and_df_dd(x, S, V)
-        cache["x"], cache["J"] = x.copy(), J
-        return f.ravel()
-
-    def jac(x):
-        if "x" in cache and np.array_equal(cache["x"], x):
-            return cache["J"].reshape(-1, p)
-        return mech.f_and_df_dd(x, S, V)[1].reshape(-1, p)
-
+    res = Residuals(mech, data)              # unit weights; f and df/dd from one call, cached on x
     before = peak_rss_kb()
-    t0 = time.perf_counter()
-    res = least_squares(fun, mech.nominal.copy(), jac=jac, method="lm", ftol=1e-10, xtol=1e-10,
-                        gtol=1e-10, x_scale="jac")
-    dt = time.perf_counter() - t0
-    return {"time": dt, "nfev": int(res.nfev), "njev": int(res.njev or 0), "success": bool(res.success),
-            "message": str(res.message), "rms_um": float(np.sqrt(np.mean(res.fun**2))) * 1e3,
-            "d": [float(x) for x in res.x], "peak_before_kb": before, "peak_kb": peak_rss_kb()}
+    run = least_squares_run(res.f_and_jac, res.x0, method="lm", ftol=1e-10, xtol=1e-10, gtol=1e-10,
+                            x_scale="jac", max_nfev=None)
+    return {"time": run.time, "nfev": run.nfev, "njev": run.njev, "success": run.success,
+            "message": run.message, "rms_um": float(np.sqrt(np.mean(run.fun**2))) * 1e3,
+            "d": [float(x) for x in run.x], "peak_before_kb": before, "peak_kb": peak_rss_kb()}
 
 
 CHILDREN = {"simulate": child_simulate, "baseline": child_baseline, "calibrate": child_calibrate,

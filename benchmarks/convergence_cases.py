@@ -12,6 +12,11 @@ nominal design the way real ones do when a user first calibrates them:
 * every joint offset ``theta_i`` off by U(-0.1, 0.1) rad and every length
   ``a_i``, ``d_i`` by U(-5, 5) mm (``alpha_i`` exact).
 
+With ``offsets="per-axis"`` the base and tool offsets are drawn per
+coordinate instead: each of ``base_x, base_y, base_z`` U(±500) mm, each of
+``base_rz, base_ry, base_rx`` U(±45) deg, each tool coordinate U(±200) mm
+(larger: up to 0.87 m, about 80 deg and 0.35 m).
+
 20 to 60 poses, joint values uniform in each family's ranges, measured with
 0.5 mm (x, y, z) and 1 mrad (rx, ry, rz: added to the rotation vector, as
 ``mechcal.simulate`` adds it) normal noise.  Everything of case ``k`` comes
@@ -107,7 +112,10 @@ def _direction(rng):
     return v / np.linalg.norm(v)
 
 
-def true_parameters(mech, rng):
+OFFSETS = ("magnitude", "per-axis")
+
+
+def true_parameters(mech, rng, offsets="magnitude"):
     """``(d_true, base offset mm, base angle deg, tool offset mm)`` drawn from ``rng`` (see the module)."""
     from scipy.spatial.transform import Rotation
 
@@ -118,23 +126,34 @@ def true_parameters(mech, rng):
         d[names.index(f"theta{i}")] += rng.uniform(-THETA_RAD, THETA_RAD)
         d[names.index(f"a{i}")] += rng.uniform(-LENGTH_MM, LENGTH_MM)
         d[names.index(f"d{i}")] += rng.uniform(-LENGTH_MM, LENGTH_MM)
+    base = [names.index(n) for n in ("base_x", "base_y", "base_z", "base_rz", "base_ry", "base_rx")]
+    tool_idx = [names.index(n) for n in ("tool_x", "tool_y", "tool_z")]
+    nominal_rot = Rotation.from_euler("ZYX", d[base[3:]])
+    if offsets == "per-axis":
+        shift = rng.uniform(-BASE_MM, BASE_MM, 3)
+        d[base[:3]] += shift
+        d[base[3:]] += np.radians(rng.uniform(-BASE_DEG, BASE_DEG, 3))
+        angle = (nominal_rot.inv() * Rotation.from_euler("ZYX", d[base[3:]])).magnitude()
+        tool = rng.uniform(-TOOL_MM, TOOL_MM, 3)
+        d[tool_idx] += tool
+        return d, float(np.linalg.norm(shift)), float(np.degrees(angle)), float(np.linalg.norm(tool))
+    if offsets != "magnitude":
+        raise ValueError(f"offsets: one of {OFFSETS}, got {offsets!r}")
     shift = rng.uniform(0.0, BASE_MM)
     angle = np.radians(rng.uniform(0.0, BASE_DEG))
-    base = [names.index(n) for n in ("base_x", "base_y", "base_z", "base_rz", "base_ry", "base_rx")]
     d[base[:3]] += shift * _direction(rng)
-    nominal_rot = Rotation.from_euler("ZYX", d[base[3:]])
     d[base[3:]] = (nominal_rot * Rotation.from_rotvec(angle * _direction(rng))).as_euler("ZYX")
     tool = rng.uniform(0.0, TOOL_MM)
-    d[[names.index(n) for n in ("tool_x", "tool_y", "tool_z")]] += tool * _direction(rng)
+    d[tool_idx] += tool * _direction(rng)
     return d, float(shift), float(np.degrees(angle)), float(tool)
 
 
-def make_case(mech, family, measure, index, seed) -> Case:
+def make_case(mech, family, measure, index, seed, offsets="magnitude") -> Case:
     """Case ``index``: truth, poses and noisy data of ``mech`` (the family's arm, measured so)."""
     import mechcal
 
     rng = np.random.default_rng([int(seed), int(index)])
-    d_true, base_mm, base_deg, tool_mm = true_parameters(mech, rng)
+    d_true, base_mm, base_deg, tool_mm = true_parameters(mech, rng, offsets)
     n = int(rng.integers(POSES[0], POSES[1] + 1))
     lo, hi = np.array(FAMILIES[family]["ranges"], float).T
     S = lo + (hi - lo) * rng.uniform(size=(n, len(lo)))

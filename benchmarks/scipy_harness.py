@@ -212,6 +212,7 @@ def fun_and_jac(f_and_jac):
 
     def evaluate(x):
         calls["evals"] += 1
+        cache["x"] = cache["J"] = None         # the old Jacobian goes first: one in memory at a time
         r, J = f_and_jac(x)
         cache["x"], cache["J"] = np.array(x, copy=True), J
         return r, J
@@ -234,8 +235,9 @@ def fun_and_jac(f_and_jac):
 class ScipyRun:
     """One ``least_squares`` run: the solution, its cost and how it got there.
 
-    ``cost`` is the whitened residual sum of squares at ``x`` (recomputed with the
-    ``cost`` callable given to :func:`least_squares_run`, default ``|r(x)|²``);
+    ``cost`` is the whitened residual sum of squares at ``x`` (from the ``cost``
+    callable given to :func:`least_squares_run`, default ``|fun|²`` with ``fun``
+    scipy's final residual vector, None if scipy raised);
     ``status``/``message``/``success`` are scipy's (status ``-99``: scipy raised,
     ``error`` says what); ``time`` is the wall time of the ``least_squares`` call (s).
     """
@@ -251,6 +253,7 @@ class ScipyRun:
     method: str
     calls: dict = field(default_factory=dict)
     error: str | None = None
+    fun: np.ndarray | None = None
 
 
 def least_squares_run(f_and_jac, x0, *, method="lm", ftol=1e-12, xtol=1e-12, gtol=1e-12, x_scale="jac",
@@ -259,8 +262,8 @@ def least_squares_run(f_and_jac, x0, *, method="lm", ftol=1e-12, xtol=1e-12, gto
 
     ``fun``/``jac`` override the shared pair (e.g. ``fun=res.residuals, jac='2-point'``
     for finite differences; ``f_and_jac`` may then be None).  ``cost(x)`` gives the
-    reported cost (default ``|r(x)|²`` from one more evaluation, outside ``time``);
-    ``report_cost=False`` skips it (``cost`` NaN: for timing loops).
+    reported cost (default ``|r(x)|²``: scipy's final residuals, or one more
+    evaluation where scipy raised); ``report_cost=False`` skips it (``cost`` NaN).
     """
     from scipy.optimize import least_squares
 
@@ -291,16 +294,18 @@ def least_squares_run(f_and_jac, x0, *, method="lm", ftol=1e-12, xtol=1e-12, gto
             sol = least_squares(tracked, np.array(x0, float), jac=jac, method=method, ftol=ftol, xtol=xtol,
                                 gtol=gtol, x_scale=x_scale, max_nfev=max_nfev, **kwargs)
         elapsed = time.perf_counter() - t0
-        x, nfev, njev = sol.x, int(sol.nfev), int(sol.njev or 0)
+        x, nfev, njev, final = sol.x, int(sol.nfev), int(sol.njev or 0), sol.fun
         status, message, success, error = int(sol.status), str(sol.message), bool(sol.success), None
     except Exception as exc:                  # noqa: BLE001 - a solver that raises has failed the case
         elapsed = time.perf_counter() - t0
-        x, nfev, njev = np.array(last["x"], float), calls.get("fun", 0), calls.get("jac", 0)
+        x, nfev, njev, final = np.array(last["x"], float), calls.get("fun", 0), calls.get("jac", 0), None
         status, message, success = -99, f"raised {type(exc).__name__}", False
         error = f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
     counted = dict(calls)
     if not report_cost:
         c = float("nan")
+    elif cost is None and final is not None:
+        c = float(np.sum(np.square(final)))
     elif cost is None:
         try:
             r = (f_and_jac(x)[0] if f_and_jac is not None else fun(x))
@@ -311,7 +316,7 @@ def least_squares_run(f_and_jac, x0, *, method="lm", ftol=1e-12, xtol=1e-12, gto
         c = float(cost(x))
     if report_cost and not np.isfinite(c):
         c = float("inf")
-    return ScipyRun(x, c, nfev, njev, status, message, success, elapsed, method, counted, error)
+    return ScipyRun(x, c, nfev, njev, status, message, success, elapsed, method, counted, error, final)
 
 
 # ---------------------------------------------------------------------------- independent models
