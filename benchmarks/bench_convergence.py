@@ -33,6 +33,7 @@ Run from the repository root::
 
     python benchmarks/bench_convergence.py [--quick] [--cases 300] [--seed 1] [--jobs 1] [--csv PATH]
         [--step-control lm|dogleg] [--max-iterations N] [--offsets magnitude|per-axis]
+        [--free-set design|truth]
 """
 
 from __future__ import annotations
@@ -131,7 +132,8 @@ def run_case(job) -> dict:
     case = make_case(mech, family, measure, index, seed, opts["offsets"])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        rep = identifiable_subset(mech, case.data, sigma=case.sigma)
+        at = None if opts["free_set"] == "design" else case.d_true
+        rep = identifiable_subset(mech, case.data, sigma=case.sigma, d=at)
     n_eq = case.data.n * len(mech.constraint_names)
     row = {"case": index, "family": family, "joints": "".join(mech.joints), "measure": measure,
            "n_poses": case.data.n, "n_equations": n_eq, "n_params": len(mech.parameter_names),
@@ -232,7 +234,7 @@ def summary(rows):
     print(f"\n  best fit within noise (sqrt(best cost / dof) within the verdict's limit): "
           f"{within}/{len(rows)} "
           f"cases;\n  best cost above the cost at the true parameters on {above} "
-          f"(there the free set chosen at the design fits worse than the truth)")
+          f"(there the free set fits worse than the truth)")
 
 
 def _median(rows, s, key, conv_only, scale=1.0) -> str:
@@ -325,6 +327,9 @@ def main(argv=None):
                     help="passed to mechcal.calibrate(step_control=...) (where it has the keyword)")
     ap.add_argument("--max-iterations", type=int, default=None,
                     help="mechcal's iteration limit (default: mechcal's own)")
+    ap.add_argument("--free-set", choices=("design", "truth"), default="design",
+                    help="the free set: identifiable at the design (default, as users have it) or at the "
+                         "true parameters (a diagnostic: what a free set the truth supports does)")
     ap.add_argument("--offsets", choices=OFFSETS, default="magnitude",
                     help="base and tool offsets: uniform length/angle up to the limits (default), or each "
                          "coordinate uniform within them (larger)")
@@ -338,13 +343,14 @@ def main(argv=None):
         return 2
     n = 20 if args.quick else args.cases
     opts = {"has_initial": "initial" in keywords, "step_control": args.step_control,
-            "max_iterations": args.max_iterations, "offsets": args.offsets}
+            "max_iterations": args.max_iterations, "offsets": args.offsets, "free_set": args.free_set}
     print("bench_convergence: mechcal's solver from the design vs scipy least_squares, simulated serial arms")
     print(f"mechcal {mechcal.__version__} at {git_state(os.path.dirname(HERE))}; numpy {np.__version__}, "
           f"scipy {__import__('scipy').__version__}; BLAS threads: {blas_threads()}; {os.cpu_count()} CPUs, "
           f"{args.jobs} job(s)")
     start = "(keyword)" if opts["has_initial"] else "(no initial keyword: the default start)"
-    print(f"{n} cases, seed {args.seed}, offsets {args.offsets}; mechcal: initial=design {start}, "
+    print(f"{n} cases, seed {args.seed}, offsets {args.offsets}, free set identifiable at the "
+          f"{args.free_set}; mechcal: initial=design {start}, "
           f"initial=auto "
           f"{'yes' if opts['has_initial'] else 'n/a'}, step_control {args.step_control or 'default'}, "
           f"max_iterations {args.max_iterations or 'default'}; scipy lm/trf: ftol=xtol=gtol={SCIPY_TOL:g}, "
