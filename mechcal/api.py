@@ -7,19 +7,16 @@ then hands the validated values to the engine or to a stage.
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 
 from . import dataset as _dataset  # noqa: F401  (provides Result.dataset)
 from ._version import __version__
-from .core.calibrate import solve
 from .core.data import Measurements, combine
 from .core.mechanism import Mechanism
 from .core.observability import candidates_from_targets, observability
 from .core.selection import select_poses
 from .core.solver import SolverOptions
-from .errors import DomainError, FitWarning, UserError
+from .errors import UserError
 from .io.measurements import read_measurements as _read_measurements
 from .io.models import check_keywords
 from .pipeline.run import run_pipeline as _run_pipeline
@@ -28,7 +25,7 @@ from .plugins import registry
 from .results.loaded import load_results
 from .results.montecarlo import monte_carlo
 from .simulation import simulate
-from .stages.calibration.diagnosis import every_pose_off, explain_error, with_causes
+from .stages.calibration import CalibrationSettings, calibration_step
 from .stages.calibration.settings import Gauge, Parameters, Solver, Weights
 from .stages.compensation import CompensationSettings, run_compensation
 from .stages.subspace import run_modified
@@ -116,8 +113,8 @@ def calibrate(mechanism, data, *, free=None, fixed=None, sigma=None, d0=None,
               loss: str = _S.loss, loss_scale=_S.loss_scale, max_iterations: int = _S.max_iterations,
               ftol: float = _S.ftol, xtol: float = _S.xtol,
               rcond: float = _S.rcond, scaling: str = _S.scaling, chunk_size: int = _S.chunk_size,
-              outlier_factor: float = _S.outlier_factor, validation=None, provenance=None,
-              callback=None, gauge=None):
+              outlier_factor: float = _S.outlier_factor, step_control: str = _S.step_control,
+              initial: str = _S.initial, validation=None, provenance=None, callback=None, gauge=None):
     """Calibrate ``mechanism`` on ``data`` by Gauss-Newton with the SVD.
 
     Parameters
@@ -138,12 +135,20 @@ def calibrate(mechanism, data, *, free=None, fixed=None, sigma=None, d0=None,
     sigma : dict, optional
         Standard deviation of each measured channel, in the data's units.
     d0 : array_like (p,), optional
-        Start values (default: the nominal design).
+        Start values (default: chosen by ``initial``); ``Result.d_start``
+        records the start used, ``Result.start`` how it was chosen.
     max_iterations, ftol, xtol, rcond, scaling, chunk_size, outlier_factor, loss, loss_scale
         The solver's settings, as in a pipeline's ``solver:`` block
         (:class:`mechcal.core.solver.SolverOptions` says what each means;
         ``loss``: ``linear``, ``huber``, ``soft_l1``, ``cauchy`` or ``tukey``,
         see :mod:`mechcal.core.robust`).
+    step_control : {'lm', 'dogleg'}
+        What follows a Gauss-Newton step that raises the cost: Levenberg-Marquardt
+        damping (default) or a dogleg trust region (docs/method.md).
+    initial : {'auto', 'design'}
+        ``auto`` (default): where the mechanism declares frames (a serial arm's
+        base frame and tool point), start from their closed-form estimate if it
+        fits better than the design; ``design``: start at the design.
     validation : Measurements or list of Measurements, optional
         Held-out poses: residuals before and after are reported.
     provenance : dict, optional
@@ -173,23 +178,19 @@ def calibrate(mechanism, data, *, free=None, fixed=None, sigma=None, d0=None,
     """
     params = check_keywords(Parameters, free=_free_names(mechanism, "all" if free is None else free),
                             fixed=list(fixed or []))
-    if sigma is not None:
-        check_keywords(Weights, sigma=sigma)
-    hold = check_keywords(Gauge, hold=list(gauge or [])).hold
+    weights = None if sigma is None else check_keywords(Weights, sigma=sigma)
+    hold = check_keywords(Gauge, hold=list(gauge or []))
     solver = check_keywords(Solver, max_iterations=max_iterations, ftol=ftol, xtol=xtol, rcond=rcond,
                             scaling=scaling, chunk_size=chunk_size, outlier_factor=outlier_factor,
-                            loss=loss, loss_scale=loss_scale)
+                            loss=loss, loss_scale=loss_scale, step_control=step_control, initial=initial)
     prov = {"mechcal_version": __version__, **(provenance or {})}
     data = _combined(data)
     validation = None if validation is None else _combined(validation)
-    _suspect_data(mechanism, data, d0)
-    result = solve(mechanism, data, free=params.free, fixed=params.fixed, sigma=sigma, d0=d0,
-                   options=solver.options(), validation=validation, provenance=prov, callback=callback,
-                   gauge=hold)
-    result = with_causes(result, mechanism, data)
-    if result.verdict.code != "explains":
-        warnings.warn(result.verdict.text(), FitWarning, stacklevel=2)
-    return result
+    if not isinstance(data, Measurements):
+        raise TypeError("data: expected Measurements (see mechcal.read_measurements)")
+    settings = CalibrationSettings(params, weights, solver, hold)
+    return calibration_step(mechanism, data, settings, d0=d0, validation=validation, provenance=prov,
+                            callback=callback).result
 
 
 def _combined(data):
@@ -200,22 +201,6 @@ def _combined(data):
                             key="data")
         return combine(data)
     return data
-
-
-def _suspect_data(mechanism, data, d0):
-    """Before a fit from the design: every pose far off for a reason found, or out of the domain."""
-    if d0 is not None or not isinstance(data, Measurements) or data.self_calibration:
-        return          # (unmeasured outputs: the poses are solved, and reported, in the fit)
-    with np.errstate(all="ignore"):
-        f, outside = mechanism.evaluate_f(mechanism.nominal, data.S, data.V)
-    bad = mechanism._outside(f, outside)
-    if bad.sum() > data.n // 2:
-        try:
-            mechanism.raise_domain(bad)
-        except DomainError as exc:
-            raise explain_error(exc.located(data.source), mechanism, data) from None
-    if not bad.any():
-        every_pose_off(mechanism, data, f)
 
 
 def modified_calibration(mechanism: Mechanism, data, result, *, sigma=None,

@@ -243,10 +243,16 @@ def test_calibrate_free_identifiable(ur10, ur10_poses, ur10_report):
     import mechcal
 
     S, _, V = ur10_poses
-    res = mechcal.calibrate(ur10, from_arrays(ur10, S, V), free="identifiable")
+    data = from_arrays(ur10, S, V)
+    res = mechcal.calibrate(ur10, data, free="identifiable", initial="design")
     np.testing.assert_array_equal(res.free, ur10_report.kept)
     ident = getattr(res, "identifiability", None) or res.extra.get("identifiability")
     assert res.rank == 25 and ident.fixed == ur10_report.fixed
+    # From the closed-form start the set is the one identifiable there, of the same size.
+    auto = mechcal.calibrate(ur10, data, free="identifiable")
+    there = identifiable_subset(ur10, data, d=auto.d_start)
+    assert auto.start.initial == "auto" and auto.rank == 25
+    np.testing.assert_array_equal(auto.free, there.kept)
 
 
 @needs_wiring

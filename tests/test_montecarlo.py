@@ -268,3 +268,27 @@ def test_self_calibration_data_refused(example):
     mech, data = example
     with pytest.raises(UserError, match="self-calibration"):
         monte_carlo(mech, dataclasses.replace(data, unmeasured=("xV",)), 5, sigma=SIGMA)
+
+
+# ----------------------------------------------------------------------------- one set of rules
+def test_robust_loss_matches_calibrate(example):
+    """A robust loss in the batch: each draw's reweighted passes with its own scale, as calibrate's."""
+    from mechcal.core.solver import SolverOptions
+
+    mech, data = example
+    mc = core_mc.monte_carlo(mech, data, 12, sigma=SIGMA, seed=5, options=SolverOptions(loss="huber"))
+    assert (mc.status > 0).all()
+    assert mc.reference.loss.name == "huber"
+    assert_same_as_calibrate(mech, mc, SIGMA, loss="huber")
+
+
+def test_damped_draws_match_calibrate():
+    """Draws that need damped steps from a far start take the single solver's trials."""
+    from test_step_control import Growth, growth_data
+
+    mech = Growth(Growth.default_design())
+    data = growth_data(mech)
+    sigma = {"x": 0.01}
+    mc = quiet(core_mc.monte_carlo, mech, data, 8, sigma=sigma, seed=2)
+    assert (mc.status > 0).all() and (mc.n_iterations > 5).all()
+    assert_same_as_calibrate(mech, mc, sigma)

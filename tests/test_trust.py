@@ -269,7 +269,9 @@ NULLS = {"d2 - d4", "d3 - d4", "a1 - base_x", "d1 - base_z", "theta1 - base_rz",
 def test_ur10_all_free_rank_25(ur10_data, rcond):
     mech, cal, val = ur10_data
     with pytest.warns(mechcal.RankDeficiencyWarning, match="rank 25 of 33"):
-        r = mechcal.calibrate(mech, cal, free="all", rcond=rcond, validation=val)
+        # At the design the structural null directions are the named pairs (with the frames
+        # estimated first they mix the base's coordinates as the estimated base turns).
+        r = mechcal.calibrate(mech, cal, free="all", rcond=rcond, validation=val, initial="design")
     assert r.rank == 25 and r.success and len(r.null_space) == 8
     texts = {nd.text for nd in r.null_space}
     # The named directions span the structural null space: each expected combination is one of
@@ -299,13 +301,13 @@ def test_identifiable_reuses_the_first_linearisation(ur10_data, monkeypatch):
     calls = {"n": 0}
     original = CalibrationProblem.linearize
 
-    def counted(self, d):
+    def counted(self, d, state=None):
         calls["n"] += 1
-        return original(self, d)
+        return original(self, d, state)
 
     monkeypatch.setattr(CalibrationProblem, "linearize", counted)
-    a = quiet(mechcal.calibrate, mech, cal, free="identifiable")
+    a = quiet(mechcal.calibrate, mech, cal, free="identifiable", initial="design")
     n_ident = calls["n"]
     calls["n"] = 0
-    b = quiet(mechcal.calibrate, mech, cal, free=a.identifiability.kept_names)
+    b = quiet(mechcal.calibrate, mech, cal, free=a.identifiability.kept_names, initial="design")
     assert n_ident == calls["n"] and np.allclose(a.d, b.d, rtol=1e-9, atol=1e-9)

@@ -2,21 +2,15 @@
 
 The data sets (noise draws: :mod:`mechcal.core.montecarlo`) share the
 problem's poses, weights and free parameters and differ in their measured
-values.  Every rule of the single solver is applied per data set: the start
-values, the least-squares (minimum-norm) step halved while poses leave the
-domain, the stopping rule (``ftol``, ``xtol``, the rejected step, ``ATOP``),
-the rank rules (rounding, gap, the rank at the nominal design as a cap) and
-the covariance ``s² (JᵀJ)⁺``.  A data set that has stopped stops moving.
-
-**Evaluation.**  For an explicit mechanism with exact inputs ``f = v - g(d, s)``:
-``f`` and ``df/dd`` of a population of designs come from one call of
-:meth:`Mechanism.f_and_df_dd_batch` on the noise-free outputs, a data set's
-residual is that plus its output noise, whitened by
-:meth:`CalibrationProblem.whiten_batch` (as the subspace stage does); the
-start values are common, so their Jacobian is evaluated once.  Otherwise
-(implicit constraints, uncertain inputs: the contract has no population
-evaluation with per-design inputs or outputs) each data set is linearised by
-its own :class:`CalibrationProblem`, the single solver's whitening and QR.
+values (:mod:`mechcal.core.batch_linearization` evaluates them).  Every rule
+of the single solver is applied per data set, from the one place it is
+written (:mod:`mechcal.core.step_control`): the start values, the undamped
+minimum-norm step first (halved while poses leave the domain), damped steps
+(Levenberg-Marquardt or dogleg) only after it fails, the acceptance and
+stopping rules (``ftol``, ``xtol``, ``ATOP``), the rank rules (rounding, gap,
+the rank at the nominal design as a cap), a robust loss's reweighted passes
+with each data set's own scale, and the covariance ``s² (JᵀJ)⁺``.  A data set
+that has stopped stops moving.
 
 **Linear algebra.**  The column-scaled normal matrix ``G = D JᵀJ D`` (unit
 diagonal) and ``D Jᵀ F`` come from one batched product.  Where the bound
@@ -29,44 +23,35 @@ the last steps are below 1e-4 of a standard error; the fixed point, where
 by every rule of :mod:`mechcal.core.rank` (the smallest relative singular
 value of ``J`` exceeds 1e-5 > ``WEAK``).  Every other data set (near or exactly
 rank deficient) takes the single solver's route: the QR of ``[J | F]``, the SVD
-of the scaled ``R`` and :func:`decide_ranks`.
+of the scaled ``R`` and :func:`decide_ranks`.  Damped steps, rare and far from
+the solution, come from the eigendecomposition of the scaled ``G`` (the
+components beyond the rank left out, as in the single solver).
 """
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import DomainError, checkpoint
+from ..errors import checkpoint
+from . import step_control as sc
+from .batch_linearization import BatchLinearisation, batch_evaluator, decide_ranks
 from .common import column_scale
-from .rank import GAP, ROUNDING, WEAK
-from .solver import ATOP, ATOP_STATISTICAL, SolverOptions, Status, StepSVD
+from .rank import WEAK
+from .robust import DEFAULT_K, MAD_TO_SIGMA
+from .solver import SolverOptions, Status, StepSVD
+from .step_control import Damping
 from .uncertainty import analyse
 
-#: Poses evaluated in one population call (designs per call = this // n): cache-sized arrays.
-CHUNK_POSES = 4096
+__all__ = ["BatchGaussNewton", "BatchSolution", "FAILED", "decide_ranks", "BatchLinearisation"]
+
 #: Normal matrices whose condition bound is at most this are solved directly (module docstring).
 FAST_CONDITION = 1e10
-#: ``status`` of a data set whose step left the model's domain even after halving (no solution).
+#: ``status`` of a data set whose steps all left the model's domain (no solution).
 FAILED = -1
-
-
-def decide_ranks(sigma, rcond: float, cap: int | None = None) -> np.ndarray:
-    """:func:`mechcal.core.rank.decide_rank` for each row of ``sigma (P, k)`` (descending): ranks ``(P,)``."""
-    sigma = np.asarray(sigma, dtype=float)
-    P, k = sigma.shape
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rel = sigma / sigma[:, :1]
-        rank = np.count_nonzero(rel > max(float(rcond), ROUNDING), axis=1)
-        ratios = rel[:, :-1] / rel[:, 1:]
-    if k > 1:
-        last = rel[np.arange(P), np.maximum(rank - 1, 0)]
-        hit = (rel[:, 1:] < WEAK) & (ratios >= GAP) & (np.arange(k - 1) < (rank - 1)[:, None])
-        cut = (rank > 1) & (last < WEAK) & hit.any(axis=1)
-        rank = np.where(cut, np.argmax(hit, axis=1) + 1, rank)
-    return rank if cap is None else np.minimum(rank, cap)
+#: Passes of a robust loss whose scale is re-estimated (as :mod:`mechcal.core.calibrate`).
+ROBUST_PASSES = 3
 
 
 @dataclass(frozen=True)
@@ -101,6 +86,7 @@ class BatchGaussNewton:
     V : ndarray (n, q)
         The outputs the noise is added to (mechanism units).
     options : SolverOptions
+        The single solver's settings (``loss``, ``loss_scale`` and ``step_control`` among them).
     d0 : ndarray (p,)
         Start values.
     structure : StepSVD, optional
@@ -110,7 +96,7 @@ class BatchGaussNewton:
     """
 
     def __init__(self, problem, V, options: SolverOptions, d0, structure: StepSVD | None = None):
-        self.problem, self.V, self.o, self.d0 = problem, np.asarray(V, float), options, d0
+        self.problem, self.V, self.o, self.d0 = problem, np.asarray(V, float), options, np.asarray(d0, float)
         self.structure = structure
         self.cap = None if structure is None else int(structure.rank)
         self.free = problem.free
@@ -127,61 +113,18 @@ class BatchGaussNewton:
         free = np.ones(self.pf, bool)
         return np.isnan(analyse(svd, 1.0, self.n_eq, free, ("",) * self.pf, self.structure).std_error)
 
-    # ------------------------------------------------------------------ linearisation
-    def _evaluator(self, dV, dS):
-        """``evaluate(rows, D)``: the linearisation of data sets ``rows`` at ``D (P, p)``; and the start's."""
-        prob, pf, V = self.problem, self.pf, self.V
-        mech, data = prob.mechanism, prob.data
-        idx = None if self.free.all() else np.flatnonzero(self.free)
-        if self.population:
-            step = max(1, CHUNK_POSES // max(data.n, 1))
-
-            def whitened(f, Jd, D):
-                fw, Jw = prob.whiten_batch(f, Jd, D)
-                Jw = Jw if idx is None else Jw[..., idx]
-                return Jw.reshape(len(Jw), -1, pf), fw.reshape(len(fw), -1)
-
-            def evaluate(rows, D):
-                parts = []
-                for a in range(0, len(D), step):
-                    sl = slice(a, a + step)
-                    f, Jd, bad = mech.f_and_df_dd_batch(D[sl], data.S, V)
-                    parts.append((np.arange(a, a + len(Jd)), *whitened(f + dV[rows[sl]], Jd, D[sl]), bad))
-                return _Linearisation(parts, len(D))
-
-            def start():      # common start values: one evaluation, its Jacobian shared by all
-                f, Jd, bad = mech.f_and_df_dd_batch(self.d0[None, :], data.S, V)
-                J, F = whitened(f + dV, Jd, self.d0[None, :])
-                return _Linearisation([(np.arange(len(F)), J[0], F, np.repeat(bad, len(F)))], len(F))
-            return evaluate, start
-        problems = []
-        for k in range(len(dV)):
-            ds = dataclasses.replace(data, S=data.S if dS is None else data.S + dS[k], V=V + dV[k])
-            problems.append(type(prob)(mech, ds, self.free, prob.sigma, prob.chunk_size))
-
-        def evaluate(rows, D):
-            J, F, bad = np.zeros((len(D), pf + 1, pf)), np.zeros((len(D), pf + 1)), np.zeros(len(D), bool)
-            for i, (row, d) in enumerate(zip(rows, D)):
-                try:
-                    lin = problems[row].linearize(d)
-                except DomainError:
-                    bad[i] = True
-                    continue
-                J[i, :pf], F[i, :pf] = lin.R, lin.qtf       # [R | Qᵀf] and the rest of |F|: same JᵀJ, JᵀF
-                F[i, pf] = np.sqrt(max(lin.rss - float(lin.qtf @ lin.qtf), 0.0))
-            return _Linearisation([(np.arange(len(D)), J, F, bad)], len(D))
-        return evaluate, (lambda: evaluate(np.arange(len(dV)), np.repeat(self.d0[None, :], len(dV), axis=0)))
-
     # ------------------------------------------------------------------ decomposition
     def _decompose(self, lin):
-        """Per data set: scaled step ``z``, predicted decrease ``pred``, ``rss``, ``rank``, ``scale``,
-        ``var`` (diagonal of the scaled ``(JᵀJ)⁺``) and ``null`` (parameters on a null direction)."""
+        """Per data set: scaled step ``z``, predicted decrease ``pred``, ``rss``, ``cost``, ``rank``,
+        ``scale``, ``var`` (diagonal of the scaled ``(JᵀJ)⁺``) and ``null`` (parameters on a null
+        direction)."""
         P, pf = len(lin.G), self.pf
         G, g = lin.G, lin.g
         norms = np.sqrt(np.einsum("pii->pi", G))
         scale = np.ones((P, pf)) if self.o.scaling == "none" else 1.0 / np.where(norms > 0, norms, 1.0)
-        out = {"rss": lin.rss.copy(), "rank": np.full(P, pf), "null": np.zeros((P, pf), bool),
-               "scale": scale, "z": np.zeros((P, pf)), "pred": np.zeros(P), "var": np.zeros((P, pf))}
+        out = {"rss": lin.rss.copy(), "cost": lin.cost.copy(), "rank": np.full(P, pf),
+               "null": np.zeros((P, pf), bool), "scale": scale, "z": np.zeros((P, pf)),
+               "pred": np.zeros(P), "var": np.zeros((P, pf))}
         fast = np.zeros(P, bool)
         if self.cap is None or self.cap >= pf:
             Gs = G * scale[:, :, None] * scale[:, None, :]
@@ -224,12 +167,23 @@ class BatchGaussNewton:
         return {"z": np.einsum("pij,pj->pi", V, rhs), "pred": ((rhs * sig) ** 2).sum(axis=1),
                 "var": np.einsum("pij,pj->pi", V**2, inv2), "rank": rank, "scale": scale, "null": null}
 
+    @staticmethod
+    def _rotated(lin, st, rows):
+        """``(s, h, keep, Q)`` of data sets ``rows``: the eigendecomposition of their scaled ``G``."""
+        scale = st["scale"][rows]
+        Gs = lin.G[rows] * scale[:, :, None] * scale[:, None, :]
+        lam, Q = np.linalg.eigh(Gs)
+        lam, Q = lam[:, ::-1], Q[:, :, ::-1]                     # descending, as the SVD's
+        h = np.einsum("pji,pj->pi", Q, lin.g[rows] * scale)
+        keep = np.arange(lam.shape[1]) < st["rank"][rows][:, None]
+        return np.maximum(lam, 0.0), h, keep, Q
+
     # ------------------------------------------------------------------ iterations
-    def _step(self, evaluate, rows, d, delta, max_halvings=10):
+    def _step(self, evaluate, rows, d, delta, c, max_halvings=10):
         """``d + delta`` and its linearisation; ``delta`` halved for data sets leaving the domain."""
         trial = d.copy()
         trial[:, self.free] += delta
-        lin = evaluate(rows, trial)
+        lin = evaluate(rows, trial, c)
         todo = np.flatnonzero(lin.bad)
         for _ in range(max_halvings):
             if not todo.size:
@@ -238,59 +192,171 @@ class BatchGaussNewton:
             delta[todo] /= 2
             retry = d[todo].copy()
             retry[:, self.free] += delta[todo]
-            again = evaluate(rows[todo], retry)
+            again = evaluate(rows[todo], retry, None if c is None else c[todo])
             ok = ~again.bad
             trial[todo[ok]] = retry[ok]
             lin.replace(todo, again)
             todo = todo[~ok]
-        return trial, lin
+        return trial, lin, delta
 
-    def solve(self, dV, dS=None) -> BatchSolution:
-        """Calibrate the data sets of output noise ``dV (P, n, q)`` (and input noise ``dS (P, n, r)``)."""
-        o, free, P = self.o, self.free, len(dV)
-        evaluate, start = self._evaluator(np.asarray(dV, float), dS)
-        rows = np.arange(P)
-        d = np.repeat(self.d0[None, :], P, axis=0)
-        lin = start()
+    def _iterate(self, evaluate, d, lin, c, status, iters, damping):
+        """Iterate the active data sets (``status`` MAX_ITERATIONS) from ``d``; update in place."""
+        o, free = self.o, self.free
         st = self._decompose(lin)
-        status = np.where(lin.bad, FAILED, int(Status.MAX_ITERATIONS))
-        iters = np.zeros(P, int)
-        active = ~lin.bad
+        status[lin.bad & (status == int(Status.MAX_ITERATIONS))] = FAILED
+        active = status == int(Status.MAX_ITERATIONS)
         for _ in range(o.max_iterations):
             a = np.flatnonzero(active)
-            at_optimum = (st["pred"][a] <= o.ftol * st["rss"][a]) | (st["rss"][a] <= self.floor)
-            status[a[at_optimum]] = Status.DEVIATIONS_STALLED
-            active[a[at_optimum]] = False
-            a = a[~at_optimum]
+            at_opt = sc.at_optimum(st["pred"][a], st["rss"][a], o.ftol, self.floor)
+            status[a[at_opt]], active[a[at_opt]] = Status.DEVIATIONS_STALLED, False
+            a = a[~at_opt]
             if not a.size:
                 break
             checkpoint("solving")
-            z, scale = st["z"][a], st["scale"][a]
-            d_new, lin = self._step(evaluate, rows[a], d[a], scale * z)
-            failed = lin.bad
-            status[a[failed]], active[a[failed]] = FAILED, False
-            new = self._decompose(lin)
-            cost, cost_new = st["rss"][a], new["rss"]
-            stalled = ((np.abs(cost - cost_new) <= o.ftol * np.maximum(cost_new, 1e-300))
-                       | (np.maximum(cost, cost_new) <= self.floor))
-            worse = ~failed & (cost_new > cost)
-            dof = np.maximum(self.n_eq - st["rank"][a], 1)
-            at_top = st["pred"][a] <= np.maximum(ATOP, ATOP_STATISTICAL / dof) * cost
-            status[a[worse]] = np.where((stalled | at_top)[worse], Status.DEVIATIONS_STALLED,
-                                        Status.DEVIATIONS_INCREASED)
-            active[a[worse]] = False
-            ok = ~failed & ~worse
-            d_s = d_new[:, free] / scale
-            step_norm, d_norm = np.sqrt((z * z).sum(axis=1)), np.sqrt((d_s * d_s).sum(axis=1))
-            small = ok & (step_norm <= o.xtol * (d_norm + o.xtol))
-            d[a[ok]] = d_new[ok]
-            for key, value in new.items():
-                st[key][a[ok]] = value[ok]
-            iters[a[ok]] += 1
-            status[a[small]] = Status.SMALL_STEP
-            status[a[ok & stalled & ~small]] = Status.DEVIATIONS_STALLED
-            active[a[ok & (small | stalled)]] = False
+            cost = st["cost"][a]
+            # The undamped step first: Gauss-Newton (inside the trust radius, for the dogleg).
+            s, h, keep, Q = self._rotated(lin, st, a) if damping.kind == "dogleg" else (None,) * 4
+            tried = (np.ones(a.size, bool) if damping.kind == "lm"
+                     else damping.take(a).undamped_first(s, h, keep)[1])
+            damp = a[~tried]
+            t = np.flatnonzero(tried)
+            if t.size:
+                ca = None if c is None else c[a[t]]
+                step = st["scale"][a[t]] * st["z"][a[t]]
+                d_new, new_lin, delta = self._step(evaluate, a[t], d[a[t]], step, ca)
+                new = self._decompose(new_lin)
+                ok = sc.accepted(cost[t], new["cost"]) & ~new_lin.bad
+                dof = self.n_eq - st["rank"][a[t]]
+                done = ~ok & ~new_lin.bad & (sc.stalled(cost[t], new["cost"], o.ftol, self.floor)
+                                             | sc.at_top(st["pred"][a[t]], cost[t], dof))
+                status[a[t[done]]], active[a[t[done]]] = Status.DEVIATIONS_STALLED, False
+                # Accepted undamped steps: convergence is decided on them.
+                rows = a[t[ok]]
+                d_s = d_new[ok][:, free] / st["scale"][rows]
+                z = delta[ok] / st["scale"][rows]
+                small = sc.small_step(np.sqrt((z * z).sum(axis=1)), np.sqrt((d_s * d_s).sum(axis=1)), o.xtol)
+                stall = sc.stalled(cost[t[ok]], new["cost"][ok], o.ftol, self.floor)
+                self._take(d, st, lin, rows, d_new[ok], new, new_lin, ok, iters)
+                status[rows[small]] = Status.SMALL_STEP
+                status[rows[stall & ~small]] = Status.DEVIATIONS_STALLED
+                active[rows[small | stall]] = False
+                failed = a[t[~ok & ~done]]
+                sub = damping.take(failed)
+                sf, hf, kf, _ = self._rotated(lin, st, failed)
+                sub.engage(sf, hf, kf)
+                damping.put(failed, sub)
+                domain_only = np.zeros(len(lin.bad), bool)
+                domain_only[failed] = new_lin.bad[~ok & ~done]
+                damp = np.concatenate([damp, failed])
+            else:
+                domain_only = np.zeros(len(lin.bad), bool)
+            if damp.size:
+                self._damped(evaluate, d, st, lin, c, np.sort(damp), status, active, iters, damping,
+                             domain_only)
+        return d, st
+
+    def _take(self, d, st, lin, rows, d_rows, new, new_lin, sel, iters):
+        """Accept the trial points ``d_rows`` of data sets ``rows`` (``sel``: their places in ``new``)."""
+        d[rows] = d_rows
+        for key, value in new.items():
+            st[key][rows] = value[sel]
+        lin.G[rows], lin.g[rows] = new_lin.G[sel], new_lin.g[sel]
+        iters[rows] += 1
+
+    def _damped(self, evaluate, d, st, lin, c, rows, status, active, iters, damping, domain_only):
+        """Damped trials for data sets ``rows`` until each takes a step or stops (step_control)."""
+        o, free = self.o, self.free
+        s, h, keep, Q = self._rotated(lin, st, rows)
+        d_norm = np.linalg.norm(d[rows][:, free] / st["scale"][rows], axis=1)
+        sub = damping.take(rows)
+        left = np.ones(rows.size, bool)
+        for _ in range(sc.MAX_TRIALS):
+            i = np.flatnonzero(left)
+            if not i.size:
+                break
+            part = sub.take(i)
+            u = part.step(s[i], h[i], keep[i])
+            pred, norm = sc.predicted_decrease(s[i], h[i], u), sc.step_norm(u)
+            delta = st["scale"][rows[i]] * np.einsum("pij,pj->pi", Q[i], u)
+            trial = d[rows[i]].copy()
+            trial[:, free] += delta
+            new_lin = evaluate(rows[i], trial, None if c is None else c[rows[i]])
+            new = self._decompose(new_lin)
+            cost = st["cost"][rows[i]]
+            ok = sc.accepted(cost, new["cost"]) & ~new_lin.bad
+            with np.errstate(divide="ignore", invalid="ignore"):
+                rho = np.where(new_lin.bad, -np.inf, (cost - new["cost"]) / pred)
+            domain_only[rows[i]] &= new_lin.bad
+            part.update(ok, rho, norm)
+            sub.put(i, part)
+            self._take(d, st, lin, rows[i[ok]], trial[ok], new, new_lin, ok, iters)
+            left[i[ok]] = False
+            stuck = ~ok & (sc.small_step(norm, d_norm[i], o.xtol) | ~(pred > 0))
+            limit = ~ok & ~stuck & part.at_limit(s[i], h[i], keep[i])
+            for which, code in ((stuck, Status.NO_DESCENT), (limit, Status.DAMPING_LIMIT)):
+                r = rows[i[which]]
+                status[r] = np.where(domain_only[r], FAILED, int(code))
+                active[r] = False
+                left[i[which]] = False
+        r = rows[left]
+        status[r], active[r] = np.where(domain_only[r], FAILED, int(Status.DAMPING_LIMIT)), False
+        damping.put(rows, sub)
+
+    def solve(self, dV, dS=None) -> BatchSolution:
+        """Calibrate the data sets of output noise ``dV (P, n, q)`` (and input noise ``dS (P, n, r)``)."""
+        P = len(dV)
+        evaluate, start, white = batch_evaluator(self.problem, self.V, self.d0, self.free, self.pf,
+                                                 self.population, self.o.loss, np.asarray(dV, float), dS)
+        d = np.repeat(self.d0[None, :], P, axis=0)
+        status = np.full(P, int(Status.MAX_ITERATIONS))
+        iters = np.zeros(P, int)
+        damping = Damping.start(self.o.step_control, P)
+        d, st = self._iterate(evaluate, d, start(None), None, status, iters, damping)
+        if self.o.loss != "linear":
+            d, st = self._robust(evaluate, white, d, st, status, iters, damping)
         return self._finish(d, st, status, iters)
+
+    def _robust(self, evaluate, white, d, st, status, iters, damping):
+        """The robust loss's passes per data set, each with its own scale (as the single solver)."""
+        auto, name = self.o.loss_scale == "auto", self.o.loss
+        c_prev = np.full(len(d), np.nan)
+        todo = status != FAILED
+        for _ in range(ROBUST_PASSES):
+            rows = np.flatnonzero(todo)
+            if not rows.size:
+                break
+            if auto:
+                F = white(rows, d[rows])
+                n_res = F.shape[1]
+                dof = np.maximum(n_res - st["rank"][rows], 1)
+                c = DEFAULT_K[name] * MAD_TO_SIGMA * np.median(np.abs(F), axis=1) * np.sqrt(n_res / dof)
+            else:
+                c = np.full(rows.size, float(self.o.loss_scale))
+            go = c > 0                  # an exact fit: nothing to reweight
+            rows, c = rows[go], c[go]
+            cs = np.full(len(d), np.nan)
+            cs[rows] = c
+            status[rows] = int(Status.MAX_ITERATIONS)
+            sub_st = {k: v[rows].copy() for k, v in st.items()}
+            sub_status, sub_iters = status[rows].copy(), iters[rows].copy()
+            sub_damping = damping.take(rows)
+            local = np.arange(rows.size)
+
+            def ev(r, D, cc, rows=rows):
+                return evaluate(rows[r], D, cc)
+
+            dd, sub_st = self._iterate(ev, d[rows].copy(), ev(local, d[rows], c), c, sub_status, sub_iters,
+                                       sub_damping)
+            d[rows], status[rows], iters[rows] = dd, sub_status, sub_iters
+            damping.put(rows, sub_damping)
+            for k in st:
+                st[k][rows] = sub_st[k]
+            settled = ~np.isnan(c_prev[rows]) & (np.abs(c - c_prev[rows]) <= 0.02 * c_prev[rows])
+            todo = np.zeros(len(d), bool)
+            if auto:
+                todo[rows[~settled & (sub_status != FAILED)]] = True
+            c_prev[rows] = c
+        return d, st
 
     def _finish(self, d, st, status, iters) -> BatchSolution:
         rank, failed = st["rank"], status == FAILED
@@ -304,52 +370,3 @@ class BatchGaussNewton:
         d = d.copy()
         d[failed], se[failed], s2[failed] = np.nan, np.nan, np.nan
         return BatchSolution(d, se, status, iters, np.where(failed, 0, rank), np.sqrt(s2))
-
-
-class _Linearisation:
-    """Whitened ``J (P, N, pf)`` and ``F (P, N)`` of ``P`` data sets, kept as the blocks they were
-    evaluated in (no copy), with ``G = JᵀJ``, ``g = JᵀF``, ``rss = |F|²`` and ``bad`` per data set.
-
-    ``parts``: ``(positions, J, F, bad)``; a ``J (N, pf)`` of two dimensions is shared by its positions.
-    """
-
-    def __init__(self, parts, P):
-        self.P, self.parts = P, []
-        first = parts[0][1]
-        self.shared = first.ndim == 2
-        pf = first.shape[-1]
-        self.G, self.g = np.empty((P, pf, pf)), np.empty((P, pf))
-        self.rss, self.bad = np.empty(P), np.empty(P, bool)
-        for pos, J, F, bad in parts:
-            if J.ndim == 2:
-                # Row by row (a matrix product's rounding may depend on how many rows it has).
-                self.G[pos], self.g[pos] = J.T @ J, np.matmul(F[:, None], J)[:, 0]
-            else:
-                self.G[pos], self.g[pos] = np.matmul(J.transpose(0, 2, 1), J), np.matmul(F[:, None], J)[:, 0]
-            self.rss[pos] = np.einsum("pn,pn->p", F, F)
-            self.bad[pos] = bad
-            self.parts.append((pos, J, F))
-        # Non-finite values or derivatives (they reach G, g or rss): outside the domain, as in the solver.
-        self.bad |= ~(np.isfinite(self.G).all(axis=(1, 2)) & np.isfinite(self.g).all(axis=1)
-                      & np.isfinite(self.rss))
-
-    def replace(self, positions, other: "_Linearisation") -> None:
-        """Take ``other``'s data sets (its position ``i`` is this one's ``positions[i]``)."""
-        self.shared = False
-        for name in ("G", "g", "rss", "bad"):
-            getattr(self, name)[positions] = getattr(other, name)
-        self.parts += [(positions[pos], J, F) for pos, J, F in other.parts]
-
-    def jf(self, sel):
-        """``J``, ``F`` of the data sets ``sel`` (indices), later parts overriding earlier ones."""
-        J = F = None
-        for pos, Jb, Fb in self.parts:
-            loc = np.full(self.P, -1)
-            loc[pos] = np.arange(len(pos))
-            at = loc[sel]
-            use = at >= 0
-            if J is None:
-                J, F = np.zeros((len(sel),) + Jb.shape[-2:]), np.zeros((len(sel), Fb.shape[-1]))
-            J[use] = Jb if Jb.ndim == 2 else Jb[at[use]]
-            F[use] = Fb[at[use]]
-        return J, F

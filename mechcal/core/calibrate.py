@@ -22,16 +22,17 @@ from .parameters import resolve_free, sigma_in_mechanism_units
 from .problem import CalibrationProblem, restrict
 from .result import EstimatedOutputs, Result, ValidationResult
 from .robust import DEFAULT_K, Loss, robust_scale
-from .solver import SolverOptions, Status, decompose, gauss_newton
+from .solver import SolverOptions, decompose, gauss_newton
+from .start import Start, choose_start
 from .uncertainty import analyse, null_space_text
 from .units import small_length
 from .verdict import judge, with_warning
 
 
-def start_values(mechanism, d0) -> np.ndarray:
-    """The start values: ``d0`` checked, or the nominal design."""
+def start_values(mechanism, d0) -> np.ndarray | None:
+    """``d0`` checked (None: the start is chosen by ``solver: initial``)."""
     if d0 is None:
-        return mechanism.nominal.copy()
+        return None
     d = np.asarray(d0, dtype=float).copy()
     if d.shape != mechanism.nominal.shape or not np.isfinite(d).all():
         raise UserError(f"expected {mechanism.nominal.size} finite values", key="d0")
@@ -43,67 +44,89 @@ _DEFAULTS = SolverOptions()
 
 def solve(mechanism, data: Measurements, *, free=None, fixed=None, sigma=None, d0=None,
           options: SolverOptions = _DEFAULTS, validation: Measurements | None = None,
-          provenance=None, callback=None, gauge=None) -> Result:
+          provenance=None, callback=None, gauge=None, check=None) -> Result:
     """Calibrate ``mechanism`` on ``data`` by Gauss-Newton with the SVD (values already checked).
 
     Parameters are those of :func:`mechcal.calibrate`, with the solver
     settings gathered in ``options``.  ``gauge``: parameters held at their
     start values to fix the gauge (instead of the minimum-norm default); they
-    must remove null directions only.
+    must remove null directions only.  ``check(start)``: the caller's checks of
+    the data at the start values (:class:`~mechcal.core.start.Start`), before the fit.
     """
     if not isinstance(data, Measurements):
         raise TypeError("data: expected Measurements (see mechcal.read_measurements)")
-    d_start = start_values(mechanism, d0)
+    d_given = start_values(mechanism, d0)
     identifiable = isinstance(free, str) and free == "identifiable"
     mask = resolve_free(mechanism, None if identifiable else free, fixed)
     problem = make_problem(mechanism, data, mask, sigma, options.chunk_size, count=not identifiable)
+    state = problem.new_state()
     identifiability = None
     robust = options.loss != "linear"
     try:
-        lin0 = problem.linearize(d_start)
+        # Each start's cost from its linearisation: the solve needs the start's and the design's.
+        lins = {}
+
+        def cost(d):
+            lins[d.tobytes()] = lin = problem.linearize(d, state)
+            return lin.cost
+
+        start = choose_start(mechanism, problem, state, options.initial, d_given, cost)
+        if check is not None:
+            check(start)
+        lin0 = lins.get(start.d.tobytes()) or problem.linearize(start.d, state)
+        # Where the model's exact redundancies are exact: the design, or the design with its frames
+        # estimated (its placeholder frames -- a tool on the flange's axis, a base at the origin --
+        # would cap directions the machine has); given start values are no such place.
+        structural = start.initial != "given"
+        lin_structure = lin0 if structural else lins.get(mechanism.nominal.tobytes())
         # With a robust loss the poses far off are what it fits around: only the check that
         # every pose is off stays.
-        check_gross_errors(problem.residuals(d_start), data, 0.0 if robust else options.outlier_factor,
-                           data.length_unit)
-        structure = None
+        check_gross_errors(problem.residuals(start.d, state), data,
+                           0.0 if robust else options.outlier_factor, data.length_unit)
+        svd0 = structure = None
         if identifiable:
-            # The candidates' first linearisation serves the analysis and the solve alike.
-            lin_all, kept_svd = lin0, {}
+            # The start's linearisation serves the analysis and the solve alike.
+            kept_svd = {}
 
             def kept_sigma(keep):
-                kept_svd["lin"] = lin = restrict(lin_all, keep)
+                kept_svd["lin"] = lin = restrict(lin0, keep)
                 kept_svd["svd"] = svd = decompose(lin, options.rcond, options.scaling)
                 if options.scaling != "columns":
                     return np.linalg.svd(lin.R / column_norms(lin.R), compute_uv=False)
                 return svd.sigma
 
-            identifiability = analyse_linearization(mechanism, lin_all, mask, d_start, options.rcond,
+            identifiability = analyse_linearization(mechanism, lin0, mask, start.d, options.rcond,
                                                     kept_sigma=kept_sigma)
             kept_local = np.flatnonzero(identifiability.kept[mask])
-            problem.set_free(identifiability.kept)
+            problem = problem.with_free(identifiability.kept)
             if "lin" not in kept_svd:
                 kept_sigma(kept_local)
             lin0 = kept_svd["lin"]
-            if np.array_equal(d_start, mechanism.nominal):
-                structure = kept_svd["svd"]
+            if structural:
+                structure = svd0 = kept_svd["svd"]
+            elif lin_structure is not None:
+                structure = decompose(restrict(lin_structure, kept_local), options.rcond, options.scaling)
         elif gauge:
-            lin0, structure = _hold_gauge(mechanism, problem, lin0, gauge, d_start, options)
-        structure = structure or _structure(problem, d_start, lin0, options)
-        start = np.array_equal(d_start, mechanism.nominal)
+            problem, lin0, lin_structure = _hold_gauge(mechanism, problem, lin0, lin_structure, gauge,
+                                                       options)
+        if structure is None and lin_structure is not None:
+            structure = decompose(lin_structure, options.rcond, options.scaling)
+            svd0 = structure if structural else None
         cap = None if structure is None else structure.rank
-        history, status, nfev = gauss_newton(problem, d_start, options, lin0=lin0, callback=callback,
-                                             svd0=structure if start else None, rank_cap=cap)
+        history, status, nfev = gauss_newton(problem, start.d, options, state=state, lin0=lin0,
+                                             callback=callback, svd0=svd0, rank_cap=cap)
         if robust:
-            history, status, nfev = _robust_passes(problem, history, status, nfev, options, cap,
-                                                   callback)
+            problem, history, status, nfev = _robust_passes(problem, state, history, status, nfev,
+                                                            options, cap, callback)
     except UserError as exc:
         raise exc.located(data.source) from None
-    return make_result(mechanism, problem, history, status, nfev, d_start, validation, provenance,
+    return make_result(mechanism, problem, state, history, status, nfev, start, validation, provenance,
                        identifiability=identifiability, structure=structure)
 
 
-def _hold_gauge(mechanism, problem, lin_all, gauge, d_start, options):
-    """Hold the ``gauge`` parameters: the linearisation without them, checked to lose no information.
+def _hold_gauge(mechanism, problem, lin_all, lin_design, gauge, options):
+    """Hold the ``gauge`` parameters: the problem and linearisations without them, checked to lose
+    no information.
 
     Holding a parameter the data do determine would bias the others: the
     rank with the held parameters fixed must be the rank with them free.
@@ -113,16 +136,19 @@ def _hold_gauge(mechanism, problem, lin_all, gauge, d_start, options):
     if (held & ~mask).any():
         name = mechanism.parameter_names[int(np.flatnonzero(held & ~mask)[0])]
         raise UserError(f"{name!r} is fixed already", key="gauge.hold")
-    svd_all = decompose(lin_all, options.rcond, options.scaling)
     keep = mask & ~held
-    lin = restrict(lin_all, np.flatnonzero(keep[mask]))
-    problem.set_free(keep)
+    if not keep.any():
+        raise UserError("holding every free parameter leaves nothing to calibrate", key="gauge.hold")
+    svd_all = decompose(lin_all, options.rcond, options.scaling)
+    columns = np.flatnonzero(keep[mask])
+    lin = restrict(lin_all, columns)
     svd = decompose(lin, options.rcond, options.scaling)
     if svd.rank < svd_all.rank:
         raise UserError(f"holding {', '.join(gauge)} fixes more than the gauge: the rank drops from "
                         f"{svd_all.rank} to {svd.rank} (hold only parameters that the gauge motions "
                         f"move, one per motion)", key="gauge.hold")
-    return lin, (svd if np.array_equal(d_start, mechanism.nominal) else None)
+    design = None if lin_design is None else restrict(lin_design, columns)
+    return problem.with_free(keep), lin, design
 
 
 def make_problem(mechanism, data, mask, sigma, chunk_size=_DEFAULTS.chunk_size, count=True):
@@ -147,20 +173,21 @@ def make_problem(mechanism, data, mask, sigma, chunk_size=_DEFAULTS.chunk_size, 
 ROBUST_PASSES = 3
 
 
-def _robust_passes(problem, history, status, nfev, options, cap, callback):
+def _robust_passes(problem, state, history, status, nfev, options, cap, callback):
     """Iteratively reweighted Gauss-Newton from the least-squares solution (see core/robust.py).
 
     Started from the least-squares solution, not the design: far from the
     solution every pose looks like an outlier (a redescending loss would give
     them all zero weight).  With ``loss_scale: auto`` the scale is the robust
     scale of the residuals, re-estimated after each pass until it settles.
+    Returns the problem with its final loss, the history, status and count.
     """
     auto = options.loss_scale == "auto"
     c_prev = None
     for _ in range(ROBUST_PASSES):
         d = history[-1].d
         if auto:
-            white, _ = problem.whitened(d)
+            white, _ = problem.whitened(d, state)
             n_res = int(np.isfinite(white).sum())
             dof = max(n_res - history[-1].svd.rank, 1)
             c = DEFAULT_K[options.loss] * robust_scale(white) * np.sqrt(n_res / dof)
@@ -168,30 +195,17 @@ def _robust_passes(problem, history, status, nfev, options, cap, callback):
             c = float(options.loss_scale)
         if not c > 0:          # an exact fit: nothing to reweight
             break
-        problem.loss = Loss(options.loss, c)
-        more, status, n = gauss_newton(problem, d, options, callback=callback, rank_cap=cap)
+        problem = problem.with_loss(Loss(options.loss, c))
+        more, status, n = gauss_newton(problem, d, options, state=state, callback=callback, rank_cap=cap)
         history, nfev = history[:-1] + more, nfev + n
         if not auto or (c_prev is not None and abs(c - c_prev) <= 0.02 * c_prev):
             break
         c_prev = c
-    return history, status, nfev
+    return problem, history, status, nfev
 
 
-def _structure(problem, d_start, lin0, options):
-    """The SVD at the nominal design, whose rank caps the iterates' (None if it cannot be had)."""
-    nominal = problem.mechanism.nominal
-    if np.array_equal(d_start, nominal):
-        lin = lin0
-    else:
-        try:
-            lin = problem.linearize(nominal)
-        except UserError:          # the data do not fit the nominal design at all: no cap
-            return None
-    return decompose(lin, options.rcond, options.scaling)
-
-
-def validation_result(mechanism, d, d_start, validation, sigma=None) -> ValidationResult:
-    """Residuals of held-out poses at ``d`` and at the start values, in their data's units.
+def validation_result(mechanism, d, d_before, validation, sigma=None) -> ValidationResult:
+    """Residuals of held-out poses at ``d`` and at ``d_before`` (the design), in their data's units.
 
     Held-out self-calibration poses are solved for their unmeasured outputs
     (weighted by ``sigma``, mechanism units) at each ``d``.
@@ -201,18 +215,18 @@ def validation_result(mechanism, d, d_start, validation, sigma=None) -> Validati
     try:
         if validation.self_calibration:
             held_out = CalibrationProblem(mechanism, validation, np.ones(len(d), bool), sigma)
-            r_after, r_before = held_out.residuals(d), held_out.residuals(d_start)
+            r_after, r_before = held_out.residuals(d), held_out.residuals(d_before)
         else:
             r_after = mechanism.f(d, validation.S, validation.V) * fac
-            r_before = mechanism.f(d_start, validation.S, validation.V) * fac
+            r_before = mechanism.f(d_before, validation.S, validation.V) * fac
     except UserError as exc:
         raise exc.located(validation.source) from None
     return ValidationResult(r_after, r_before, validation.pose, validation.source, validation.sha256)
 
 
-def make_result(mechanism, problem, history, status, nfev, d_start, validation=None,
+def make_result(mechanism, problem, state, history, status, nfev, start: Start, validation=None,
                 provenance=None, extra=None, identifiability=None, structure=None) -> Result:
-    """Assemble a :class:`Result` from a finished iteration history."""
+    """Assemble a :class:`Result` from a finished iteration history (``state``: the solve's)."""
     data, mask = problem.data, problem.free
     last = history[-1]
     names = mechanism.parameter_names
@@ -225,15 +239,17 @@ def make_result(mechanism, problem, history, status, nfev, d_start, validation=N
             f"The minimum-norm change from the start values (in the solver's scaled "
             f"coordinates) is returned.",
             RankDeficiencyWarning, stacklevel=3)
-    val = None if validation is None else validation_result(mechanism, last.d, d_start, validation,
+    design = mechanism.nominal.copy()
+    val = None if validation is None else validation_result(mechanism, last.d, design, validation,
                                                              problem.sigma)
-    white, weights = problem.whitened(last.d)
-    converged = status in (Status.DEVIATIONS_STALLED, Status.SMALL_STEP)
-    raw = problem.residuals(last.d)
+    white, weights = problem.whitened(last.d, state)
+    raw = problem.residuals(last.d, state)
     lengths = [j for j, k in enumerate(mechanism.constraint_kinds) if k == "length"]
     verdict = judge(white, data.pose, weighted=problem.sigma is not None, rank=last.svd.rank,
-                    n_free=int(mask.sum()), cost=_ls_cost(white), cost_nominal=history[0].lin.rss,
-                    converged=converged, status_text=status.message, unit=data.length_unit,
+                    n_free=int(mask.sum()), cost=_ls_cost(white), cost_nominal=start.design_cost,
+                    cost_start=history[0].lin.rss, initial=start.initial,
+                    converged=status.converged, status_text=status.message, unit=data.length_unit,
+                    frames=mechanism.frames is not None,
                     raw_scale=robust_scale(raw[:, lengths]) if lengths else 0.0,
                     extent=extent(mechanism, data))
     prov = {"data_source": data.source, "data_sha256": data.sha256}
@@ -243,7 +259,7 @@ def make_result(mechanism, problem, history, status, nfev, d_start, validation=N
     result = Result(
         mechanism=mechanism.name, parameter_names=names, parameter_units=mechanism.parameter_units,
         parameter_kinds=mechanism.parameter_kinds,
-        free=mask, d_nominal=d_start, d=last.d, history=history, status=status, nfev=nfev,
+        free=mask, d_nominal=design, d=last.d, history=history, status=status, nfev=nfev,
         rank=last.svd.rank, residual=raw, pose=data.pose,
         constraint_names=mechanism.constraint_names,
         constraint_kinds=mechanism.constraint_kinds, length_unit=data.length_unit,
@@ -257,16 +273,16 @@ def make_result(mechanism, problem, history, status, nfev, d_start, validation=N
             "derived": tuple(mechanism.derived_outputs), "S": data.S, "V": data.V},
                **(extra or {})},
         weights=weights, loss=problem.loss, n_equations=problem.n_equations, gauge=gauge,
-        design=getattr(mechanism, "design", None))
-    result = replace(result, outputs=_estimated_outputs(problem, result),
+        design=mechanism.design, d_start=start.d, start=start)
+    result = replace(result, outputs=_estimated_outputs(problem, state, result),
                      invariants=_invariants(mechanism, result))
-    return _judge_accuracy(problem, result)
+    return _judge_accuracy(problem, state, result)
 
 
-def _judge_accuracy(problem, result):
+def _judge_accuracy(problem, state, result):
     """Predict the calibrated model's positioning error beside the nominal's; warn if it is worse."""
     mech, svd = problem.mechanism, result.history[-1].svd
-    V = problem.outputs if problem.self_calibration else problem.data.V
+    V = state.outputs if problem.self_calibration else problem.data.V
     null = svd.V[:, svd.rank:] * svd.scale[:, None]
     try:
         acc = predicted_accuracy(mech, result.d, problem.data.S, V, result.covariance, result.free,
@@ -297,14 +313,14 @@ def _gauge(mechanism, history, structure):
             "solution": at_solution}
 
 
-def _estimated_outputs(problem, result):
+def _estimated_outputs(problem, state, result):
     """Self-calibration: the unmeasured outputs per pose and their standard errors (data units)."""
     if not problem.self_calibration:
         return None
     free = result.free
     cov_free = result.covariance[np.ix_(free, free)]
     s2 = result.sigma_hat ** 2 if np.isfinite(result.sigma_hat) else np.nan
-    V, se = problem.output_estimates(result.d, cov_free, s2)
+    V, se = problem.output_estimates(result.d, cov_free, s2, state)
     mech, data = problem.mechanism, problem.data
     fac = report_factors(mech.output_kinds, mech, data.length_unit, data.angle_unit)
     units = tuple(data.length_unit if k == "length" else data.angle_unit for k in mech.output_kinds)

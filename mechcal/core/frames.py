@@ -27,6 +27,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 #: The only base-frame convention so far: translation, then rotations about z, y and x.
 CONVENTIONS = ("Trans·Rz·Ry·Rx",)
 
@@ -116,3 +118,173 @@ class Frames:
         if len(set(names)) != len(names):
             problems.append("frames: a parameter is named twice")
         return problems
+
+
+# ---------------------------------------------------------------------- the closed-form estimate
+def rotation_zyx(rz, ry, rx) -> np.ndarray:
+    """``Rz(rz) Ry(ry) Rx(rx)`` (radians)."""
+    cz, sz, cy, sy, cx, sx = np.cos(rz), np.sin(rz), np.cos(ry), np.sin(ry), np.cos(rx), np.sin(rx)
+    return np.array([[cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx],
+                     [sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx],
+                     [-sy, cy * sx, cy * cx]])
+
+
+def angles_zyx(R) -> tuple[float, float, float]:
+    """``(rz, ry, rx)`` with ``R = Rz Ry Rx`` (radians; ``ry`` in [-π/2, π/2])."""
+    return (float(np.arctan2(R[1, 0], R[0, 0])), float(np.arctan2(-R[2, 0], np.hypot(R[0, 0], R[1, 0]))),
+            float(np.arctan2(R[2, 1], R[2, 2])))
+
+
+def nearest_rotation(M) -> np.ndarray:
+    """The rotation nearest to ``M (3, 3)`` in the Frobenius norm (its polar factor, det +1)."""
+    U, _, Vt = np.linalg.svd(M)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt)) or 1.0])
+    return U @ D @ Vt
+
+
+def kabsch(P, Y):
+    """``(R, p)`` minimising ``Σ |R P_i + p - Y_i|²`` over rotations (Kabsch; Horn's closed form)."""
+    cp, cy = P.mean(axis=0), Y.mean(axis=0)
+    return (R := nearest_rotation((Y - cy).T @ (P - cp))), cy - R @ cp
+
+
+def rotation_vectors_to_matrices(r) -> np.ndarray:
+    """``exp([r]x)`` of rotation vectors ``r (n, 3)``: ``(n, 3, 3)``."""
+    r = np.asarray(r, float)
+    t = np.linalg.norm(r, axis=-1)[..., None, None]
+    K = np.zeros(r.shape[:-1] + (3, 3))
+    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -r[..., 2], r[..., 1], -r[..., 0]
+    K = K - np.swapaxes(K, -1, -2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        A = np.where(t > 1e-8, np.sin(t) / t, 1.0 - t**2 / 6)
+        B = np.where(t > 1e-8, (1.0 - np.cos(t)) / t**2, 0.5 - t**2 / 24)
+    return np.eye(3) + A * K + B * (K @ K)
+
+
+@dataclass(frozen=True)
+class FrameEstimate:
+    """The closed-form estimate of a mechanism's frames.
+
+    Attributes
+    ----------
+    d : ndarray (p,)
+        The given values with the estimated frame parameters replaced.
+    estimated : tuple of str
+        The parameters it set.
+    note : str
+        What was not estimated and why ("" where everything was).
+    """
+
+    d: np.ndarray
+    estimated: tuple
+    note: str = ""
+
+
+#: Alternations of the base-frame and point estimates (each a closed-form step).
+FRAME_ITERATIONS = 200
+
+
+def estimate_frames(mechanism, d, S, V, free=None) -> FrameEstimate:
+    """The base frame (Kabsch) and the measured points (linear least squares) in closed form.
+
+    The model's points are ``p_ik = T_base (o_ik + R_ik t_k)``, with ``o_ik``,
+    ``R_ik`` the last link's frame in the base frame at pose ``i`` (the model
+    at ``d`` with the base at the identity, from four forward evaluations: the
+    model is affine in each ``t_k``).  The estimate alternates the rotation and
+    translation fitting the points to the measured ones (Kabsch/Horn) and the
+    points ``t_k`` given the base (linear least squares: ``R_ik`` is a
+    rotation, so each is a mean), until they settle.  With a measured
+    orientation and tool rotation parameters, the tool rotation is the nearest
+    rotation to the mean of ``(R_base R_ik)ᵀ R_measured``.  Only parameters in
+    ``free`` change: a fixed base keeps its values (the points are then fitted
+    to it), a point with a fixed coordinate keeps its nominal position.
+    Empty cells (NaN) of ``V`` leave their point out at that pose.
+    """
+    from . import units as _units
+
+    frames = mechanism.frames
+    names = list(mechanism.parameter_names)
+    at = {n: i for i, n in enumerate(names)}
+    free = np.ones(len(names), bool) if free is None else np.asarray(free, bool)
+    d = np.asarray(d, float)
+    ang = _units.factor(mechanism.angle_unit, "rad")
+    base = [at[n] for n in frames.base]
+    outs = list(mechanism.output_names)
+    pts = [([at[n] for n in p.parameters], [outs.index(n) for n in p.outputs]) for p in frames.points]
+    fit_base = bool(free[base].all())
+    fit_point = [bool(free[pi].all()) for pi, _ in pts]
+    skipped = ([] if fit_base else ["the base frame (some of its parameters are fixed)"]) + \
+        [f"point {', '.join(frames.points[k].parameters)} (fixed)"
+         for k, ok in enumerate(fit_point) if not ok]
+    if not fit_base and not any(fit_point):
+        return FrameEstimate(d.copy(), (), "nothing to estimate: " + "; ".join(skipped))
+    S = np.asarray(S, float)
+    d0 = d.copy()
+    d0[base] = 0.0
+    for pi, _ in pts:
+        d0[pi] = 0.0
+    cols = [oi for _, oi in pts]
+    Og = np.stack([mechanism.forward(d0, S)[:, oi] for oi in cols], axis=1)           # (n, K, 3)
+    scale = max(1.0, float(np.abs(Og).max(initial=0.0)))
+    R = np.empty(Og.shape + (3,))                                                        # (n, K, 3, 3)
+    for j in range(3):
+        dj = d0.copy()
+        for pi, _ in pts:
+            dj[pi[j]] = scale
+        Vj = mechanism.forward(dj, S)
+        R[..., j] = (np.stack([Vj[:, oi] for oi in cols], axis=1) - Og) / scale
+    Y = np.stack([np.asarray(V, float)[:, oi] for oi in cols], axis=1)                  # (n, K, 3)
+    ok = np.isfinite(Y).all(axis=-1) & np.isfinite(Og).all(axis=-1) & np.isfinite(R).all(axis=(-2, -1))
+    if ok.sum() < 3:
+        return FrameEstimate(d.copy(), (), "too few measured points for a closed-form start")
+    t = np.stack([d[pi] for pi, _ in pts])                                              # (K, 3)
+    Rb = rotation_zyx(*(d[base[3:]] * ang))
+    pb = d[base[:3]].copy()
+    for _ in range(FRAME_ITERATIONS):
+        Q = Og + np.einsum("nkij,kj->nki", R, t)
+        if fit_base:
+            Rb, pb = kabsch(Q[ok], Y[ok])
+        Z = np.einsum("ji,nkj->nki", Rb, Y - pb) - Og            # R_bᵀ (y - p_b) - o
+        local = np.einsum("nkji,nkj->nki", R, Z)                 # R_ikᵀ (...)
+        t_new = t.copy()
+        for k, fit in enumerate(fit_point):
+            if fit:
+                t_new[k] = local[ok[:, k], k].mean(axis=0)
+        moved = float(np.abs(t_new - t).max())
+        t = t_new
+        if moved <= 1e-12 * scale:
+            break
+    out = d.copy()
+    estimated = []
+    if fit_base:
+        out[base[:3]] = pb
+        out[base[3:]] = np.array(angles_zyx(Rb)) / ang
+        estimated += list(frames.base)
+    for k, (pi, _) in enumerate(pts):
+        if fit_point[k]:
+            out[pi] = t[k]
+            estimated += list(frames.points[k].parameters)
+    estimated += _tool_rotation(mechanism, frames, out, S, V, Rb, R, free, at, ang, skipped)
+    return FrameEstimate(out, tuple(estimated), "; ".join(f"not estimated: {s}" for s in skipped))
+
+
+def _tool_rotation(mechanism, frames, out, S, V, Rb, R, free, at, ang, skipped) -> list:
+    """Set the tool rotation parameters of pose-measured points in ``out``; their names."""
+    done = []
+    outs = list(mechanism.output_names)
+    for k, p in enumerate(frames.points):
+        if p.rotation_parameters is None:
+            continue
+        ri = [at[n] for n in p.rotation_parameters]
+        if not free[ri].all():
+            skipped.append(f"tool rotation {', '.join(p.rotation_parameters)} (fixed)")
+            continue
+        r = np.asarray(V, float)[:, [outs.index(n) for n in p.rotation_outputs]] * ang
+        good = np.isfinite(r).all(axis=1)
+        if not good.any():
+            continue
+        Rm = rotation_vectors_to_matrices(r[good])
+        M = np.einsum("nji,njk->ik", R[good, k], np.einsum("ji,njk->nik", Rb, Rm))  # Σ (R_b R_i)ᵀ R_m
+        out[ri] = np.array(angles_zyx(nearest_rotation(M))) / ang
+        done += list(p.rotation_parameters)
+    return done

@@ -6,17 +6,21 @@ the nominal design), scales the columns of the Jacobian to unit norm (so that
 mm and rad compare) and
 
 1. takes the numerical rank from the singular values of the scaled Jacobian
-   (:func:`mechcal.core.rank.decide_rank`: rounding and gaps), and checks it
-   against the diagonal of a QR factorisation with column pivoting;
+   by the solver's own rule (:func:`mechcal.core.rank.decide_rank`: rcond,
+   rounding and gaps), so that the kept set is what the solver counts as full
+   rank;
 2. picks the parameters to keep by that pivoted QR (LAPACK ``geqp3``): at each
    step the column with the largest part not yet explained by the kept ones;
    ties (norms equal to about 1e-8, as for duplicated effects and the unit
    norms of the first step) go to the parameter that comes first in
    ``priority`` (default: the mechanism's parameter order), so the choice is
    deterministic; the first ``rank`` pivots are kept;
-3. verifies that the kept columns have full rank (and says how well conditioned
-   they are), falling back to subset selection from the singular vectors
-   (Golub-Klema-Stewart) should the pivoted QR miss;
+3. verifies that the kept columns have full rank by the same rule (and says
+   how well conditioned they are), falling back to subset selection from the
+   singular vectors (Golub-Klema-Stewart) should the pivoted QR miss, and then
+   to a greedy choice in the pivots' order: a relative threshold can leave no
+   subset of the full rank (a large ``rcond``), and then the largest subset
+   found of full rank is kept and the note says so;
 4. explains each fixed parameter: its column as a combination of the kept ones
    (``R11 x = R12``), e.g. ``d3 ≡ d2`` (a change of d3 acts exactly as the same
    change of d2), the null direction it spans (``d2 - d3``), and for each kept
@@ -138,12 +142,14 @@ def analyse_linearization(mechanism, lin, mask, d, rcond, priority=None,
     else:
         prio = idx                       # the parameter order
 
-    # The pivoted QR reveals the rank (its diagonal falls like the singular values, within a
-    # factor of the size); the singular values of all candidates are kept for the report,
-    # computed when first asked for.
+    # The size is the solver's rank of all candidates (its rule on their singular values), so
+    # that what is kept is what the solver then counts as full rank; the pivoted QR picks them
+    # (its diagonal falls like the singular values, within a factor of the size).
     diag, perm = _pivoted_qr(Rs, prio)
     diag_rel = diag / diag[0] if diag.size and diag[0] > 0 else diag
-    decision = decide_rank(diag_rel, rcond)
+    all_sv = lapack().dgesdd(Rs, compute_uv=0)[1] if pf else np.zeros(0)
+    sv_rel = all_sv / all_sv[0] if all_sv.size and all_sv[0] > 0 else all_sv
+    decision = decide_rank(all_sv, rcond)
     rank = decision.rank
     notes = []
     method = "pivoted QR"
@@ -155,14 +161,18 @@ def analyse_linearization(mechanism, lin, mask, d, rcond, priority=None,
     else:
         kept_sv = lapack().dgesdd(Rs[:, keep_local], compute_uv=0)[1]
     if rank and decide_rank(kept_sv, rcond).rank < rank:
-        # The pivoted QR missed (rare): choose from the leading right singular vectors.
-        _, gks = _pivoted_qr(np.linalg.svd(Rs)[2][:rank], prio)
-        keep_local = np.sort(gks[:rank])
-        kept_sv = np.linalg.svd(Rs[:, keep_local], compute_uv=False)
-        method = "singular vectors"
-        perm = np.concatenate([gks[:rank], [j for j in perm if j not in set(gks[:rank])]])
-        if decide_rank(kept_sv, rcond).rank < rank:
-            raise RuntimeError("no full-rank subset of the identifiable size found")  # pragma: no cover
+        # The pivoted QR missed (rare): choose from the leading right singular vectors, else
+        # column by column in the pivots' order (a relative threshold may leave no subset of
+        # the full rank: then the largest one found is kept, and said).
+        keep_local, kept_sv, perm, method = _other_subset(Rs, perm, prio, rank, rcond)
+        if kept_sv.size < rank:
+            msg = (f"no {rank} of the candidates have full rank at rcond {rcond:g} (all of them do): "
+                   f"{kept_sv.size} kept; a smaller rcond keeps more")
+            notes.append(msg)
+            warnings.warn(msg, RankDeficiencyWarning, stacklevel=3)
+            rank = kept_sv.size
+        if kept_sigma is not None:
+            kept_sigma(keep_local)
     # Fixed ones in parameter order: the pivots among exact redundancies follow rounding.
     is_kept = np.zeros(pf, bool)
     is_kept[keep_local] = True
@@ -172,7 +182,7 @@ def analyse_linearization(mechanism, lin, mask, d, rcond, priority=None,
 
     explain = _Explanations(Rs, norms, live, idx, keep_local, fixed_local, names)
     cond = float(kept_sv[0] / kept_sv[-1]) if rank and kept_sv[-1] > 0 else float("inf")
-    cut = float(diag_rel[rank - 1] / diag_rel[rank]) if 0 < rank < pf and diag_rel[rank] > 0 \
+    cut = float(sv_rel[rank - 1] / sv_rel[rank]) if 0 < rank < pf and sv_rel[rank] > 0 \
         else float("inf")
     if rank and cond > WEAK_CONDITION:
         msg = (f"the kept parameters are nearly redundant (condition {cond:.3g} of their scaled "
@@ -182,8 +192,8 @@ def analyse_linearization(mechanism, lin, mask, d, rcond, priority=None,
         notes.append(msg)
         warnings.warn(msg, RankDeficiencyWarning, stacklevel=3)
     if rank < pf and np.isfinite(cut) and cut < 1e3:
-        msg = (f"the cut between identifiable and not is unclear (pivots {diag_rel[rank - 1]:.3g} "
-               f"and {diag_rel[rank]:.3g} of the largest either side of rcond {rcond:g}); "
+        msg = (f"the cut between identifiable and not is unclear (singular values {sv_rel[rank - 1]:.3g} "
+               f"and {sv_rel[rank]:.3g} of the largest either side of the cut, rcond {rcond:g}); "
                f"linearise at the nominal design or adjust rcond")
         notes.append(msg)
         warnings.warn(msg, RankDeficiencyWarning, stacklevel=3)
@@ -194,6 +204,28 @@ def analyse_linearization(mechanism, lin, mask, d, rcond, priority=None,
         pivot_diagonal=diag_rel, kept_singular_values=kept_sv, kept_condition=cond,
         rcond=float(rcond), d=np.asarray(d, float).copy(), method=method, notes=tuple(notes),
         rank_text=decision.text)
+
+
+def _other_subset(Rs, perm, prio, rank, rcond):
+    """``(kept columns, their singular values, pivot order, method)`` where the first ``rank`` pivots
+    are not of full rank: the singular vectors' choice (Golub-Klema-Stewart), else a greedy one."""
+    _, gks = _pivoted_qr(np.linalg.svd(Rs)[2][:rank], prio)
+    keep = np.sort(gks[:rank])
+    sv = np.linalg.svd(Rs[:, keep], compute_uv=False)
+    order = np.concatenate([gks[:rank], [j for j in perm if j not in set(gks[:rank])]])
+    if decide_rank(sv, rcond).rank == rank:
+        return keep, sv, order, "singular vectors"
+    chosen = []
+    for j in perm:             # add a column where it raises the rank by the solver's rule
+        trial = sorted(chosen + [int(j)])
+        tsv = np.linalg.svd(Rs[:, trial], compute_uv=False)
+        if decide_rank(tsv, rcond).rank == len(trial):
+            chosen, sv = trial, tsv
+            if len(chosen) == rank:
+                break
+    keep = np.array(chosen, dtype=int)
+    order = np.concatenate([[j for j in perm if j in set(chosen)], [j for j in perm if j not in set(chosen)]])
+    return keep, sv, order.astype(int), "greedy"
 
 
 class _Explanations:

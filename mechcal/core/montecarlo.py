@@ -23,7 +23,7 @@ import numpy as np
 
 from ..errors import DomainError, UserError
 from .batch_gauss_newton import FAILED, BatchGaussNewton, BatchSolution
-from .calibrate import make_problem, solve, start_values
+from .calibrate import make_problem, solve
 from .data import Measurements
 from .parameters import sigma_in_mechanism_units
 from .result import Result
@@ -176,8 +176,6 @@ def monte_carlo(mechanism, data: Measurements, draws: int = 1000, *, sigma=None,
     if chunk_size is not None and not _whole(chunk_size, 1, MAX_DRAWS):
         raise UserError(f"expected a whole number of draws from 1 to {MAX_DRAWS}, got {chunk_size!r}",
                         key="chunk_size")
-    if options.loss != "linear":
-        raise UserError("the Monte Carlo runs least squares only (loss: linear)", key="loss")
     if data.self_calibration:
         raise UserError("self-calibration data (unmeasured outputs) are not supported by the Monte Carlo yet",
                         data.source, key="data")
@@ -198,7 +196,8 @@ def monte_carlo(mechanism, data: Measurements, draws: int = 1000, *, sigma=None,
     ss = np.array([sigma_mech.get(n, 0.0) for n in mechanism.input_names])
     plan = Draws(data, _noise_free_outputs(mechanism, data, d_true), sv, ss, int(seed))
     problem = make_problem(mechanism, data, reference.free, sigma, options.chunk_size)
-    solver = BatchGaussNewton(problem, plan.V, options, start_values(mechanism, d0), reference.structure)
+    # Every draw starts where the reference calibration started (the design, its frames, or d0).
+    solver = BatchGaussNewton(problem, plan.V, options, reference.d_start, reference.structure)
     n_chunk = int(chunk_size or max(1, CHUNK_BYTES // (8 * problem.n_equations * (solver.pf + 1))))
     out = [solver.solve(*plan.noise(range(a, min(a + n_chunk, draws)))) for a in range(0, draws, n_chunk)]
     fields = [np.concatenate([getattr(x, f.name) for x in out]) for f in dataclasses.fields(BatchSolution)]

@@ -1,54 +1,54 @@
-"""A calibration problem: mechanism + data + free parameters + weights.
+"""A calibration problem: mechanism + data + free parameters + weights + loss.
 
 The problem linearises ``F(d, S, V)`` over all poses, chunk by chunk, and keeps
-only the triangular factor of the (whitened) Jacobian: ``[J | F] = Q R``.
-``R`` has ``RᵀR = JᵀJ`` and gives the same singular values and right singular
-vectors as ``J``, so memory does not grow with the number of poses.
+only the triangular factor of the (whitened) Jacobian: ``[J | F] = Q R``
+(:class:`~mechcal.core.linearization.Linearization`).
+
+A problem never changes once built: another free set or loss is another
+problem (:meth:`CalibrationProblem.with_free`, :meth:`~CalibrationProblem.with_loss`,
+sharing the data and weights), and what changes during one solve (the
+estimates of unmeasured outputs, the last residuals) lives in a
+:class:`SolveState` that the solve owns and passes in.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import copy
 
 import numpy as np
 
 from ..errors import DomainError, UserError, describe_rows
 from .common import lapack, upper_mask
 from .data import Measurements, report_factors
+from .linearization import Linearization, restrict
 from .parameters import sigma_vectors
 from .poses import output_covariance, project, solve_outputs
 from .robust import Loss
 
+__all__ = ["CalibrationProblem", "SolveState", "Linearization", "restrict"]
 
-@dataclass(frozen=True)
-class Linearization:
-    """The linearised problem at one ``d``.
+
+class SolveState:
+    """What changes while one solve runs; the problem itself never does.
 
     Attributes
     ----------
-    R : ndarray, shape (pf, pf)
-        Triangular factor of the whitened Jacobian of the free parameters.
-    qtf : ndarray, shape (pf,)
-        ``Qᵀ F`` (whitened): the least-squares step is ``-R⁻¹ qtf``.
-    rss : float
-        Whitened residual sum of squares ``|F|²`` (with the loss's pose weights).
-    rms, max_abs : float
-        RMS and max of the raw constraint values, in the data's units.
-    cost : float
-        The objective the solver minimises: ``rss`` for least squares, the
-        robust loss's cost otherwise (:mod:`mechcal.core.robust`).
+    outputs : ndarray (n, q)
+        Every pose's outputs: measured, or the current estimates of the
+        unmeasured ones (self-calibration: each linearisation solves the poses
+        from the last estimates).
+    damping : Damping or None
+        The solver's step control (:mod:`mechcal.core.step_control`), kept
+        across the robust loss's passes.
     """
 
-    R: np.ndarray
-    qtf: np.ndarray
-    rss: float
-    rms: float
-    max_abs: float
-    cost: float = float("nan")
-
-    def __post_init__(self):
-        if self.cost != self.cost:          # NaN: least squares, the cost is the rss
-            object.__setattr__(self, "cost", self.rss)
+    def __init__(self, problem: "CalibrationProblem"):
+        V = problem.data.V
+        self.outputs = V.copy() if problem.self_calibration else V
+        self.estimated = False
+        self.damping = None
+        self.residuals = None     # (d bytes, raw residuals) of the last linearisation
+        self.white = None         # (d bytes, whitened residuals, pose weights)
 
 
 class CalibrationProblem:
@@ -66,6 +66,12 @@ class CalibrationProblem:
         ``sigma`` every constraint has unit weight.
     chunk_size : int
         Poses per chunk when linearising.
+    loss : Loss, optional
+        The loss (default least squares).
+
+    Methods that evaluate the problem take the solve's ``state``; without
+    one they work on a fresh state of their own (and estimate unmeasured
+    outputs from the mechanism's start values).
     """
 
     def __init__(self, mechanism, data: Measurements, free, sigma=None, chunk_size=50_000,
@@ -73,7 +79,7 @@ class CalibrationProblem:
         self.loss = Loss() if loss is None else loss
         self.mechanism = mechanism
         self.data = data
-        self.set_free(free)        # also: no QR work array yet (it is reused by every linearisation)
+        self._set_free(free)       # also: no QR work array yet (it is reused by every linearisation)
         self.chunk_size = int(chunk_size)
         self._setup_blocks()
         self._report = report_factors(mechanism.constraint_kinds, mechanism,
@@ -96,17 +102,31 @@ class CalibrationProblem:
             self._unknown.append(np.array(unknown, dtype=int))
             self.n_equations += (m - len(unknown)) * (b.stop - b.start)
         self.self_calibration = any(len(u) for u in self._unknown)
-        #: The outputs of every pose: measured, or the current estimates of the unmeasured ones.
-        self.outputs = self.data.V.copy() if self.self_calibration else self.data.V
-        self._estimated = False
 
-    def set_free(self, free) -> None:
-        """Free other parameters (weights and factors are kept; the next linearisation follows)."""
-        self.free = np.asarray(free, dtype=bool)
+    def _set_free(self, free) -> None:
+        self.free = np.asarray(free, dtype=bool).copy()
+        self.free.setflags(write=False)
         self._all_free = bool(self.free.all())
         self._n_free = int(self.free.sum())
         self._free_idx = None if self._all_free else np.flatnonzero(self.free)
         self._work = None
+
+    def with_free(self, free) -> "CalibrationProblem":
+        """The same problem (data, weights, loss) with other parameters free."""
+        other = copy.copy(self)
+        other._set_free(free)
+        return other
+
+    def with_loss(self, loss: Loss) -> "CalibrationProblem":
+        """The same problem with another loss (its own work array)."""
+        other = copy.copy(self)
+        other.loss = loss
+        other._work = None
+        return other
+
+    def new_state(self) -> SolveState:
+        """A fresh per-solve state (outputs as measured; unmeasured ones not yet estimated)."""
+        return SolveState(self)
 
     def _setup_weights(self, sigma):
         mech = self.mechanism
@@ -151,15 +171,15 @@ class CalibrationProblem:
     def _sigma(self):
         return (None, None) if self.sigma is None else self._sigma_vectors
 
-    def estimate_outputs(self, d, sl, unknown):
-        """Solve the poses of ``sl`` for their unmeasured outputs at ``d`` (kept in ``outputs``)."""
-        V = self.outputs[sl]
-        if not self._estimated:
+    def estimate_outputs(self, d, sl, unknown, state: SolveState):
+        """Solve the poses of ``sl`` for their unmeasured outputs at ``d`` (kept in ``state.outputs``)."""
+        V = state.outputs[sl]
+        if not state.estimated:
             V = V.copy()
             V[:, unknown] = self._start_outputs(d, self.data.S[sl])[:, unknown]
-        self.outputs[sl] = solve_outputs(self.mechanism, d, self.data.S[sl], V, unknown,
-                                         *self._sigma(), what=self.mechanism.name)
-        return self.outputs[sl]
+        state.outputs[sl] = solve_outputs(self.mechanism, d, self.data.S[sl], V, unknown,
+                                          *self._sigma(), what=self.mechanism.name)
+        return state.outputs[sl]
 
     def _start_outputs(self, d, S):
         mech = self.mechanism
@@ -171,10 +191,10 @@ class CalibrationProblem:
                             f"its unmeasured outputs have no start values")
         return np.asarray(V, dtype=float)
 
-    def _whitened(self, d, sl, unknown=()):
+    def _whitened(self, d, sl, unknown, state):
         mech = self.mechanism
         if len(unknown):
-            S, V = self.data.S[sl], self.estimate_outputs(d, sl, unknown)
+            S, V = self.data.S[sl], self.estimate_outputs(d, sl, unknown, state)
             f, Jd, Js, Jv = mech.evaluate(d, S, V)
             mech.raise_domain(mech._outside(f, mech.outside_domain(d, S, V)))
             r, J, _ = project(f, Jd, Js, Jv, unknown, *self._sigma(), what=mech.name)
@@ -213,7 +233,7 @@ class CalibrationProblem:
         if self._diag_weight is None:
             return f, J
         w = self._diag_weight
-        return f * w, J * w[:, None]
+        return f * w, (None if J is None else J * w[:, None])
 
     def _in_chunk(self, fn, d, sl):
         """Call ``fn(d, sl)``; a DomainError is re-raised naming poses by their labels."""
@@ -233,32 +253,44 @@ class CalibrationProblem:
                           f"derivatives at {len(rows)} pose(s): poses "
                           f"{describe_rows(self.data.pose[rows])}", rows)
 
-    def whitened_rows(self, d):
+    def whitened_rows(self, d, state: SolveState | None = None):
         """``(slice, raw f, whitened f, whitened df/dd)`` chunk by chunk: the rows of :meth:`linearize`.
 
         A chunk of poses with unmeasured outputs has ``m - u`` (projected) rows
         per pose; non-finite values raise naming the poses.
         """
+        state = self.new_state() if state is None else state
         for sl, unknown in self._chunks():
-            f, fw, Jw = self._in_chunk(lambda d, sl, u=unknown: self._whitened(d, sl, u), d, sl)
+            f, fw, Jw = self._in_chunk(lambda d, sl, u=unknown: self._whitened(d, sl, u, state), d, sl)
             if not (np.isfinite(fw).all() and np.isfinite(Jw).all()):
                 self._raise_nonfinite(fw, Jw, sl)
             yield sl, f, fw, Jw
 
-    def residuals(self, d) -> np.ndarray:
+    def residuals(self, d, state: SolveState | None = None) -> np.ndarray:
         """Raw constraint values ``(n, m)`` at ``d``, in the data's units (measured - computed)."""
-        key, cached = getattr(self, "_last_residuals", (None, None))
+        state = self.new_state() if state is None else state
+        key, cached = state.residuals or (None, None)
         if key == np.asarray(d, dtype=float).tobytes():
             return cached.copy()       # from the last linearisation at this very d
         out = np.empty((self.data.n, self.mechanism.shape["m"]))
         for sl, unknown in self._chunks():
             def f(d, sl, unknown=unknown):
-                V = self.estimate_outputs(d, sl, unknown) if len(unknown) else self.data.V[sl]
+                V = self.estimate_outputs(d, sl, unknown, state) if len(unknown) else self.data.V[sl]
                 return self.mechanism.f(d, self.data.S[sl], V)
             out[sl] = self._in_chunk(f, d, sl)
         return out * self._report
 
-    def linearize(self, d) -> Linearization:
+    def cost(self, d, state: SolveState | None = None) -> float:
+        """The objective at ``d`` (as :meth:`linearize` has it), from the constraints alone where the
+        whitening allows (explicit, per-output sigma, least squares), else by a linearisation."""
+        if self.self_calibration or self._sigma_v is not None or not self.loss.linear:
+            return self.linearize(d, state).cost
+        f = self.residuals(d, state) / self._report
+        if self._diag_weight is not None:
+            f = f * self._diag_weight
+        return float(np.einsum("ij,ij->", f, f))
+
+    def linearize(self, d, state: SolveState | None = None) -> Linearization:
         """Linearise at ``d``: accumulate the triangular factor chunk by chunk.
 
         One Fortran-ordered work array is reused for every chunk: its first
@@ -281,7 +313,8 @@ class CalibrationProblem:
         raw_all = np.empty((self.data.n, m))
         white_all = np.full((self.data.n, m), np.nan)   # a pose's m - u reduced residuals, then NaN
         weights = np.ones(self.data.n)
-        for sl, f, fw, Jw in self.whitened_rows(d):
+        state = self.new_state() if state is None else state
+        for sl, f, fw, Jw in self.whitened_rows(d, state):
             white_all[sl, :fw.shape[1]] = fw
             pose_cost, w = self.loss.pose_terms(fw)
             cost += float(pose_cost.sum())
@@ -306,19 +339,21 @@ class CalibrationProblem:
             sq += float(np.einsum("i,i->", flat, flat))
             mx = max(mx, float(np.abs(flat).max()))
         R = work[:k].copy()
-        self._estimated = True
+        state.estimated = True
         rss = float(R[:, pf] @ R[:, pf])
-        self._last_residuals = (d.tobytes(), raw_all)
-        self._last_whitened = (d.tobytes(), white_all, weights)
+        key = np.asarray(d, dtype=float).tobytes()
+        state.residuals = (key, raw_all)
+        state.white = (key, white_all, weights)
         return Linearization(R[:pf, :pf], R[:pf, pf].copy(), rss,
                              float(np.sqrt(sq / raw_all.size)) if raw_all.size else 0.0, mx,
                              rss if self.loss.linear else cost)
 
-    def output_estimates(self, d, cov_free, s2):
+    def output_estimates(self, d, cov_free, s2, state: SolveState | None = None):
         """``(V, std_error)`` ``(n, q)`` of the unmeasured outputs at ``d`` (NaN where measured).
 
         ``cov_free``: the covariance of the free parameters; ``s2`` the residual variance.
         """
+        state = self.new_state() if state is None else state
         V = np.full(self.data.V.shape, np.nan)
         se = np.full(self.data.V.shape, np.nan)
         mech = self.mechanism
@@ -326,7 +361,7 @@ class CalibrationProblem:
         for sl, unknown in self._chunks():
             if not len(unknown):
                 continue
-            Vs = self.estimate_outputs(d, sl, unknown)
+            Vs = self.estimate_outputs(d, sl, unknown, state)
             f, Jd, Js, Jv = mech.evaluate(d, self.data.S[sl], Vs)
             _, _, (Aw, Jw, _) = project(f, Jd, Js, Jv, unknown, *self._sigma(), what=mech.name,
                                         whitened=True)
@@ -335,27 +370,11 @@ class CalibrationProblem:
             se[sl, unknown] = np.sqrt(np.maximum(np.diagonal(cov, axis1=1, axis2=2), 0.0))
         return V, se
 
-    def whitened(self, d):
+    def whitened(self, d, state: SolveState | None = None):
         """``(residuals, pose weights)`` at ``d``: whitened ``(n, m)`` (before the loss) and ``(n,)``."""
-        key, white, w = getattr(self, "_last_whitened", (None, None, None))
+        state = self.new_state() if state is None else state
+        key, white, w = state.white or (None, None, None)
         if key != np.asarray(d, dtype=float).tobytes():
-            self.linearize(np.asarray(d, dtype=float))
-            _, white, w = self._last_whitened
+            self.linearize(np.asarray(d, dtype=float), state)
+            _, white, w = state.white
         return white.copy(), w.copy()
-
-
-def restrict(lin: Linearization, columns) -> Linearization:
-    """The linearisation of the same problem with only ``columns`` of the parameters free.
-
-    ``J = Q R``, so ``J[:, cols] = Q R[:, cols]``: the triangular factor of the
-    subset is that of the small ``[R[:, cols] | Qᵀ F]`` (no pose is evaluated again).
-    """
-    columns = np.asarray(columns, dtype=int)
-    k = columns.size
-    A = np.empty((max(lin.R.shape[0], k + 1), k + 1), order="F")
-    A[:lin.R.shape[0], :k] = lin.R[:, columns]
-    A[:lin.R.shape[0], k] = lin.qtf
-    A[lin.R.shape[0]:] = 0.0
-    qr = lapack().dgeqrf(A, overwrite_a=True)[0]
-    R = qr[:k + 1] * upper_mask(k + 1, k + 1)
-    return Linearization(R[:k, :k].copy(), R[:k, k].copy(), lin.rss, lin.rms, lin.max_abs)

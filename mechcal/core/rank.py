@@ -12,7 +12,10 @@ reported:
    with the smaller below ``WEAK`` times the largest, separates directions the
    data cannot see from those they can: the rank is cut there;
 3. **structure** -- the rank at the nominal design, where the model's exact
-   redundancies are exact, caps the rank at every iterate.
+   redundancies are exact, caps the rank at every iterate, over the
+   directions that are weak there (relative singular values below
+   ``STRUCTURE_WEAK``): a redundancy the design has by accident (a tool point
+   on the flange's axis) that the data's machine plainly lacks is no structure.
 """
 
 from __future__ import annotations
@@ -27,6 +30,8 @@ ROUNDING = 1e3 * np.finfo(float).eps
 GAP = 1e6
 #: ... below this relative size separates numerically null directions.
 WEAK = 1e-6
+#: The rank at the design caps only directions weaker than this (relative) at the iterate.
+STRUCTURE_WEAK = 1e-4
 
 
 @dataclass(frozen=True)
@@ -76,8 +81,20 @@ def decide_rank(sigma, rcond: float, cap: int | None = None) -> Rank:
                     f"largest)")
             rank, rule = k, "gap"
     if cap is not None and cap < rank:
-        text = (f"the rank at the nominal design, {cap}, where the model's exact redundancies are "
-                f"exact (here the next values are {', '.join(f'{x:.2g}' for x in rel[cap:rank])} of "
-                f"the largest: near, not exact, redundancies)")
-        rank, rule = int(cap), "structure"
+        capped = structure_cap(rel, rank, cap)
+        if capped < rank:
+            text = (f"the rank at the nominal design, {capped}, where the model's exact redundancies are "
+                    f"exact (here the next values are {', '.join(f'{x:.2g}' for x in rel[capped:rank])} "
+                    f"of the largest: near, not exact, redundancies)")
+            rank, rule = int(capped), "structure"
     return Rank(rank, rule, text)
+
+
+def structure_cap(rel, rank, cap):
+    """The rank the design's ``cap`` leaves of ``rank``: the cap moves past the directions that are
+    not weak at the iterate (relative singular values ``rel`` descending, at least ``STRUCTURE_WEAK``).
+
+    Works on one spectrum ``(k,)`` with integers, or a batch ``(P, k)`` with arrays.
+    """
+    strong = np.count_nonzero(np.asarray(rel) >= STRUCTURE_WEAK, axis=-1)
+    return np.minimum(rank, np.maximum(cap, strong))

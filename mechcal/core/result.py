@@ -89,9 +89,15 @@ class Result:
     free : ndarray of bool (p,)
         Which parameters were calibrated.
     d_nominal, d : ndarray (p,)
-        Start (design) values and the solution.
+        The design values (the reference) and the solution.
+    d_start : ndarray (p,)
+        The start values actually used (``history[0].d``): the design, its
+        frames estimated in closed form, or values given (``start`` says which).
+    start : Start
+        How the start was chosen (``initial``: ``design``, ``auto``, ``given``),
+        its cost and the design's (:mod:`mechcal.core.start`).
     history : list of Iterate
-        ``d``, linearisation and SVD of every iteration; ``history[0]`` is nominal.
+        ``d``, linearisation and SVD of every iteration; ``history[0]`` is the start.
     status : Status
         Why the iterations stopped; ``message`` says it in words.
     success : bool
@@ -144,8 +150,9 @@ class Result:
     provenance : dict
         mechcal version, data hashes and sources (and the pipeline's hash when run from one).
     structure : StepSVD or None
-        The SVD at the nominal design, which capped the rank (see
-        :mod:`mechcal.core.rank`) and names the null directions.
+        The SVD where the model's exact redundancies are exact -- the design,
+        or the design with its frames estimated (``initial: auto``) -- which
+        capped the rank (see :mod:`mechcal.core.rank`) and names the null directions.
     verdict : Verdict
         Whether the fit explains its data (:mod:`mechcal.core.verdict`):
         ``verdict.code`` is ``explains``, ``warning`` or ``fails``, with the
@@ -208,6 +215,12 @@ class Result:
     invariants: object | None = None
     accuracy: object | None = None
     design: object | None = None
+    d_start: np.ndarray | None = None
+    start: object | None = None
+
+    def __post_init__(self):
+        if self.d_start is None:
+            object.__setattr__(self, "d_start", np.asarray(self.history[0].d, float).copy())
 
     @property
     def outlier(self) -> np.ndarray:
@@ -264,7 +277,7 @@ class Result:
 
     @property
     def success(self) -> bool:
-        return self.status in (Status.DEVIATIONS_STALLED, Status.SMALL_STEP)
+        return Status(self.status).converged
 
     @property
     def n_iterations(self) -> int:

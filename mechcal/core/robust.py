@@ -89,9 +89,19 @@ class Loss:
 
     def pose_terms(self, fw):
         """``(cost, weights)`` of whitened residuals ``fw (n, m)``: the pose costs and weights."""
-        m = fw.shape[1] if fw.ndim == 2 else 1
-        sq = np.einsum("ij,ij->i", fw, fw) if fw.ndim == 2 else fw * fw
-        if self.linear:
-            return sq, np.ones(sq.shape)
-        z = sq / (m * self.c * self.c)
-        return m * self.c * self.c * rho(self.name, z), weight(self.name, z)
+        return pose_terms(self.name, self.c, fw)
+
+
+def pose_terms(name: str, c, fw):
+    """``(cost, weights)`` of whitened residuals ``fw (..., n, m)`` per pose, for scales ``c``
+    broadcasting against ``(..., n)`` (one per data set of a batch, or one number)."""
+    fw = np.asarray(fw, float)
+    if fw.ndim == 1:
+        fw = fw[:, None]
+    m = fw.shape[-1]
+    sq = np.einsum("...j,...j->...", fw, fw)
+    if name == "linear":
+        return sq, np.ones(sq.shape)
+    c2 = np.asarray(c, float) ** 2
+    z = sq / (m * c2)
+    return m * c2 * rho(name, z), weight(name, z)

@@ -1,4 +1,4 @@
-"""Gauss-Newton with the SVD of the column-scaled Jacobian (docs/method.md).
+"""Gauss-Newton with the SVD of the column-scaled Jacobian, with step control (docs/method.md).
 
 In iteration ``i`` the paper solves ``J_iᵀJ_i δd_i = J_iᵀ δr_i`` through
 ``J_iᵀJ_i = U_i S_i V_iᵀ``, ``y_i = V_iᵀ δd_i``, ``S_i y_i = U_iᵀ J_iᵀ δr_i``.
@@ -7,12 +7,17 @@ triangular factor ``R_i``: ``R_i = W Σ V_iᵀ`` gives ``S_i = Σ²`` and the sa
 ``V_i`` without squaring the condition number.  Components whose singular
 value falls below ``rcond · σ_max`` are left at zero: the minimum-norm member
 of the solution family.
+
+That Gauss-Newton step is tried first in every iteration and taken unchanged
+whenever it lowers the cost; where it does not (a start far from the machine),
+Levenberg-Marquardt damping (or a dogleg trust region) on the same SVD finds a
+step that does (:mod:`mechcal.core.step_control`, whose rules the batched
+solver of Monte Carlo shares).
 """
 
 from __future__ import annotations
 
 import enum
-import functools
 import logging
 from dataclasses import dataclass
 from typing import Callable
@@ -20,15 +25,10 @@ from typing import Callable
 import numpy as np
 
 from ..errors import DomainError, checkpoint
-from .common import column_scale, lapack, svd_of
-from .problem import CalibrationProblem, Linearization
-from .rank import decide_rank
-
-#: A rejected step that predicted a decrease below this fraction of the cost was at the optimum ...
-ATOP = 1e-8
-#: ... or below this fraction of what moving the parameters by one standard error costs
-#: (``cost / dof``): the solution is then within a few per cent of a standard error of it.
-ATOP_STATISTICAL = 1e-3
+from . import step_control as sc
+from .decomposition import StepSVD, decompose
+from .problem import CalibrationProblem, Linearization, SolveState
+from .step_control import ATOP, ATOP_STATISTICAL, STEP_CONTROLS, Damping  # noqa: F401 (re-exported)
 
 #: The ``mechcal`` logger's child for the solver: debug lines per Gauss-Newton iteration.
 log = logging.getLogger("mechcal.solver")
@@ -63,9 +63,16 @@ class SolverOptions:
     loss_scale : 'auto' or float
         The loss's scale: ``auto`` (k times the residuals' robust scale) or a
         number in multiples of the stated sigma.
+    step_control : {'lm', 'dogleg'}
+        What follows a Gauss-Newton step that raised the cost:
+        Levenberg-Marquardt damping or a dogleg trust region (both on the SVD).
+    initial : {'auto', 'design'}
+        The start: the design, or (``auto``) the design with its frames
+        (base frame, tool points) estimated in closed form first, where the
+        mechanism declares them; ``calibrate(d0=...)`` overrides either.
     """
 
-    max_iterations: int = 20
+    max_iterations: int = 100
     ftol: float = 1e-10
     xtol: float = 1e-10
     rcond: float = 1e-10
@@ -74,6 +81,8 @@ class SolverOptions:
     outlier_factor: float = 100.0
     loss: str = "linear"
     loss_scale: float | str = "auto"
+    step_control: str = "lm"
+    initial: str = "auto"
 
 
 @dataclass(frozen=True)
@@ -100,15 +109,19 @@ class IterationInfo:
     step_norm: float
     rank: int
     condition: float
+    damping: float = 0.0
 
 
 class Status(enum.IntEnum):
-    """Why the iterations stopped (``Result.status``)."""
+    """Why the iterations stopped (``Result.status``; docs/results.md lists the codes)."""
 
     MAX_ITERATIONS = 0
     DEVIATIONS_STALLED = 1
     SMALL_STEP = 2
+    #: The undamped solver's stop (no step control); no longer produced, kept for older results.
     DEVIATIONS_INCREASED = 3
+    DAMPING_LIMIT = 4
+    NO_DESCENT = 5
 
     @property
     def message(self) -> str:
@@ -117,75 +130,15 @@ class Status(enum.IntEnum):
             1: "converged: the deviations stopped decreasing (relative change below ftol)",
             2: "converged: the step fell below xtol",
             3: "stopped: the last step increased the deviations and was rejected",
+            4: "not converged: the damping reached its limit without finding a step that lowers the cost",
+            5: "not converged: no descent found (even the shortest damped steps raise the cost, although "
+               "the linearised model predicts a decrease: a Jacobian that does not match the "
+               "constraints, or a cost that is not smooth here)",
         }[int(self)]
 
-
-@dataclass(frozen=True)
-class StepSVD:
-    """The SVD of one iteration's scaled system.
-
-    Attributes
-    ----------
-    scale : ndarray (pf,)
-        Column scaling ``D``: scaled parameter = parameter / D.
-    sigma : ndarray (pf,)
-        Singular values of the scaled ``J`` (descending); ``S_i = sigma**2``.
-    V : ndarray (pf, pf)
-        Right singular vectors (columns), in scaled coordinates.
-    R : ndarray (pf, pf)
-        Triangular factor of ``J`` (own units); ``sigma_raw`` comes from it.
-    rank : int
-        The numerical rank (:func:`mechcal.core.rank.decide_rank`: rounding,
-        gaps, and the structure at the nominal design).
-    rhs : ndarray (pf,)
-        ``Σ⁻¹ Uᵀ Jᵀ δr`` for the first ``rank`` components, zero for the rest:
-        the least-squares (minimum-norm) step is ``y = rhs``.
-    """
-
-    scale: np.ndarray
-    sigma: np.ndarray
-    V: np.ndarray
-    R: np.ndarray
-    rank: int
-    rhs: np.ndarray
-    rank_rule: str = "full"
-    rank_text: str = "full rank"
-
-    @functools.cached_property
-    def sigma_raw(self) -> np.ndarray:
-        """Singular values of ``J`` in the parameters' own units."""
-        return lapack().dgesdd(self.R, compute_uv=0)[1]
-
     @property
-    def predicted_decrease(self) -> float:
-        """Decrease of the residual sum of squares that the full step predicts."""
-        g = self.rhs[:self.rank] * self.sigma[:self.rank]
-        return float(g @ g)
-
-    def step(self, y=None) -> np.ndarray:
-        """Parameter step ``δd`` (own units) for the components ``y`` (default: least squares)."""
-        if y is None:
-            y = self.rhs
-        return self.scale * (self.V @ y)
-
-    @property
-    def y(self) -> np.ndarray:
-        """Least-squares components ``y_i = V_iᵀ δd_i`` (scaled), null components zero."""
-        return self.rhs
-
-
-def decompose(lin: Linearization, rcond: float, scaling: str = "columns",
-              rank_cap: int | None = None) -> StepSVD:
-    """SVD of the (scaled) linearised system; ``rank_cap``: the rank at the nominal design."""
-    R = lin.R
-    pf = R.shape[1]
-    scale = column_scale(R, scaling)
-    W, sigma, Vt = svd_of(R * scale)
-    decision = decide_rank(sigma, rcond, rank_cap)
-    rank = decision.rank
-    rhs = np.zeros(pf)
-    rhs[:rank] = -(W[:, :rank].T @ lin.qtf) / sigma[:rank]
-    return StepSVD(scale, sigma, Vt.T, R, rank, rhs, decision.rule, decision.text)
+    def converged(self) -> bool:
+        return self in (Status.DEVIATIONS_STALLED, Status.SMALL_STEP)
 
 
 @dataclass(frozen=True)
@@ -195,30 +148,36 @@ class Iterate:
     d: np.ndarray
     lin: Linearization
     svd: StepSVD
+    #: The damping of the step that led here: 0 for a Gauss-Newton step (λ, or the trust radius).
+    damping: float = 0.0
 
 
-def _report(callback, i, d, lin, svd, step_norm):
+def _report(callback, i, d, lin, svd, step_norm, damping=0.0):
     sig = svd.sigma
     cond = float(sig[0] / sig[-1]) if sig.size and sig[-1] > 0 else float("inf")
-    log.debug("iteration %d: cost %.6g, step %.3g, rank %d, condition %.3g", i, lin.cost,
-              step_norm, svd.rank, cond)
+    log.debug("iteration %d: cost %.6g, step %.3g, rank %d, condition %.3g, damping %.3g", i, lin.cost,
+              step_norm, svd.rank, cond, damping)
     if callback is not None:
-        callback(IterationInfo(i, d.copy(), float(lin.cost), float(step_norm), int(svd.rank), cond))
+        callback(IterationInfo(i, d.copy(), float(lin.cost), float(step_norm), int(svd.rank), cond,
+                               float(damping)))
+
 
 
 def gauss_newton(problem: CalibrationProblem, d0, options: SolverOptions | None = None, *,
-                 steps=None, lin0=None, svd0: StepSVD | None = None, callback: Callable | None = None,
-                 rank_cap: int | None = None):
-    """Iterate ``d_{i+1} = d_i + δd_i`` from ``d0`` while the deviations decrease.
+                 state: SolveState | None = None, steps=None, lin0=None, svd0: StepSVD | None = None,
+                 callback: Callable | None = None, rank_cap: int | None = None):
+    """Iterate ``d_{i+1} = d_i + δd_i`` from ``d0`` until converged, with step control.
 
     Parameters
     ----------
     options : SolverOptions
-        Iteration limit, tolerances, ``rcond`` and scaling (``chunk_size`` and
-        ``outlier_factor`` belong to the problem and the caller).
+        Iteration limit, tolerances, ``rcond``, scaling and step control
+        (``chunk_size`` and ``outlier_factor`` belong to the problem and the caller).
+    state : SolveState, optional
+        The solve's state (estimated outputs, damping); a fresh one by default.
     steps : callable, optional
-        ``steps(i, svd) -> y`` overrides the components of step ``i`` (used by the
-        weak-subspace stage); by default the least-squares components.
+        ``steps(i, svd) -> y`` overrides the components of step ``i`` (the
+        weak-subspace stage): every such step is taken, never damped.
     lin0, svd0 : Linearization, StepSVD, optional
         The linearisation at ``d0`` and its decomposition, if the caller has them already.
     callback : callable, optional
@@ -238,59 +197,128 @@ def gauss_newton(problem: CalibrationProblem, d0, options: SolverOptions | None 
         Number of linearisations (each evaluates ``f`` and ``df/dd`` on all poses).
     """
     options = SolverOptions() if options is None else options
-    max_iterations, ftol, xtol = options.max_iterations, options.ftol, options.xtol
-    rcond, scaling = options.rcond, options.scaling
-    free = problem.free
+    state = problem.new_state() if state is None else state
+    if state.damping is None:
+        state.damping = Damping.start(options.step_control)
     d = np.array(d0, dtype=float)
-    lin = problem.linearize(d) if lin0 is None else lin0
-    svd = decompose(lin, rcond, scaling, rank_cap) if svd0 is None else svd0
+    lin = problem.linearize(d, state) if lin0 is None else lin0
+    svd = decompose(lin, options.rcond, options.scaling, rank_cap) if svd0 is None else svd0
     history = [Iterate(d, lin, svd)]
     _report(callback, 0, d, lin, svd, 0.0)
-    nfev = 1
+    solve = _Solve(problem, state, options)
     status = Status.MAX_ITERATIONS
-    floor = problem.rss_floor
-    for i in range(max_iterations):
-        if steps is None and (svd.predicted_decrease <= ftol * lin.rss or lin.rss <= floor):
+    for i in range(options.max_iterations):
+        if steps is None and sc.at_optimum(svd.predicted_decrease, lin.rss, options.ftol, solve.floor):
             status = Status.DEVIATIONS_STALLED     # at the optimum: no step would help
             break
         checkpoint("solving")
-        y = None if steps is None else steps(i, svd)
-        delta = svd.step(y)
-        d_new, lin_new, tries = _take_step(problem, d, delta, halve=steps is None)
-        nfev += tries
-        # Relative change below ftol, or both at the level rounding alone produces (an
-        # exact fit, where the relative change of rounding noise is O(1), not small).
-        # The cost: the residual sum of squares, or a robust loss's (the same for least squares).
-        stalled = (abs(lin.cost - lin_new.cost) <= ftol * max(lin_new.cost, 1e-300)
-                   or max(lin.cost, lin_new.cost) <= floor)
-        if steps is None and lin_new.cost > lin.cost:
-            # Keep the better point.  An increase within ftol is rounding at the optimum; so is
-            # one after a step that could gain at most ATOP of the cost, or a thousandth of a
-            # standard error's worth: the Gauss-Newton model is exact only to about that where
-            # the whitening depends on d (implicit constraints) or the poses are re-solved
-            # (unmeasured outputs).
-            dof = max(problem.n_equations - svd.rank, 1)
-            at_top = svd.predicted_decrease <= max(ATOP, ATOP_STATISTICAL / dof) * lin.cost
-            status = Status.DEVIATIONS_STALLED if stalled or at_top else Status.DEVIATIONS_INCREASED
-            break
-        step_s, d_s = delta / svd.scale, d_new[free] / svd.scale
+        if steps is not None:
+            delta = svd.step(steps(i, svd))
+            d_new, lin_new, _, tries = _take_step(problem, state, d, delta, halve=False)
+            solve.nfev += tries
+            undamped, used = True, 0.0
+        else:
+            outcome = solve.step(d, lin, svd)
+            if isinstance(outcome, Status):
+                status = outcome
+                break
+            d_new, lin_new, delta, used = outcome
+            undamped = used == 0.0
+        step_s, d_s = delta / svd.scale, d_new[problem.free] / svd.scale
         step_norm = float(np.sqrt(step_s @ step_s))
-        small = step_norm <= xtol * (np.sqrt(d_s @ d_s) + xtol)
+        # Convergence is decided on undamped steps only: a damped step is short by design.
+        small = undamped and bool(sc.small_step(step_norm, np.sqrt(d_s @ d_s), options.xtol))
+        stalled = undamped and bool(sc.stalled(lin.cost, lin_new.cost, options.ftol, solve.floor))
         d, lin = d_new, lin_new
-        svd = decompose(lin, rcond, scaling, rank_cap)
-        history.append(Iterate(d, lin, svd))
-        _report(callback, len(history) - 1, d, lin, svd, step_norm)
+        svd = decompose(lin, options.rcond, options.scaling, rank_cap)
+        history.append(Iterate(d, lin, svd, used))
+        _report(callback, len(history) - 1, d, lin, svd, step_norm, used)
         if small:
             status = Status.SMALL_STEP
             break
         if stalled:
             status = Status.DEVIATIONS_STALLED
             break
-    return history, status, nfev
+    return history, status, solve.nfev
 
 
-def _take_step(problem, d, delta, halve=True, max_halvings=10):
-    """``d + delta`` and its linearisation; halve the step while poses leave the domain.
+class _Solve:
+    """One solve's step control: the undamped step first, damped trials after it fails."""
+
+    def __init__(self, problem, state, options):
+        self.problem, self.state, self.o = problem, state, options
+        self.damping = state.damping
+        self.floor = problem.rss_floor
+        self.nfev = 1
+
+    def step(self, d, lin, svd):
+        """``(d_new, lin_new, step, damping used)`` of an accepted step, or the Status that ends the solve."""
+        s, h, keep = svd.rotated()
+        _, try_undamped = self.damping.undamped_first(s, h, keep)
+        self.domain, self.domain_only = None, True
+        if try_undamped[0]:
+            try:
+                d_new, lin_new, delta, tries = _take_step(self.problem, self.state, d, svd.step())
+                self.nfev += tries
+                cost_new = lin_new.cost
+            except DomainError as exc:
+                self.nfev += MAX_HALVINGS + 1
+                self.domain, cost_new = exc, np.inf
+            if bool(sc.accepted(lin.cost, cost_new)):
+                return d_new, lin_new, delta, 0.0
+            # At the optimum already: a rejected step that could gain nothing (see step_control).
+            dof = max(self.problem.n_equations - svd.rank, 1)
+            if self.domain is None and (bool(sc.stalled(lin.cost, cost_new, self.o.ftol, self.floor))
+                                        or bool(sc.at_top(svd.predicted_decrease, lin.cost, dof))):
+                return Status.DEVIATIONS_STALLED
+            self.domain_only = self.domain is not None
+            self.damping.engage(s, h, keep)
+        return self._damped(d, lin, svd, s, h, keep)
+
+    def _damped(self, d, lin, svd, s, h, keep):
+        free, damping = self.problem.free, self.damping
+        d_norm = float(np.linalg.norm(d[free] / svd.scale))
+        for _ in range(sc.MAX_TRIALS):
+            u = damping.step(s, h, keep)
+            pred, norm = sc.predicted_decrease(s, h, u), sc.step_norm(u)
+            delta = svd.step(u[0])
+            d_new = d.copy()
+            d_new[free] += delta
+            self.nfev += 1
+            try:
+                lin_new = self.problem.linearize(d_new, self.state)
+                cost_new = lin_new.cost
+            except DomainError as exc:
+                self.domain, cost_new = exc, np.inf
+            else:
+                self.domain_only = False
+            cost_new = np.array([cost_new])
+            ok = sc.accepted(lin.cost, cost_new)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                rho = (lin.cost - cost_new) / pred
+            used = float(damping.value[0])
+            damping.update(ok, rho, norm)
+            if ok[0]:
+                return d_new, lin_new, delta, used
+            if bool(sc.small_step(norm, d_norm, self.o.xtol)[0]) or not pred[0] > 0:
+                return self._failed(Status.NO_DESCENT)
+            if damping.at_limit(s, h, keep)[0]:
+                break
+        return self._failed(Status.DAMPING_LIMIT)
+
+    def _failed(self, status):
+        # Every trial left the model's domain: the poses that did are the news, as without damping.
+        if self.domain is not None and self.domain_only:
+            raise self.domain
+        return status
+
+
+#: Halvings of an undamped step whose poses leave the model's domain.
+MAX_HALVINGS = 10
+
+
+def _take_step(problem, state, d, delta, halve=True, max_halvings=MAX_HALVINGS):
+    """``(d + delta, its linearisation, delta, evaluations)``; halve the step while poses leave the domain.
 
     A full Gauss-Newton step from far away can carry some poses out of the
     model's domain (e.g. an arccos argument past 1) although the solution lies
@@ -300,9 +328,13 @@ def _take_step(problem, d, delta, halve=True, max_halvings=10):
         d_new = d.copy()
         d_new[problem.free] += delta
         try:
-            return d_new, problem.linearize(d_new), k + 1
+            return d_new, problem.linearize(d_new, state), delta, k + 1
         except DomainError:
             if not halve or k == max_halvings:
                 raise
             delta = delta / 2
     raise AssertionError("unreachable")  # pragma: no cover
+
+
+__all__ = ["SolverOptions", "IterationInfo", "Status", "StepSVD", "decompose", "Iterate", "gauss_newton",
+           "STEP_CONTROLS"]

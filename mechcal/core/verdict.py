@@ -104,6 +104,24 @@ def outlier_threshold(n_residuals: int) -> float:
     return max(3.5, float(ndtri(1.0 - 0.01 / (2.0 * max(n_residuals, 1)))))
 
 
+def not_converged_text(status_text: str, cost: float, cost_start: float, initial: str,
+                       frames: bool) -> str:
+    """What a fit that did not converge says: from where, how far the cost fell, what to try."""
+    start = {"design": "the design values", "auto": "the closed-form start (frames estimated)",
+             "given": "the given start values"}.get(initial, "its start")
+    if np.isfinite(cost_start) and cost_start > 0 and cost < cost_start:
+        fell = (f"the cost (whitened sum of squares) fell by {100 * (1 - cost / cost_start):.3g}% "
+                f"(from {cost_start:.4g} to {cost:.4g})")
+    else:
+        fell = f"the cost did not fall (from {cost_start:.4g} to {cost:.4g})"
+    advice = ["a start closer to the machine"]
+    if frames and initial != "auto":
+        advice.append("'solver: {initial: auto}' (the frames estimated in closed form)")
+    advice.append("fewer free parameters ('parameters: {free: identifiable}' or some fixed)")
+    return (f"the solver did not converge from {start} ({status_text}): {fell}; try "
+            + ", ".join(advice[:-1]) + f" or {advice[-1]}")
+
+
 def explains_limit(dof: int) -> float:
     """The largest robust scale that noise alone gives (see the module docstring)."""
     return 1.0 + max(0.25, 3.5 / math.sqrt(max(dof, 1)))
@@ -111,7 +129,8 @@ def explains_limit(dof: int) -> float:
 
 def judge(white, pose, *, weighted: bool, rank: int, n_free: int, cost, cost_nominal: float,
           converged: bool, status_text: str, unit: str = "", raw_scale: float = 0.0,
-          extent: float = float("inf")) -> Verdict:
+          extent: float = float("inf"), cost_start: float | None = None, initial: str = "design",
+          frames: bool = False) -> Verdict:
     """Judge a fit from its whitened residuals ``white (n, m)`` at the solution.
 
     Parameters
@@ -126,6 +145,12 @@ def judge(white, pose, *, weighted: bool, rank: int, n_free: int, cost, cost_nom
         The objective at the solution and at the nominal design.
     converged : bool
         Whether the iterations stopped for convergence.
+    cost_start, initial : float, str
+        The objective at the start values and how they were chosen
+        (``design``, ``auto``, ``given``): a fit that did not converge says
+        how far it got from there.
+    frames : bool
+        Whether the mechanism declares frames (then ``initial: auto`` is advice).
     unit : str
         The residuals' unit (for messages).
     raw_scale, extent : float
@@ -161,15 +186,16 @@ def judge(white, pose, *, weighted: bool, rank: int, n_free: int, cost, cost_nom
     if no_better and (not weighted or s > limit) and cost_nominal > 0:
         code = "fails"
         reasons.append("the fit is no better than the nominal design, which does not explain the data "
-                       "either" + ("" if converged else f" ({status_text})"))
-    if code != "fails":
-        if weighted and s > limit:
-            code = "warning"
-            reasons.append(f"{scale_text}: more than noise (limit {limit:.3g}): model errors the "
-                           f"model lacks, or outliers")
-        if not converged:
-            code = "warning"
-            reasons.append(status_text)
+                       "either")
+    if code != "fails" and weighted and s > limit:
+        code = "warning"
+        reasons.append(f"{scale_text}: more than noise (limit {limit:.3g}): model errors the "
+                       f"model lacks, or outliers")
+    if not converged:
+        # The solver's failure first: the residuals of an unconverged fit say nothing about the data.
+        code = "warning" if code == "explains" else code
+        reasons.insert(0, not_converged_text(status_text, cost, cost_nominal if cost_start is None
+                                             else cost_start, initial, frames))
     if outliers.any():
         rows = np.flatnonzero(outliers)
         order = rows[np.argsort(-per_pose[rows])]

@@ -63,6 +63,9 @@ class Run:
         No progress bars or report.
     result : Result or None
         The result so far (None before the calibration).
+    calibration : CalibrationOutcome or None
+        What the calibration stage found (its result, the resolved free set,
+        sigma, the solver options and the start): what later stages read.
     """
 
     pipeline: Any
@@ -74,6 +77,7 @@ class Run:
     quiet: bool = True
     result: Any = None
     document: Any = None
+    calibration: Any = None
 
     def key(self, *parts) -> str:
         """``"pipeline.yaml: subspace"``: where a stage's messages point."""

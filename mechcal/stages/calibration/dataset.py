@@ -16,6 +16,21 @@ def residual_unit(result) -> str:
     return units[0] if len(set(units)) == 1 else "mixed: " + ", ".join(units)
 
 
+def _start_attrs(r) -> dict:
+    """``d_start``'s attributes: how the start was chosen and its cost."""
+    st = r.start
+    if st is None:
+        return {"long_name": "start values", "initial": "given"}
+    out = {"long_name": "start values actually used", "initial": st.initial,
+           "cost": float(st.cost), "design_cost": float(st.design_cost),
+           "cost_note": "whitened sum of squares (inf: poses outside the model's domain there)"}
+    if st.note:
+        out["note"] = st.note
+    if st.estimated:
+        out["estimated"] = ", ".join(st.estimated)
+    return out
+
+
 def dataset_part(result) -> DatasetPart:
     """Coordinates, variables and attributes of the calibration."""
     r = result
@@ -36,10 +51,15 @@ def dataset_part(result) -> DatasetPart:
     }
     units = list(r.parameter_units)
     data_vars = {
-        "d_nominal": (("parameter",), r.d_nominal, {"long_name": "design (start) values"}),
+        "d_nominal": (("parameter",), r.d_nominal, {"long_name": "design values"}),
+        "d_start": (("parameter",), r.d_start, _start_attrs(r)),
         "d": (("parameter",), r.d, {"long_name": "identified values"}),
         "d_history": (("iteration", "parameter"), r.d_history,
-                      {"long_name": "parameters at each iteration (0 = nominal)"}),
+                      {"long_name": "parameters at each iteration (0 = d_start)"}),
+        "damping": (("iteration",), np.array([it.damping for it in r.history], float),
+                    {"long_name": "damping of the step that led to the iteration: Levenberg-Marquardt's "
+                                  "lambda, or the dogleg's trust radius (scaled coordinates); 0 = an "
+                                  "undamped Gauss-Newton step"}),
         "std_error": (("parameter",), r.std_error,
                       {"long_name": "standard error (NaN: not identifiable, see std_error_note; 0: fixed)"}),
         "std_error_note": (("parameter",), np.array(r.std_error_note, dtype=str)),
@@ -120,6 +140,7 @@ def dataset_part(result) -> DatasetPart:
         "angle_unit": au,
         "parameter_units": json.dumps(dict(zip(names, units))),
         "rank_rule": r.history[-1].svd.rank_text,
+        "initial": r.start.initial if r.start is not None else "given",
     }
     if verdict is not None:
         attrs.update(verdict=verdict.code, verdict_reasons="; ".join(verdict.reasons),

@@ -48,17 +48,22 @@ def _rms(mech, d, S, V) -> float:
     return float(np.sqrt(np.mean(f * f)))
 
 
-def likely_causes(mechanism, data, result=None) -> tuple[str, ...]:
-    """Hypotheses that explain the data much better at the design values, in words.
+def likely_causes(mechanism, data, result=None, d=None) -> tuple[str, ...]:
+    """Hypotheses that explain the data much better at the start values ``d`` (default: the
+    result's start, else the design), in words.
 
     Of several, only those within ``IMPROVEMENT`` of the best are named.
     """
-    causes = _hypotheses(mechanism, data)
+    if d is None:
+        d = mechanism.nominal if result is None else result.d_start
+    causes = _hypotheses(mechanism, data, d)
     if causes:
         best = min(r for r, _ in causes)
         causes = [(r, t) for r, t in causes if r <= IMPROVEMENT * best]
     out = [t for _, t in sorted(causes, key=lambda c: c[0])]
-    if result is not None:
+    # The worst poses only where a converged fit points there: an unconverged fit's residuals
+    # are the solver's, not the data's.
+    if result is not None and result.success:
         per_pose = np.abs(result.residual).max(axis=1)
         worst = np.argsort(-per_pose)[:5]
         out.append(f"the worst poses after the fit: {describe_rows(data.pose[worst])} (up to "
@@ -66,7 +71,7 @@ def likely_causes(mechanism, data, result=None) -> tuple[str, ...]:
     return tuple(out)
 
 
-def _hypotheses(mechanism, data) -> list:
+def _hypotheses(mechanism, data, d) -> list:
     """``[(relative rms, text)]`` of the hypotheses that explain the data at the design values.
 
     Residuals are compared relative to the extent of the measured lengths of
@@ -74,7 +79,7 @@ def _hypotheses(mechanism, data) -> list:
     explanation): a hypothesis must bring them below ``EXPLAINED`` of it and
     ``IMPROVEMENT`` times below what they are.
     """
-    d = mechanism.nominal
+    at = _values(mechanism, d)
     size = extent(mechanism, data, data_units=False)
     base = _rms(mechanism, d, data.S, data.V) / size     # inf where no pose is in the domain
     out = []
@@ -88,7 +93,7 @@ def _hypotheses(mechanism, data) -> list:
         rel = rms / extent(mechanism, replace(data, S=S, V=V), data_units=False)
         if np.isfinite(rel) and rel <= EXPLAINED and rel * IMPROVEMENT < base:
             now = "" if not np.isfinite(base) else f"{base * size:.4g} RMS now, "
-            out.append((rel, f"{text} (the residuals at the design values are {now}{rms:.4g} RMS{units} "
+            out.append((rel, f"{text} (the residuals at {at} are {now}{rms:.4g} RMS{units} "
                              f"with it)"))
 
     S, V = data.S, data.V
@@ -113,12 +118,13 @@ def _hypotheses(mechanism, data) -> list:
         if np.isfinite(rel) and rel <= EXPLAINED and rel * IMPROVEMENT < base:
             now = "" if not np.isfinite(base) else f"{base * size:.4g} RMS now, "
             out.append((rel, f"{name}: {value!r} instead of {mechanism.design.options.get(name)!r}? "
-                             f"(the residuals at the design values are {now}{rms:.4g} RMS{units} with it)"))
+                             f"(the residuals at {at} are {now}{rms:.4g} RMS{units} with it)"))
     return out
 
 
-def _was(base) -> str:
-    return "" if not np.isfinite(base) else f"{base:.4g} RMS now, "
+def _values(mechanism, d) -> str:
+    """``'the design values'`` or ``'the start values'``: where the residuals were evaluated."""
+    return "the design values" if d is None or np.array_equal(d, mechanism.nominal) else "the start values"
 
 
 def _option_variants(mechanism):
@@ -147,8 +153,9 @@ def _option_variants(mechanism):
 ALL_OFF_FRACTION = 0.2
 
 
-def every_pose_off(mechanism, data, residual) -> None:
-    """Raise where every pose is far off at the design values and a hypothesis explains why.
+def every_pose_off(mechanism, data, residual, d=None) -> None:
+    """Raise where every pose is far off at the start values ``d`` (default: the design) and a
+    hypothesis explains why.
 
     Far off: the median pose residual (length constraints) above
     ``ALL_OFF_FRACTION`` of the extent of the measured lengths.  Only with a
@@ -162,16 +169,16 @@ def every_pose_off(mechanism, data, residual) -> None:
     med = float(np.median(np.abs(residual[:, lengths]).max(axis=1)))
     if med <= ALL_OFF_FRACTION * size:
         return
-    causes = likely_causes(mechanism, data)
+    causes = likely_causes(mechanism, data, d=d)
     if causes:
-        raise GrossError(f"every pose is far off at the design values (median residual {med:.4g} "
+        raise GrossError(f"every pose is far off at {_values(mechanism, d)} (median residual {med:.4g} "
                          f"{mechanism.length_unit}, {100 * med / size:.0f}% of the extent of the measured "
                          f"lengths); likely causes: {'; '.join(causes)}", data.source, every=True)
 
 
-def explain_error(exc, mechanism, data):
-    """``exc`` (a UserError found at the design values) with the likely causes appended."""
-    causes = likely_causes(mechanism, data)
+def explain_error(exc, mechanism, data, d=None):
+    """``exc`` (a UserError found at the start values ``d``) with the likely causes appended."""
+    causes = likely_causes(mechanism, data, d=d)
     if not causes:
         return exc
     return exc._copy(bare_message=f"{exc.bare_message}; likely causes: {'; '.join(causes)}")

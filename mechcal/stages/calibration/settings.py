@@ -13,7 +13,8 @@ from typing import Annotated, Literal, Union
 from pydantic import BeforeValidator, Field
 
 from ...core.robust import LOSSES
-from ...core.solver import SolverOptions
+from ...core.solver import STEP_CONTROLS, SolverOptions
+from ...core.start import INITIALS
 from ...io.models import Model, show
 
 _D = SolverOptions()
@@ -68,6 +69,8 @@ class Solver(Model):
     outlier_factor: float = Field(_D.outlier_factor, ge=0)
     loss: Literal[LOSSES] = _D.loss
     loss_scale: Annotated[Union[Literal["auto"], float], BeforeValidator(_loss_scale)] = _D.loss_scale
+    step_control: Literal[STEP_CONTROLS] = _D.step_control
+    initial: Literal[INITIALS] = _D.initial
 
     def options(self) -> SolverOptions:
         """The values as the engine takes them."""

@@ -48,6 +48,7 @@ class Setup:
     weights: np.ndarray
     length: np.ndarray
     commanded: np.ndarray
+    d_start: np.ndarray | None = None
 
     @classmethod
     def of(cls, mechanism, data, result, sigma, options, folds: int, seed: int) -> "Setup":
@@ -60,7 +61,7 @@ class Setup:
         labels = fold_labels(data.n, folds, seed, spanning(mechanism, data))
         return cls(mechanism, data, np.asarray(result.d, float), np.asarray(result.free, bool), sigma,
                    options, labels, weights, np.array([k == "length" for k in mechanism.output_kinds]),
-                   commanded)
+                   commanded, np.asarray(result.d_start, float))
 
     @property
     def n_folds(self) -> int:
@@ -85,7 +86,10 @@ class Setup:
         return score(np.asarray(U)[self.held], self.weights, self.length)
 
     def fit(self, mechanism, data, free, d0=None):
-        """The calibration of ``data`` (warnings silenced: a fold's fit is one of many)."""
+        """The calibration of ``data`` (warnings silenced: a fold's fit is one of many), from ``d0``
+        or where the full calibration started (an extended model: its own design)."""
+        if d0 is None and self.d_start is not None and mechanism is self.mechanism:
+            d0 = self.d_start
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             return solve(mechanism, data, free=free, sigma=self.sigma, d0=d0, options=self.options)

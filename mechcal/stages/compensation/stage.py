@@ -106,11 +106,10 @@ class CompensationStage(Stage):
             raise run.locate(exc, "compensation") from None
 
     def run(self, run):
-        p = run.pipeline
-        sigma = None if p.weights is None or not p.weights.sigma else dict(p.weights.sigma)
+        cal = run.calibration
         try:
             return run_compensation(run.mechanism, run.data["calibration"], run.result, self.settings,
-                                    sigma=sigma, options=p.solver.options(),
+                                    sigma=cal.sigma, options=cal.options,
                                     validation=run.data.get("validation"))
         except UserError as exc:
             raise run.locate(exc, "compensation") from None

@@ -72,7 +72,8 @@ def run_modified(mechanism, data: Measurements, result, settings: SubspaceSettin
     terms, optimizer = prepare(settings, registry, int(result.free.sum()), sets)
     weights = sigma_in_mechanism_units(mechanism, sigma, data)
     problem = CalibrationProblem(mechanism, data, result.free, weights)
-    space = WeakSubspace(problem, result.d_nominal, settings.spec(), rcond=rcond, scaling=scaling)
+    # The weak-subspace iterations start where the plain calibration started.
+    space = WeakSubspace(problem, result.d_start, settings.spec(), rcond=rcond, scaling=scaling)
     outcome = optimize_subspace(space, terms, optimizer, result.d, rule=settings.select,
                                 selection=selection, validation=validation, progress=progress,
                                 make_objective=lambda name: registry.objective_class(name)())
@@ -97,15 +98,13 @@ class SubspaceStage(Stage):
             raise run.locate(exc, "subspace") from None
 
     def run(self, run):
-        s, solver = self.settings, run.pipeline.solver
+        s, cal = self.settings, run.calibration
         opt = s.optimizer
-        sigma = None if run.pipeline.weights is None or not run.pipeline.weights.sigma \
-            else dict(run.pipeline.weights.sigma)
         with run.progress(opt.evaluations, f"subspace ({opt.name})", unit="eval") as update:
             return run_modified(run.mechanism, run.data["calibration"], run.result, s, run.registry,
-                                sigma=sigma, selection=run.data.get("selection"),
-                                validation=run.data.get("validation"), rcond=solver.rcond,
-                                scaling=solver.scaling, progress=update)
+                                sigma=cal.sigma, selection=run.data.get("selection"),
+                                validation=run.data.get("validation"), rcond=cal.options.rcond,
+                                scaling=cal.options.scaling, progress=update)
 
     @classmethod
     def dataset_part(cls, outcome, result) -> DatasetPart:

@@ -1,0 +1,156 @@
+"""The calibration step: data checks, solve, verdict and warnings, once for the API and the pipeline.
+
+:func:`mechcal.calibrate` and the pipeline's calibration stage both call
+:func:`calibration_step` and get a :class:`CalibrationOutcome`: the result and
+what later stages need of the calibration (the resolved free set, sigma in
+the mechanism's units, the solver options used, the start used), so that no
+stage reads the calibration's settings back from the raw pipeline.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...core.calibrate import make_problem, solve
+from ...core.data import Measurements, check_gross_errors
+from ...core.parameters import resolve_free, sigma_in_mechanism_units
+from ...core.solver import SolverOptions
+from ...core.start import Start, choose_start
+from ...errors import DomainError, FitWarning, describe_rows
+from .diagnosis import every_pose_off, explain_error, with_causes
+
+
+@dataclass(frozen=True)
+class CalibrationSettings:
+    """The pipeline's ``parameters:``, ``weights:``, ``solver:`` and ``gauge:`` blocks, checked."""
+
+    parameters: object
+    weights: object | None
+    solver: object
+    gauge: object | None = None
+
+    @property
+    def hold(self) -> list:
+        return list(self.gauge.hold) if self.gauge is not None else []
+
+    @property
+    def sigma(self):
+        """Sigma as stated (the data's units), or None."""
+        return None if self.weights is None or not self.weights.sigma else dict(self.weights.sigma)
+
+    @property
+    def options(self) -> SolverOptions:
+        return self.solver.options()
+
+
+@dataclass(frozen=True)
+class CalibrationOutcome:
+    """What the calibration hands the stages after it.
+
+    Attributes
+    ----------
+    result : Result
+    settings : CalibrationSettings
+    options : SolverOptions
+        The solver's options as used.
+    sigma : dict or None
+        The stated standard deviations, in the data's units.
+    sigma_mechanism : dict or None
+        The same in the mechanism's units (what the problem whitens with).
+    """
+
+    result: object
+    settings: CalibrationSettings
+    options: SolverOptions
+    sigma: dict | None
+    sigma_mechanism: dict | None
+
+    @property
+    def free(self) -> np.ndarray:
+        """The resolved free set (``free: identifiable`` decided)."""
+        return self.result.free
+
+    @property
+    def start(self) -> Start:
+        return self.result.start
+
+    @property
+    def d_start(self) -> np.ndarray:
+        return self.result.d_start
+
+
+def start_of(mechanism, data: Measurements, settings: CalibrationSettings, d0=None) -> Start:
+    """The start the solve will use (the same rule, from the constraints alone): for checks before it."""
+    free = settings.parameters.free
+    mask = resolve_free(mechanism, None if free == "identifiable" else free, settings.parameters.fixed)
+    problem = make_problem(mechanism, data, mask, settings.sigma, settings.options.chunk_size, count=False)
+    return choose_start(mechanism, problem, problem.new_state(), settings.options.initial, d0)
+
+
+def check_data(mechanism, data_sets, start: Start, options: SolverOptions) -> None:
+    """Every measured pose of every data set in the model's domain at the start values, and not every
+    pose far off for a reason found (columns swapped, units, an option); gross errors refused.
+
+    Poses with unmeasured outputs are solved, and reported, in the fit.
+    """
+    factor = options.outlier_factor if options.loss == "linear" else 0.0
+    d = start.d
+    for data in data_sets:
+        if data is None:
+            continue
+        data = data.subset(np.concatenate([np.arange(b.start, b.stop) for b in data.parts
+                                           if not b.unmeasured] or [np.zeros(0, int)]))
+        if data.n == 0:
+            continue
+        try:
+            check_domain(mechanism, d, data, start.initial)
+        except DomainError as exc:
+            # Most poses outside: a data problem more likely than a few unreachable poses.
+            raise (explain_error(exc, mechanism, data, d) if len(exc.poses) > data.n // 2 else exc) from None
+        residual = mechanism.f(d, data.S, data.V)
+        every_pose_off(mechanism, data, residual, d)
+        check_gross_errors(residual, data, factor, mechanism.length_unit)
+
+
+def check_domain(mech, d, data, initial: str = "design"):
+    """Raise naming the poses (by label) that are outside the mechanism's domain at ``d``."""
+    try:
+        mech.check_domain(d, data.S, data.V)
+    except DomainError as exc:
+        labels = data.pose[list(exc.poses)]
+        where = "the design values" if initial == "design" else "the start values"
+        raise DomainError(f"{len(labels)} pose(s) outside the domain of {mech.name} at {where} "
+                          f"(unreachable or on another assembly branch): poses "
+                          f"{describe_rows(labels)}", exc.poses, data.source) from None
+
+
+def calibration_step(mechanism, data: Measurements, settings: CalibrationSettings, *, d0=None,
+                     validation=None, others=(), provenance=None, callback=None,
+                     checked: bool = False) -> CalibrationOutcome:
+    """Check the data at the start values, solve, judge, warn: the one calibration of the API and the stage.
+
+    ``others``: further data sets checked with the calibration's (a pipeline's
+    selection data); ``checked``: the stage's :meth:`check` did the data checks already.
+    A verdict other than ``explains`` is a :class:`~mechcal.errors.FitWarning`.
+    """
+    options = settings.options
+
+    def check(start):
+        if not checked:
+            check_data(mechanism, [data, validation, *others], start, options)
+
+    result = solve(mechanism, data, free=settings.parameters.free, fixed=settings.parameters.fixed,
+                   sigma=settings.sigma, d0=d0, options=options, validation=validation,
+                   provenance=provenance, callback=callback, gauge=settings.hold, check=check)
+    result = with_causes(result, mechanism, data)
+    if result.verdict.code != "explains":
+        warnings.warn(result.verdict.text(), FitWarning, stacklevel=3)
+    return CalibrationOutcome(result, settings, options, settings.sigma,
+                              sigma_in_mechanism_units(mechanism, settings.sigma, data))
+
+
+__all__ = ["CalibrationSettings", "CalibrationOutcome", "calibration_step", "check_data", "start_of",
+           "check_domain"]

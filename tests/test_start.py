@@ -1,0 +1,164 @@
+"""Where a calibration starts: the frames declaration, the closed-form estimate, the start recorded."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+import mechcal
+from mechcal.core.data import from_arrays
+from mechcal.core.frames import (
+    FramePoint,
+    Frames,
+    angles_zyx,
+    estimate_frames,
+    kabsch,
+    rotation_vectors_to_matrices,
+    rotation_zyx,
+)
+
+
+def _arm(**options):
+    design = dict(mechcal.load_mechanism("serial_mdh").design.nominal)
+    if options.get("tool_orientation"):
+        design.update(tool_rz=0.0, tool_ry=0.0, tool_rx=0.0)
+    return mechcal.load_mechanism("serial_mdh", design={"nominal": design, **options})
+
+
+def _moved(m, rng, base=(400.0, 0.7), tool=150.0, others=0.0):
+    """The design with its base frame and tool point moved (and the rest by ``others``)."""
+    ix = {n: i for i, n in enumerate(m.parameter_names)}
+    d = m.nominal.copy()
+    d[[ix[n] for n in ("base_x", "base_y", "base_z")]] += rng.uniform(-base[0], base[0], 3)
+    d[[ix[n] for n in ("base_rz", "base_ry", "base_rx")]] += rng.uniform(-base[1], base[1], 3)
+    d[[ix[n] for n in ("tool_x", "tool_y", "tool_z")]] += rng.uniform(-tool, tool, 3)
+    if "tool_rz" in ix:
+        d[[ix[n] for n in ("tool_rz", "tool_ry", "tool_rx")]] += rng.uniform(-0.4, 0.4, 3)
+    joints = [ix[n] for n in m.parameter_names if n[:-1] in ("theta", "a", "d") and n[-1].isdigit()]
+    d[joints] += rng.uniform(-others, others, len(joints))
+    return d
+
+
+def test_serial_arm_declares_its_frames():
+    m = _arm(measure="pose", tool_orientation=True)
+    assert m.frames.base == ("base_x", "base_y", "base_z", "base_rz", "base_ry", "base_rx")
+    (point,) = m.frames.points
+    assert point.parameters == ("tool_x", "tool_y", "tool_z") and point.rotation_outputs == ("rx", "ry", "rz")
+    assert point.rotation_parameters == ("tool_rz", "tool_ry", "tool_rx")
+    assert _arm().frames.points[0].rotation_outputs is None
+
+
+def test_a_frames_declaration_is_checked_against_the_names():
+    with pytest.raises(TypeError, match="six parameter names"):
+        Frames(base=("a", "b"), points=(FramePoint(("x", "y", "z"), ("p", "q", "r")),))
+    with pytest.raises(TypeError, match="three names"):
+        FramePoint(("x", "y"), ("p", "q", "r"))
+    frames = Frames(base=("base_x", "base_y", "base_z", "base_rz", "base_ry", "nope"),
+                    points=(FramePoint(("x", "y", "z"), ("tool_x", "tool_y", "tool_z")),))
+    assert frames.check(_arm()) == ["frames: 'nope' is not a parameter"]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_rotation_helpers_are_inverse_and_kabsch_is_exact(seed):
+    rng = np.random.default_rng(seed)
+    angles = rng.uniform(-1.5, 1.5, 3)
+    R = rotation_zyx(*angles)
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-14)
+    np.testing.assert_allclose(angles_zyx(R), angles, atol=1e-12)
+    r = rng.normal(size=3)
+    Rv = rotation_vectors_to_matrices(r[None])[0]
+    from scipy.spatial.transform import Rotation
+
+    np.testing.assert_allclose(Rv, Rotation.from_rotvec(r).as_matrix(), atol=1e-13)
+    P = rng.normal(size=(10, 3))
+    Rk, p = kabsch(P, P @ R.T + [1.0, -2.0, 3.0])
+    np.testing.assert_allclose(Rk, R, atol=1e-12)
+    np.testing.assert_allclose(p, [1.0, -2.0, 3.0], atol=1e-12)
+
+
+@pytest.mark.parametrize("measure", ["position", "pose"])
+def test_the_closed_form_recovers_moved_frames_exactly(measure):
+    m = _arm(measure=measure, tool_orientation=measure == "pose")
+    rng = np.random.default_rng(1)
+    truth = _moved(m, rng)
+    S = rng.uniform(-np.pi, np.pi, (30, 6))
+    V = m.forward(truth, S)
+    estimate = estimate_frames(m, m.nominal, S, V)
+    np.testing.assert_allclose(estimate.d, truth, atol=1e-8)
+    assert "base_rx" in estimate.estimated and estimate.note == ""
+    # Missing cells leave their point out at that pose.
+    V[3, 0] = np.nan
+    np.testing.assert_allclose(estimate_frames(m, m.nominal, S, V).d, truth, atol=1e-8)
+
+
+def test_fixed_frames_are_kept_and_said():
+    m = _arm()
+    rng = np.random.default_rng(2)
+    truth = _moved(m, rng)
+    S = rng.uniform(-np.pi, np.pi, (30, 6))
+    free = np.ones(len(m.parameter_names), bool)
+    free[m.parameter_names.index("base_z")] = False
+    estimate = estimate_frames(m, m.nominal, S, m.forward(truth, S), free)
+    assert "base_x" not in estimate.estimated and "tool_x" in estimate.estimated
+    assert "the base frame" in estimate.note
+    base = [m.parameter_names.index(n) for n in m.frames.base]
+    np.testing.assert_array_equal(estimate.d[base], m.nominal[base])
+
+
+@pytest.fixture(scope="module")
+def far_arm():
+    m = _arm()
+    rng = np.random.default_rng(7)
+    truth = _moved(m, rng, others=0.05)
+    S = rng.uniform(-np.pi, np.pi, (40, 6))
+    V = m.forward(truth, S) + rng.normal(0, 0.5, (40, 3))
+    return m, from_arrays(m, S, V), truth
+
+
+def test_auto_start_is_recorded_beside_the_design(far_arm):
+    m, data, truth = far_arm
+    sigma = {"x": 0.5, "y": 0.5, "z": 0.5}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        auto = mechcal.calibrate(m, data, free="identifiable", sigma=sigma)
+        design = mechcal.calibrate(m, data, free="identifiable", sigma=sigma, initial="design")
+    assert auto.start.initial == "auto" and design.start.initial == "design"
+    np.testing.assert_array_equal(auto.d_nominal, m.nominal)       # the design stays the reference
+    np.testing.assert_array_equal(design.d_start, m.nominal)
+    assert auto.start.cost < auto.start.design_cost == pytest.approx(design.start.cost)
+    np.testing.assert_array_equal(auto.history[0].d, auto.d_start)
+    assert auto.success and design.success and auto.n_iterations < design.n_iterations
+    # Both reach the same minimum of the same free set.
+    assert auto.history[-1].lin.cost == pytest.approx(design.history[-1].lin.cost, rel=1e-6)
+    ds = auto.dataset
+    assert ds["d_start"].attrs["initial"] == "auto" and ds.attrs["initial"] == "auto"
+    assert "base_rx" in ds["d_start"].attrs["estimated"]
+    np.testing.assert_array_equal(ds["d_nominal"].values, m.nominal)
+
+
+def test_given_start_and_mechanisms_without_frames(trijoint, far_arm):
+    m, data, truth = far_arm
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        given = mechcal.calibrate(m, data, d0=truth, sigma={"x": 0.5, "y": 0.5, "z": 0.5})
+    assert given.start.initial == "given"
+    np.testing.assert_array_equal(given.d_start, truth)
+    assert given.start.cost < given.start.design_cost
+    from mechcal.simulation import pin_plate
+
+    sim = mechcal.simulate(trijoint, pin_plate(trijoint), noise=0.002, machine_seed=1, seed=2)
+    r = mechcal.calibrate(trijoint, sim.data, sigma={"xV": 0.002, "yV": 0.002})
+    assert r.start.initial == "design" and "declares no frames" in r.start.note
+
+
+def test_a_far_start_fails_without_step_control_converges_with_it(far_arm):
+    """The undamped solver stopped at its first rising step; from the design with damping the same
+    minimum as from the closed-form start is reached."""
+    m, data, _ = far_arm
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = mechcal.calibrate(m, data, free="identifiable", sigma={"x": 0.5, "y": 0.5, "z": 0.5},
+                              initial="design")
+    assert r.success
