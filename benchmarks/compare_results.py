@@ -1,6 +1,6 @@
 """Compare two results.nc files variable by variable (provenance attributes excluded).
 
-    python benchmarks/compare_results.py OLD/results.nc NEW/results.nc [--rtol 1e-12] [--per-variable] [--new-ok]
+    python benchmarks/compare_results.py OLD/results.nc NEW/results.nc [--rtol R] [--per-variable] [--new-ok]
 
 Prints, for every data variable and coordinate of either file, the largest
 relative difference (NaN where both are NaN counts as equal) and exits 1 if any
