@@ -41,6 +41,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 from _common import blas_threads, git_state  # noqa: E402
 
 import mechcal  # noqa: E402
+import mechcal.core.solver  # noqa: E402
 from mechcal.core import montecarlo as core_mc  # noqa: E402
 from mechcal.io.yamlfile import load_file  # noqa: E402
 from mechcal.results.montecarlo import monte_carlo  # noqa: E402
@@ -56,10 +57,10 @@ def timed(fn):
     return time.perf_counter() - t0, time.process_time() - c0, out
 
 
-def calibrate_all(mech, data_sets, sigma):
+def calibrate_all(mech, data_sets, sigma, loss="linear"):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")          # FitWarnings of single draws (an outlying pose or so)
-        return [mechcal.calibrate(mech, ds, sigma=sigma) for ds in data_sets]
+        return [mechcal.calibrate(mech, ds, sigma=sigma, loss=loss) for ds in data_sets]
 
 
 def main(argv=None):
@@ -67,6 +68,7 @@ def main(argv=None):
     ap.add_argument("--draws", type=int, default=1000)
     ap.add_argument("--repeat", type=int, default=3, help="loop repetitions (monte_carlo: twice as many)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--loss", default="linear", help="the loss of every fit (linear, huber, ...)")
     args = ap.parse_args(argv)
 
     sigma = load_file(EXAMPLE / "pipeline.yaml").data["weights"]["sigma"]
@@ -74,13 +76,14 @@ def main(argv=None):
     data = mechcal.read_measurements(EXAMPLE / "calibration.csv", mech)
 
     def run():
-        return monte_carlo(mech, data, args.draws, sigma=sigma, seed=args.seed)
+        return monte_carlo(mech, data, args.draws, sigma=sigma, seed=args.seed, loss=args.loss)
 
     # The same draws for the loop (the same seed gives the same noise).
-    mc = core_mc.monte_carlo(mech, data, args.draws, sigma=sigma, seed=args.seed)
+    mc = core_mc.monte_carlo(mech, data, args.draws, sigma=sigma, seed=args.seed,
+                             options=mechcal.core.solver.SolverOptions(loss=args.loss))
     data_sets = [mc.draws.measurements(k) for k in range(args.draws)]
-    monte_carlo(mech, data, 20, sigma=sigma)                          # warm up
-    calibrate_all(mech, data_sets[:20], sigma)
+    monte_carlo(mech, data, 20, sigma=sigma, loss=args.loss)                # warm up
+    calibrate_all(mech, data_sets[:20], sigma, args.loss)
 
     t_mc, c_mc, t_loop = [], [], []
     ds, results = None, None
@@ -91,7 +94,7 @@ def main(argv=None):
                 t_mc.append(w)
                 c_mc.append(c)
             else:
-                w, _, results = timed(lambda: calibrate_all(mech, data_sets, sigma))
+                w, _, results = timed(lambda: calibrate_all(mech, data_sets, sigma, args.loss))
                 t_loop.append(w)
     d_loop = np.array([r.d for r in results])
     se_loop = np.array([r.std_error for r in results])
@@ -103,7 +106,7 @@ def main(argv=None):
                and r.rank == ds["rank"].values[k] for k, r in enumerate(results))
 
     print(f"bench_montecarlo: trijoint_900h, {data.n} pin-plate poses ({EXAMPLE / 'calibration.csv'}), "
-          f"sigma {sigma} (mm), {args.draws} draws, seed {args.seed}")
+          f"sigma {sigma} (mm), {args.draws} draws, seed {args.seed}, loss {args.loss}")
     print(f"python {sys.version.split()[0]}, numpy {np.__version__}; mechcal at {git_state(str(ROOT))}")
     print(f"cpus {os.cpu_count()}, BLAS threads: {blas_threads()}, load average at the end "
           f"{', '.join(f'{x:.1f}' for x in os.getloadavg())}")
@@ -139,8 +142,9 @@ def main(argv=None):
     same_ok = rel_d.max() <= 1e-9
     verdict = "meets the target" if med_mc <= TARGET_S else "MISSES the target"
     print()
-    print(f"HEADLINE: {args.draws} draws in {med_mc:.3f} s (target <= {TARGET_S} s: {verdict}); "
-          f"{args.draws} calibrate calls {med_loop:.2f} s; ratio {med_loop / med_mc:.1f}; "
+    print(f"HEADLINE: loss {args.loss}: {args.draws} draws in {med_mc:.3f} s (target <= {TARGET_S} s: "
+          f"{verdict}); {args.draws} calibrate calls {med_loop:.2f} s; monte_carlo / loop "
+          f"{med_mc / med_loop:.3f} (target <= 0.1); "
           f"same parameters to {rel_d.max():.1e} ({'ok' if same_ok else 'MISSED'}); "
           f"coverage {100 * mean_cov:.1f}% ({'ok' if cov_ok else 'MISSED'})")
 

@@ -274,3 +274,49 @@ def test_pipeline_free_identifiable(tmp_path, ur10, ur10_poses):
     assert int(res.free.sum()) == 25 and res.rank == 25
     text = format_report(res)
     assert "d2: d2 + d3 + d4" in text
+
+
+def test_a_large_rcond_keeps_a_subset_the_solver_counts_as_full_rank():
+    """The identifiable size is decided by the solver's own rank rule on the singular values.
+
+    A Kahan matrix hides its rank from the pivoted QR: its diagonal says 10 of 10 at
+    rcond 0.1 while the singular values say 9 (the former code found no subset of 10 with
+    full rank and raised ``RuntimeError: no full-rank subset of the identifiable size found``).
+    """
+    from mechcal.core.identifiability import _pivoted_qr, _scale, analyse_linearization
+    from mechcal.core.linearization import Linearization
+    from mechcal.core.rank import decide_rank
+
+    n, c = 10, 0.285
+    K = np.diag(np.sqrt(1 - c * c) ** np.arange(n)) @ (np.eye(n) - c * np.triu(np.ones((n, n)), 1))
+    R = K * (1 + 1e-6 * np.arange(n)[::-1])          # keeps the pivoting in the natural order
+    Rs = _scale(R)[0]
+    diag = _pivoted_qr(Rs, np.arange(n))[0]
+    assert decide_rank(diag / diag[0], 0.1).rank == 10          # the diagonal overstates it
+    assert decide_rank(np.linalg.svd(Rs, compute_uv=False), 0.1).rank == 9
+
+    class Ten:
+        parameter_names = tuple(f"p{i}" for i in range(n))
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        rep = analyse_linearization(Ten, Linearization(R, np.zeros(n), 1.0, 1.0, 1.0), np.ones(n, bool),
+                                    np.zeros(n), 0.1)
+    assert rep.rank == rep.kept.sum() == 9
+    kept_sv = np.linalg.svd(Rs[:, rep.kept], compute_uv=False)
+    assert decide_rank(kept_sv, 0.1).rank == 9                  # what the solver then sees
+
+
+def test_no_subset_of_the_full_rank_keeps_the_largest_found_and_says_so():
+    """Relative thresholds can leave no subset of the full rank: the greedy choice keeps fewer."""
+    from mechcal.core.identifiability import _other_subset, _scale
+    from mechcal.core.rank import decide_rank
+
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        R = np.triu(rng.normal(size=(6, 6))) * np.logspace(0, -1.5, 6)
+        Rs = _scale(R)[0]
+        rank = decide_rank(np.linalg.svd(Rs, compute_uv=False), 0.05).rank
+        keep, sv, order, method = _other_subset(Rs, np.arange(6), np.arange(6), rank, 0.05)
+        assert decide_rank(np.linalg.svd(Rs[:, keep], compute_uv=False), 0.05).rank == len(keep) <= rank
+        assert sorted(order.tolist()) == list(range(6))

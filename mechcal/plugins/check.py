@@ -99,6 +99,7 @@ def _check_mechanism(reg, info, report, n_poses):
     report.add("sizes", f"p={s['p']} parameters, r={s['r']} inputs, q={s['q']} outputs, "
                         f"m={s['m']} constraints")
     report.add("shapes", "f, df/dd, df/dv, df/ds on a sample pose", True)
+    report.add("frames", _frames_text(mech.frames))
     S, V, how, real = sample_poses(mech, n_poses)
     report.add("sample poses", f"{len(S)}, {how}")
     d = mech.nominal
@@ -145,6 +146,16 @@ def _check_mechanism(reg, info, report, n_poses):
             text += f" (worst: {worst})"
         report.add(label, text, bool(err <= FD_TOLERANCE))
     report.add(*_consistency(mech, S, V, f, Jd))
+
+
+def _frames_text(frames) -> str:
+    """The frames declaration in one line (what ``solver: {initial: auto}`` estimates)."""
+    if frames is None:
+        return "none declared (the solver starts at the design)"
+    points = "; ".join(f"({', '.join(p.outputs)}) at ({', '.join(p.parameters)})"
+                       + (f", rotation ({', '.join(p.rotation_parameters)})" if p.rotation_parameters else "")
+                       for p in frames.points)
+    return f"base ({', '.join(frames.base)}, {frames.convention}); points {points}"
 
 
 def _fd_error(g, x0, names, J, per_pose):

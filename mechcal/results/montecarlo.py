@@ -37,7 +37,8 @@ STATUS_TEXT = {_mc.FAILED: "failed: the steps left the model's domain",
 def monte_carlo(mechanism, data, draws: int = 1000, *, sigma=None, seed: int = 0, free=None, fixed=None,
                 d0=None, d_true=None, max_iterations: int = _S.max_iterations, ftol: float = _S.ftol,
                 xtol: float = _S.xtol, rcond: float = _S.rcond, scaling: str = _S.scaling,
-                chunk_size: int | None = None) -> "xarray.Dataset":
+                loss: str = _S.loss, loss_scale=_S.loss_scale, step_control: str = _S.step_control,
+                initial: str = _S.initial, chunk_size: int | None = None) -> "xarray.Dataset":
     """Calibrate ``draws`` noise draws of ``data`` in one vectorised Gauss-Newton over the draws.
 
     The draws are the data's model-consistent version (the outputs of
@@ -64,8 +65,11 @@ def monte_carlo(mechanism, data, draws: int = 1000, *, sigma=None, seed: int = 0
     d_true : array_like (p,), optional
         The truth the draws are simulated with (the mechanism's units); default
         the reference solution.
-    max_iterations, ftol, xtol, rcond, scaling
-        The solver's settings, as for :func:`mechcal.calibrate`.
+    max_iterations, ftol, xtol, rcond, scaling, loss, loss_scale, step_control, initial
+        The solver's settings, as for :func:`mechcal.calibrate`: every draw is
+        solved by the same rules (a robust loss's reweighted passes with the
+        draw's own scale, damped steps where the undamped one fails), from the
+        reference calibration's start.
     chunk_size : int, optional
         Draws solved at once (memory is proportional to it); the results do not depend on it.
 
@@ -89,7 +93,8 @@ def monte_carlo(mechanism, data, draws: int = 1000, *, sigma=None, seed: int = 0
     if sigma is not None:
         check_keywords(Weights, sigma=sigma)
     solver = check_keywords(Solver, max_iterations=max_iterations, ftol=ftol, xtol=xtol, rcond=rcond,
-                            scaling=scaling)
+                            scaling=scaling, loss=loss, loss_scale=loss_scale, step_control=step_control,
+                            initial=initial)
     if isinstance(data, (list, tuple)):
         data = combine(data)
     mc = _mc.monte_carlo(mechanism, data, draws, sigma=sigma, seed=seed, free=params.free,
@@ -107,7 +112,8 @@ def dataset_of(mc: _mc.MonteCarlo, mechanism, sigma) -> "xarray.Dataset":
     ``rank``, ``rank_deficient`` (1 where the rank is below the reference's),
     ``sigma_hat``.  Per parameter: ``d_true`` (the truth simulated with),
     ``d_reference`` and ``std_error_reference`` (the plain calibration of the
-    given data), ``d_nominal`` (start values), ``calibrated``, ``unit`` and the
+    given data), ``d_nominal`` (the design), ``d_start`` (where every draw started:
+    the reference's start), ``calibrated``, ``unit`` and the
     summary over the solved draws: ``mean``, ``spread`` (standard deviation),
     ``bias`` (``mean - d_true``), ``mean_std_error``, ``coverage`` (fraction of
     draws with ``|d - d_true| <= 1.96 std_error``).
@@ -135,7 +141,9 @@ def dataset_of(mc: _mc.MonteCarlo, mechanism, sigma) -> "xarray.Dataset":
         "d_true": (par, mc.d_true, {"long_name": f"the truth the draws were simulated with ({mc.truth})"}),
         "d_reference": (par, ref.d, {"long_name": "the plain calibration of the given data"}),
         "std_error_reference": (par, ref.std_error),
-        "d_nominal": (par, ref.d_nominal, {"long_name": "start values"}),
+        "d_nominal": (par, ref.d_nominal, {"long_name": "design values"}),
+        "d_start": (par, ref.d_start, {"long_name": "start values of every draw (the reference's)",
+                                       "initial": ref.start.initial if ref.start is not None else "given"}),
         "calibrated": (par, ref.free.astype(np.int8)),
         "unit": (par, np.array(units, dtype=object)),
         "mean": (par, summary["mean"]),
@@ -157,7 +165,8 @@ def dataset_of(mc: _mc.MonteCarlo, mechanism, sigma) -> "xarray.Dataset":
     }
     ds = xr.Dataset({k: xr.Variable(*v) for k, v in variables.items()},
                     coords={"draw": np.arange(len(mc.d)), "parameter": names}, attrs=attrs)
-    for name in ("d_true", "d_reference", "std_error_reference", "d_nominal", "mean", "spread", "bias",
+    for name in ("d_true", "d_reference", "std_error_reference", "d_nominal", "d_start", "mean", "spread",
+                 "bias",
                  "mean_std_error"):
         ds[name].attrs["units"] = _PER_PARAMETER
     return ds

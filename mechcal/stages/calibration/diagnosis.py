@@ -61,13 +61,20 @@ def likely_causes(mechanism, data, result=None, d=None) -> tuple[str, ...]:
         best = min(r for r, _ in causes)
         causes = [(r, t) for r, t in causes if r <= IMPROVEMENT * best]
     out = [t for _, t in sorted(causes, key=lambda c: c[0])]
-    # The worst poses only where a converged fit points there: an unconverged fit's residuals
-    # are the solver's, not the data's.
+    # Poses only where a converged fit points at them (outlying poses); residuals spread over
+    # every pose point at the model; an unconverged fit's residuals are the solver's, not the data's.
     if result is not None and result.success:
-        per_pose = np.abs(result.residual).max(axis=1)
-        worst = np.argsort(-per_pose)[:5]
-        out.append(f"the worst poses after the fit: {describe_rows(data.pose[worst])} (up to "
-                   f"{per_pose[worst[0]]:.4g} {data.length_unit})")
+        outlying = np.flatnonzero(np.asarray(result.verdict.outliers, bool)) if result.verdict else []
+        if len(outlying):
+            per_pose = np.abs(result.residual).max(axis=1)
+            worst = outlying[np.argsort(-per_pose[outlying])][:5]
+            out.append(f"the worst poses after the fit: {describe_rows(data.pose[worst])} (up to "
+                       f"{per_pose[worst[0]]:.4g} {data.length_unit})")
+        elif not out:
+            fixed = "" if result.identifiability is None else (
+                ", or parameters fixed as not identifiable at the start that this machine needs "
+                "(they are identifiable where the machine is: try another start or free them)")
+            out.append("residuals spread over every pose, none outlying: errors the model lacks" + fixed)
     return tuple(out)
 
 
