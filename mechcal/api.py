@@ -10,11 +10,13 @@ from __future__ import annotations
 import numpy as np
 
 from . import dataset as _dataset  # noqa: F401  (provides Result.dataset)
+from ._threads import with_blas_limit
 from ._version import __version__
 from .core.data import Measurements, combine
 from .core.mechanism import Mechanism
-from .core.observability import candidates_from_targets, observability
-from .core.selection import select_poses
+from .core.observability import candidates_from_targets
+from .core.observability import observability as _observability
+from .core.selection import select_poses as _select_poses
 from .core.solver import SolverOptions
 from .errors import UserError
 from .io.measurements import read_measurements as _read_measurements
@@ -23,7 +25,7 @@ from .pipeline.run import run_pipeline as _run_pipeline
 from .plugins import load_mechanism as _load_mechanism
 from .plugins import registry
 from .results.loaded import load_results
-from .results.montecarlo import monte_carlo
+from .results.montecarlo import monte_carlo as _monte_carlo
 from .simulation import simulate
 from .stages.calibration import CalibrationSettings, calibration_step
 from .stages.calibration.settings import Gauge, Parameters, Solver, Weights
@@ -40,6 +42,11 @@ __all__ = ["load_mechanism", "read_measurements", "calibrate", "modified_calibra
 
 _S = SolverOptions
 _SUB = SubspaceSpec
+
+# The engine's entry points, each with mechcal's BLAS threads (mechcal._threads).
+observability = with_blas_limit(_observability)
+select_poses = with_blas_limit(_select_poses)
+monte_carlo = with_blas_limit(_monte_carlo)
 
 
 def load_mechanism(name: str | None = None, design=None, *, symbolic=None, **options) -> Mechanism:
@@ -89,6 +96,7 @@ def read_measurements(path, mechanism: Mechanism, units=None, unmeasured=None):
     return _read_measurements(path, mechanism, units, unmeasured=unmeasured)
 
 
+@with_blas_limit
 def run_pipeline(path_or_dict, output=None, quiet=True, keep_failed=False, report=True):
     """Run a pipeline (a YAML file or its content as a dict); write and return the result.
 
@@ -109,12 +117,14 @@ def _free_names(mechanism, free):
     return list(free) if isinstance(free, tuple) else free
 
 
+@with_blas_limit
 def calibrate(mechanism, data, *, free=None, fixed=None, sigma=None, d0=None,
               loss: str = _S.loss, loss_scale=_S.loss_scale, max_iterations: int = _S.max_iterations,
               ftol: float = _S.ftol, xtol: float = _S.xtol,
               rcond: float = _S.rcond, scaling: str = _S.scaling, chunk_size: int = _S.chunk_size,
               outlier_factor: float = _S.outlier_factor, step_control: str = _S.step_control,
-              initial: str = _S.initial, validation=None, provenance=None, callback=None, gauge=None):
+              initial: str = _S.initial, select: str | None = None, folds: int = 5, seed: int = 0,
+              prior=None, validation=None, provenance=None, callback=None, gauge=None):
     """Calibrate ``mechanism`` on ``data`` by Gauss-Newton with the SVD.
 
     Parameters
@@ -132,6 +142,15 @@ def calibrate(mechanism, data, *, free=None, fixed=None, sigma=None, d0=None,
         others are fixed and ``Result.identifiability`` says why.
     fixed : list of str, optional
         Parameters to keep at their start values.
+    select : {'cross_validation'}, optional
+        With ``free='identifiable'``: keep as many of the identifiable parameters
+        (frames first, then the best determined) as ``folds``-fold cross-validation
+        of the calibration data, seeded by ``seed``, supports
+        (``Result.selection`` holds the curve).
+    prior : dict, optional
+        ``{name or glob: sigma}``: Gaussian priors on the corrections from the design,
+        sigma in the mechanism's units or as a quantity (``'1mm'``, ``'0.5deg'``); not
+        together with ``select``.
     sigma : dict, optional
         Standard deviation of each measured channel, in the data's units.
     d0 : array_like (p,), optional
@@ -177,7 +196,8 @@ def calibrate(mechanism, data, *, free=None, fixed=None, sigma=None, d0=None,
         poses, or poses outside the model's domain.
     """
     params = check_keywords(Parameters, free=_free_names(mechanism, "all" if free is None else free),
-                            fixed=list(fixed or []))
+                            fixed=list(fixed or []), select=select or "none", folds=folds, seed=seed,
+                            prior=None if prior is None else {"sigma": prior})
     weights = None if sigma is None else check_keywords(Weights, sigma=sigma)
     hold = check_keywords(Gauge, hold=list(gauge or []))
     solver = check_keywords(Solver, max_iterations=max_iterations, ftol=ftol, xtol=xtol, rcond=rcond,
@@ -203,6 +223,7 @@ def _combined(data):
     return data
 
 
+@with_blas_limit
 def modified_calibration(mechanism: Mechanism, data, result, *, sigma=None,
                          iterations: int = _SUB.iterations, free_directions: int = _SUB.free_directions,
                          freed: str = _SUB.freed, bound_factor: float = _SUB.bound_factor,
@@ -266,6 +287,7 @@ def modified_calibration(mechanism: Mechanism, data, result, *, sigma=None,
         raise exc.under("subspace") from None
 
 
+@with_blas_limit
 def compensate(mechanism: Mechanism, data, result, *, method: str = "auto", folds: int = 5, seed: int = 0,
                margin: float = 2.0, residual_map=None, extended=None, sigma=None, validation=None,
                solver=None):

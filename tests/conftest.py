@@ -9,6 +9,15 @@ from _results_util import compensated_results, example_results, serial_results, 
 
 
 @pytest.fixture(scope="session", autouse=True)
+def single_blas_thread():
+    """The whole test process with mechcal's BLAS threads, as the command line has them: tests that
+    call the engine directly would otherwise time out on a busy machine (OpenBLAS's spinning threads)."""
+    from mechcal._threads import limit_process
+
+    limit_process()
+
+
+@pytest.fixture(scope="session", autouse=True)
 def mechcal_cache_dir(tmp_path_factory):
     """Generated kinematics go to a fresh directory, never to ~/.cache.
 

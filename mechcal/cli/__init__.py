@@ -50,6 +50,9 @@ def main(argv=None) -> int:
         warnings.simplefilter("always")
         try:
             checkpoint("start-up")
+            from .._threads import limit_process
+
+            limit_process()
             status = args.handler(args)
         except UserError as exc:
             print(f"mechcal: error: {_one_line(str(exc))}{_folded(caught)}", file=sys.stderr)

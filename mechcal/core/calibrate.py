@@ -18,6 +18,7 @@ from .common import column_norms
 from .data import Measurements, check_gross_errors, extent, report_factors
 from .gauge import gauge_motions, invariants
 from .identifiability import analyse_linearization
+from .model_selection import candidate_order, cross_validate, frames_only
 from .parameters import resolve_free, sigma_in_mechanism_units
 from .problem import CalibrationProblem, restrict
 from .result import EstimatedOutputs, Result, ValidationResult
@@ -44,7 +45,8 @@ _DEFAULTS = SolverOptions()
 
 def solve(mechanism, data: Measurements, *, free=None, fixed=None, sigma=None, d0=None,
           options: SolverOptions = _DEFAULTS, validation: Measurements | None = None,
-          provenance=None, callback=None, gauge=None, check=None) -> Result:
+          provenance=None, callback=None, gauge=None, check=None, prior=None, select=None,
+          folds: int = 5, seed: int = 0) -> Result:
     """Calibrate ``mechanism`` on ``data`` by Gauss-Newton with the SVD (values already checked).
 
     Parameters are those of :func:`mechcal.calibrate`, with the solver
@@ -52,13 +54,18 @@ def solve(mechanism, data: Measurements, *, free=None, fixed=None, sigma=None, d
     start values to fix the gauge (instead of the minimum-norm default); they
     must remove null directions only.  ``check(start)``: the caller's checks of
     the data at the start values (:class:`~mechcal.core.start.Start`), before the fit.
+    ``prior``: the priors' standard deviations ``(p,)`` (NaN: none; :mod:`mechcal.core.priors`);
+    ``select='cross_validation'`` (with ``free='identifiable'``): as many of the identifiable
+    parameters as ``folds``-fold cross-validation supports (:mod:`mechcal.core.model_selection`).
     """
     if not isinstance(data, Measurements):
         raise TypeError("data: expected Measurements (see mechcal.read_measurements)")
     d_given = start_values(mechanism, d0)
     identifiable = isinstance(free, str) and free == "identifiable"
     mask = resolve_free(mechanism, None if identifiable else free, fixed)
-    problem = make_problem(mechanism, data, mask, sigma, options.chunk_size, count=not identifiable)
+    problem = make_problem(mechanism, data, mask, sigma, options.chunk_size, count=not identifiable,
+                           prior=prior)
+    selection = None
     state = problem.new_state()
     identifiability = None
     robust = options.loss != "linear"
@@ -97,8 +104,17 @@ def solve(mechanism, data: Measurements, *, free=None, fixed=None, sigma=None, d
 
             identifiability = analyse_linearization(mechanism, lin0, mask, start.d, options.rcond,
                                                     kept_sigma=kept_sigma)
-            kept_local = np.flatnonzero(identifiability.kept[mask])
-            problem = problem.with_free(identifiability.kept)
+            kept = identifiability.kept
+            if select == "cross_validation":
+                order = candidate_order(mechanism, identifiability)
+                n_frames = sum(n in set(mechanism.frames.parameter_names) for n in order) \
+                    if mechanism.frames is not None else 1
+                selection = cross_validate(mechanism, data, order, n_frames, start.d, sigma, options,
+                                           folds, seed)
+                kept = np.isin(mechanism.parameter_names, selection.selected_names)
+                kept_svd.clear()
+            kept_local = np.flatnonzero(kept[mask])
+            problem = problem.with_free(kept)
             if "lin" not in kept_svd:
                 kept_sigma(kept_local)
             lin0 = kept_svd["lin"]
@@ -120,8 +136,29 @@ def solve(mechanism, data: Measurements, *, free=None, fixed=None, sigma=None, d
                                                             options, cap, callback)
     except UserError as exc:
         raise exc.located(data.source) from None
-    return make_result(mechanism, problem, state, history, status, nfev, start, validation, provenance,
-                       identifiability=identifiability, structure=structure)
+    result = make_result(mechanism, problem, state, history, status, nfev, start, validation, provenance,
+                         identifiability=identifiability, structure=structure)
+    if selection is not None:
+        result = replace(result, selection=selection)
+    return _against_frames_only(mechanism, data, validation, result, sigma, options, prior)
+
+
+def _against_frames_only(mechanism, data, validation, result, sigma, options, prior):
+    """With validation data and declared frames: warn where a fit of the frames alone predicts them better."""
+    try:
+        compared = frames_only(mechanism, data, validation, result, sigma, options, prior)
+    except UserError:
+        compared = None
+    if compared is None:
+        return result
+    verdict = result.verdict
+    if compared.worse and verdict is not None:
+        verdict = with_warning(verdict, (
+            f"the calibrated model predicts the validation poses worse than a fit of the "
+            f"{compared.n_frames} frame parameters alone on the same calibration data (whitened RMS "
+            f"{compared.calibrated:.3g} vs {compared.frames_only:.3g}): more free parameters than these "
+            f"data support (parameters: {{select: cross_validation}}, priors, or more poses)"))
+    return replace(result, frames_only=compared, verdict=verdict)
 
 
 def _hold_gauge(mechanism, problem, lin_all, lin_design, gauge, options):
@@ -151,14 +188,15 @@ def _hold_gauge(mechanism, problem, lin_all, lin_design, gauge, options):
     return problem.with_free(keep), lin, design
 
 
-def make_problem(mechanism, data, mask, sigma, chunk_size=_DEFAULTS.chunk_size, count=True):
+def make_problem(mechanism, data, mask, sigma, chunk_size=_DEFAULTS.chunk_size, count=True, prior=None):
     """The checked problem: weights usable for every block, more equations than free parameters.
 
-    ``sigma`` in the data's units; ``count``: check the equations against ``mask``.
+    ``sigma`` in the data's units; ``count``: check the equations against ``mask``;
+    ``prior``: the priors' standard deviations ``(p,)`` (:mod:`mechcal.core.priors`).
     """
     sigma_mech = sigma_in_mechanism_units(mechanism, sigma, data)
     try:
-        problem = CalibrationProblem(mechanism, data, mask, sigma_mech, chunk_size)
+        problem = CalibrationProblem(mechanism, data, mask, sigma_mech, chunk_size, prior=prior)
     except UserError as exc:
         raise exc.located(data.source) from None
     pf = int(np.sum(mask))
@@ -249,7 +287,7 @@ def make_result(mechanism, problem, state, history, status, nfev, start: Start, 
                     n_free=int(mask.sum()), cost=_ls_cost(white), cost_nominal=start.design_cost,
                     cost_start=history[0].lin.rss, initial=start.initial,
                     converged=status.converged, status_text=status.message, unit=data.length_unit,
-                    frames=mechanism.frames is not None,
+                    frames=mechanism.frames is not None, priors=problem.n_equations - problem.data_equations,
                     raw_scale=robust_scale(raw[:, lengths]) if lengths else 0.0,
                     extent=extent(mechanism, data))
     prov = {"data_source": data.source, "data_sha256": data.sha256}

@@ -68,6 +68,10 @@ class CalibrationProblem:
         Poses per chunk when linearising.
     loss : Loss, optional
         The loss (default least squares).
+    prior : ndarray (p,), optional
+        Standard deviations of Gaussian priors on the corrections from the
+        design (NaN: none; :mod:`mechcal.core.priors`): each free parameter's
+        prior is one more equation ``(d_j - d_design_j) / σ_j``.
 
     Methods that evaluate the problem take the solve's ``state``; without
     one they work on a fresh state of their own (and estimate unmeasured
@@ -75,10 +79,12 @@ class CalibrationProblem:
     """
 
     def __init__(self, mechanism, data: Measurements, free, sigma=None, chunk_size=50_000,
-                 loss: Loss | None = None):
+                 loss: Loss | None = None, prior=None):
         self.loss = Loss() if loss is None else loss
         self.mechanism = mechanism
         self.data = data
+        #: Standard deviations ``(p,)`` of Gaussian priors on the corrections (NaN: none), or None.
+        self.prior = None if prior is None else np.asarray(prior, float).copy()
         self._set_free(free)       # also: no QR work array yet (it is reused by every linearisation)
         self.chunk_size = int(chunk_size)
         self._setup_blocks()
@@ -91,7 +97,7 @@ class CalibrationProblem:
         mech, m = self.mechanism, self.mechanism.shape["m"]
         self.blocks = self.data.parts
         self._unknown = []
-        self.n_equations = 0
+        self.data_equations = 0
         for b in self.blocks:
             unknown = [mech.output_names.index(n) for n in b.unmeasured]
             if b.stop > b.start and len(unknown) >= m:
@@ -100,8 +106,13 @@ class CalibrationProblem:
                                 f"needs redundant sensors: more constraints than unmeasured outputs)",
                                 b.source)
             self._unknown.append(np.array(unknown, dtype=int))
-            self.n_equations += (m - len(unknown)) * (b.stop - b.start)
+            self.data_equations += (m - len(unknown)) * (b.stop - b.start)
         self.self_calibration = any(len(u) for u in self._unknown)
+
+    @property
+    def n_equations(self) -> int:
+        """The data's equations (``m`` per pose, less the unmeasured outputs) and the priors'."""
+        return self.data_equations + len(self._prior_local)
 
     def _set_free(self, free) -> None:
         self.free = np.asarray(free, dtype=bool).copy()
@@ -110,6 +121,10 @@ class CalibrationProblem:
         self._n_free = int(self.free.sum())
         self._free_idx = None if self._all_free else np.flatnonzero(self.free)
         self._work = None
+        has = np.zeros(self.free.size, bool) if self.prior is None else np.isfinite(self.prior)
+        #: Free parameters with a prior: their places among the free ones and in ``d``.
+        self._prior_local = np.flatnonzero(has[self.free])
+        self._prior_index = np.flatnonzero(self.free)[self._prior_local]
 
     def with_free(self, free) -> "CalibrationProblem":
         """The same problem (data, weights, loss) with other parameters free."""
@@ -288,7 +303,8 @@ class CalibrationProblem:
         f = self.residuals(d, state) / self._report
         if self._diag_weight is not None:
             f = f * self._diag_weight
-        return float(np.einsum("ij,ij->", f, f))
+        r = self.prior_residuals(d) if self._prior_local.size else np.zeros(0)
+        return float(np.einsum("ij,ij->", f, f)) + float(r @ r)
 
     def linearize(self, d, state: SolveState | None = None) -> Linearization:
         """Linearise at ``d``: accumulate the triangular factor chunk by chunk.
@@ -339,6 +355,8 @@ class CalibrationProblem:
             sq += float(np.einsum("i,i->", flat, flat))
             mx = max(mx, float(np.abs(flat).max()))
         R = work[:k].copy()
+        if self._prior_local.size:
+            R, cost = self._with_priors(R, d, pf, cost)
         state.estimated = True
         rss = float(R[:, pf] @ R[:, pf])
         key = np.asarray(d, dtype=float).tobytes()
@@ -347,6 +365,23 @@ class CalibrationProblem:
         return Linearization(R[:pf, :pf], R[:pf, pf].copy(), rss,
                              float(np.sqrt(sq / raw_all.size)) if raw_all.size else 0.0, mx,
                              rss if self.loss.linear else cost)
+
+    def prior_residuals(self, d) -> np.ndarray:
+        """The priors' whitened residuals ``(d_j - d_design_j) / σ_j`` of the free parameters with one."""
+        j = self._prior_index
+        return (np.asarray(d, float)[j] - self.mechanism.nominal[j]) / self.prior[j]
+
+    def _with_priors(self, R, d, pf, cost):
+        """``R`` of ``[J | F]`` with the priors' rows below it, and the cost with their squares."""
+        kp = self._prior_local.size
+        A = np.zeros((pf + 1 + kp, pf + 1), order="F")
+        A[:pf + 1] = R
+        rows = np.arange(kp)
+        A[pf + 1 + rows, self._prior_local] = 1.0 / self.prior[self._prior_index]
+        r = self.prior_residuals(d)
+        A[pf + 1:, pf] = r
+        qr = lapack().dgeqrf(A, overwrite_a=True)[0]
+        return qr[:pf + 1] * upper_mask(pf + 1, pf + 1), cost + float(r @ r)
 
     def output_estimates(self, d, cov_free, s2, state: SolveState | None = None):
         """``(V, std_error)`` ``(n, q)`` of the unmeasured outputs at ``d`` (NaN where measured).

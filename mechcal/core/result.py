@@ -96,6 +96,12 @@ class Result:
     start : Start
         How the start was chosen (``initial``: ``design``, ``auto``, ``given``),
         its cost and the design's (:mod:`mechcal.core.start`).
+    selection : CrossValidation or None
+        With ``select='cross_validation'``: the held-out error of every candidate
+        size of the free set, and the size chosen (:mod:`mechcal.core.model_selection`).
+    frames_only : FramesOnly or None
+        With validation data and declared frames: the calibrated model's and a
+        frames-only fit's whitened RMS on the validation poses.
     history : list of Iterate
         ``d``, linearisation and SVD of every iteration; ``history[0]`` is the start.
     status : Status
@@ -217,6 +223,8 @@ class Result:
     design: object | None = None
     d_start: np.ndarray | None = None
     start: object | None = None
+    selection: object | None = None
+    frames_only: object | None = None
 
     def __post_init__(self):
         if self.d_start is None:

@@ -8,6 +8,7 @@ reports state theirs; conversion goes through these tables.
 from __future__ import annotations
 
 import math
+import re
 
 from ..errors import UserError
 
@@ -46,8 +47,27 @@ def check_unit(unit: str, kind: str, where: str | None = None) -> str:
     """Check that ``unit`` names a unit of ``kind``; return it."""
     table = KINDS[kind]
     if unit not in table:
-        raise UserError(f"{unit!r} is not a {kind} unit (use one of: {', '.join(table)})", where)
+        article = "an" if kind[0] in "aeiou" else "a"
+        raise UserError(f"{unit!r} is not {article} {kind} unit (use one of: {', '.join(table)})", where)
     return unit
+
+
+_QUANTITY = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([A-Za-z]+)\s*$")
+
+
+def quantity(value, kind: str, to_unit: str, where: str | None = None, unit_required: bool = True) -> float:
+    """``'2um'`` (or ``0``; a plain number where ``unit_required`` is false) as a value in ``to_unit``."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        if value == 0 or not unit_required:
+            return float(value)
+    elif str(value).strip() in ("0", "0.0"):
+        return 0.0          # zero needs no unit
+    m = _QUANTITY.match(str(value))
+    if not m:
+        example = "'2um'" if kind == "length" else "'0.5deg'"
+        raise UserError(f"expected a number with a {kind} unit (e.g. {example}), got {value!r}", where)
+    unit = check_unit(m.group(2), kind, where)
+    return float(m.group(1)) * factor(unit, to_unit)
 
 
 def small_length(value: float, unit: str) -> str:

@@ -130,7 +130,7 @@ def explains_limit(dof: int) -> float:
 def judge(white, pose, *, weighted: bool, rank: int, n_free: int, cost, cost_nominal: float,
           converged: bool, status_text: str, unit: str = "", raw_scale: float = 0.0,
           extent: float = float("inf"), cost_start: float | None = None, initial: str = "design",
-          frames: bool = False) -> Verdict:
+          frames: bool = False, priors: int = 0) -> Verdict:
     """Judge a fit from its whitened residuals ``white (n, m)`` at the solution.
 
     Parameters
@@ -151,6 +151,8 @@ def judge(white, pose, *, weighted: bool, rank: int, n_free: int, cost, cost_nom
         how far it got from there.
     frames : bool
         Whether the mechanism declares frames (then ``initial: auto`` is advice).
+    priors : int
+        Priors on the parameters: pseudo-equations counted in the degrees of freedom.
     unit : str
         The residuals' unit (for messages).
     raw_scale, extent : float
@@ -158,7 +160,8 @@ def judge(white, pose, *, weighted: bool, rank: int, n_free: int, cost, cost_nom
         measured lengths (data units).
     """
     white = np.asarray(white, float)
-    N = int(np.isfinite(white).sum())            # NaN pads poses with fewer (projected) equations
+    # NaN pads poses with fewer (projected) equations; priors are equations too.
+    N = int(np.isfinite(white).sum()) + int(priors)
     dof = N - rank
     s_raw = robust_scale(white)
     s = s_raw * math.sqrt(N / dof) if dof > 0 else float("inf")

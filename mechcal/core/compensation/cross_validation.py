@@ -42,6 +42,16 @@ def boundary_poses(X) -> np.ndarray:
     return keep
 
 
+def spanning_poses(mechanism, data) -> np.ndarray:
+    """The poses never held out: the least and greatest of each input and commanded output."""
+    derived = set(mechanism.derived_outputs)
+    cols = [j for j, n in enumerate(mechanism.output_names) if n not in derived]
+    V = data.V[:, cols]
+    # A lost marker (an empty cell) spans nothing: its columns do not decide.
+    finite = np.isfinite(V).all(axis=0)
+    return boundary_poses(np.column_stack([data.S, V[:, finite]]))
+
+
 def fold_labels(n: int, folds: int, seed: int, keep=None) -> np.ndarray:
     """Fold index ``(n,)`` of every pose: a seeded permutation dealt round-robin (sizes differ by <= 1).
 

@@ -119,6 +119,16 @@ def dataset_part(result) -> DatasetPart:
         data_vars["validation_residual_nominal"] = (("validation_pose", "output"), v.residual_nominal,
                                                     {"long_name": "validation residual at the design values",
                                                      "units": res_unit})
+    if r.selection is not None:
+        sel = r.selection
+        coords["cv_candidate"] = ("cv_candidate", np.arange(sel.n_free.size))
+        data_vars["cv_n_free"] = (("cv_candidate",), sel.n_free.astype(np.int64),
+                                  {"long_name": "number of free parameters of the candidate (a prefix of "
+                                                "cv_order)"})
+        data_vars["cv_error"] = (("cv_candidate",), sel.error, {
+            "long_name": "mean whitened squared residual of the held-out poses", "units": "1 (whitened)"})
+        data_vars["cv_error_se"] = (("cv_candidate",), sel.error_se,
+                                    {"long_name": "its standard error over the held-out poses"})
     attrs = {
         "mechanism": r.mechanism,
         "mechcal_version": r.provenance.get("mechcal_version", ""),
@@ -166,6 +176,12 @@ def dataset_part(result) -> DatasetPart:
         attrs["identifiable_rank"] = int(ident.rank)
         attrs["identifiability_fixed"] = "; ".join(
             f"{f.name}: {f.acts_as} (null direction {f.null_direction})" for f in ident.details)
+    if r.selection is not None:
+        attrs.update(selected_n_free=int(r.selection.selected), cv_order=", ".join(r.selection.order),
+                     cv_folds=int(r.selection.folds), cv_seed=int(r.selection.seed))
+    if r.frames_only is not None:
+        attrs.update(validation_whitened_rms=r.frames_only.calibrated,
+                     frames_only_validation_whitened_rms=r.frames_only.frames_only)
     for k, v in r.provenance.items():
         if k != "mechcal_version":
             attrs[k] = str(v)

@@ -10,8 +10,9 @@ from __future__ import annotations
 import math
 from typing import Annotated, Literal, Union
 
-from pydantic import BeforeValidator, Field
+from pydantic import BeforeValidator, Field, model_validator
 
+from ...core.model_selection import MAX_FOLDS, MIN_FOLDS
 from ...core.robust import LOSSES
 from ...core.solver import STEP_CONTROLS, SolverOptions
 from ...core.start import INITIALS
@@ -34,11 +35,44 @@ def _loss_scale(value):
     return float(value)
 
 
+def _prior_value(value):
+    if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+        raise ValueError(f"expected a number (the mechanism's units) or a quantity like '1mm', "
+                         f"got {show(value)}")
+    return value
+
+
+class Prior(Model):
+    """Gaussian priors on the corrections from the design: ``sigma: {NAME or glob: VALUE}``."""
+
+    sigma: dict[str, Annotated[Union[float, str], BeforeValidator(_prior_value)]] = Field(
+        default_factory=dict)
+
+
 class Parameters(Model):
-    """Which parameters are calibrated (names are checked against the mechanism later)."""
+    """Which parameters are calibrated (names are checked against the mechanism later).
+
+    ``select: cross_validation`` (with ``free: identifiable``) keeps as many of
+    the identifiable parameters as ``folds``-fold cross-validation (seeded by
+    ``seed``) supports; ``prior`` adds Gaussian priors on the corrections
+    (docs/overfitting.md says when to use which).
+    """
 
     free: Union[Literal["all", "identifiable"], list[str]] = "all"
     fixed: list[str] = Field(default_factory=list)
+    select: Literal["none", "cross_validation"] = "none"
+    folds: int = Field(5, ge=MIN_FOLDS, le=MAX_FOLDS)
+    seed: int = Field(0, ge=0)
+    prior: Prior | None = None
+
+    @model_validator(mode="after")
+    def _select_needs_identifiable(self):
+        if self.select != "none" and self.free != "identifiable":
+            raise ValueError("select: cross_validation needs free: identifiable (its candidates are "
+                             "the identifiable parameters, best determined first)")
+        if self.select != "none" and self.prior is not None and self.prior.sigma:
+            raise ValueError("select and prior are two answers to small data: give one of them")
+        return self
 
 
 class Gauge(Model):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from ...core.calibrate import make_problem
 from ...core.parameters import check_sigma, resolve_free
+from ...core.priors import prior_sigmas
 from ...errors import UserError
 from ..base import Stage
 from . import dataset, report
@@ -44,7 +45,11 @@ class CalibrationStage(Stage):
             check_sigma(mech, s.sigma)
         except UserError as exc:
             raise run.locate(exc, "weights") from None
-        make_problem(mech, cal, mask, s.sigma, count=free != "identifiable")
+        try:
+            prior = prior_sigmas(mech, s.parameters.prior.sigma if s.parameters.prior is not None else None)
+        except UserError as exc:
+            raise run.locate(exc, "parameters") from None
+        make_problem(mech, cal, mask, s.sigma, count=free != "identifiable", prior=prior)
         check_data(mech, run.data.values(), start_of(mech, cal, s), s.options)
 
     def run(self, run):

@@ -17,6 +17,7 @@ import numpy as np
 from ...core.calibrate import make_problem, solve
 from ...core.data import Measurements, check_gross_errors
 from ...core.parameters import resolve_free, sigma_in_mechanism_units
+from ...core.priors import prior_sigmas
 from ...core.solver import SolverOptions
 from ...core.start import Start, choose_start
 from ...errors import DomainError, FitWarning, describe_rows
@@ -142,9 +143,13 @@ def calibration_step(mechanism, data: Measurements, settings: CalibrationSetting
         if not checked:
             check_data(mechanism, [data, validation, *others], start, options)
 
-    result = solve(mechanism, data, free=settings.parameters.free, fixed=settings.parameters.fixed,
-                   sigma=settings.sigma, d0=d0, options=options, validation=validation,
-                   provenance=provenance, callback=callback, gauge=settings.hold, check=check)
+    params = settings.parameters
+    prior = prior_sigmas(mechanism, params.prior.sigma if params.prior is not None else None)
+    result = solve(mechanism, data, free=params.free, fixed=params.fixed, sigma=settings.sigma, d0=d0,
+                   options=options, validation=validation, provenance=provenance, callback=callback,
+                   gauge=settings.hold, check=check, prior=prior,
+                   select=None if params.select == "none" else params.select, folds=params.folds,
+                   seed=params.seed)
     result = with_causes(result, mechanism, data)
     if result.verdict.code != "explains":
         warnings.warn(result.verdict.text(), FitWarning, stacklevel=3)

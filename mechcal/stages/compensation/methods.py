@@ -18,11 +18,11 @@ import numpy as np
 from ...core.calibrate import solve
 from ...core.compensation.cross_validation import (
     Score,
-    boundary_poses,
     fold_labels,
     input_correction,
     output_error,
     score,
+    spanning_poses,
 )
 from ...core.compensation.extended import ExtendedMechanism, build_terms
 from ...core.compensation.residual_map import cv_fields, fit_map
@@ -58,7 +58,7 @@ class Setup:
         weights = np.array([1.0 / s[n] if s.get(n) else 1.0 for n in mechanism.output_names])
         derived = set(mechanism.derived_outputs)
         commanded = np.array([j for j, n in enumerate(mechanism.output_names) if n not in derived])
-        labels = fold_labels(data.n, folds, seed, spanning(mechanism, data))
+        labels = fold_labels(data.n, folds, seed, spanning_poses(mechanism, data))
         return cls(mechanism, data, np.asarray(result.d, float), np.asarray(result.free, bool), sigma,
                    options, labels, weights, np.array([k == "length" for k in mechanism.output_kinds]),
                    commanded, np.asarray(result.d_start, float))
@@ -93,13 +93,6 @@ class Setup:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             return solve(mechanism, data, free=free, sigma=self.sigma, d0=d0, options=self.options)
-
-
-def spanning(mechanism, data) -> np.ndarray:
-    """The poses never held out: the least and greatest of each input and commanded output."""
-    derived = set(mechanism.derived_outputs)
-    cols = [j for j, n in enumerate(mechanism.output_names) if n not in derived]
-    return boundary_poses(np.column_stack([data.S, data.V[:, cols]]))
 
 
 # ----------------------------------------------------------------------------- plain model

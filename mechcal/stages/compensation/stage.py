@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
+from ...core.compensation.cross_validation import spanning_poses
 from ...core.compensation.extended import n_coefficients
 from ...core.compensation.residual_map import check_size, minimum_centres
 from ...core.parameters import resolve_free
@@ -14,7 +15,6 @@ from ..base import DatasetPart, Stage
 from . import report
 from .axes import error_axes
 from .choose import compensate
-from .methods import spanning
 from .settings import CompensationSettings
 
 
@@ -22,8 +22,9 @@ def requirements(settings: CompensationSettings, mechanism, data, n_free: int, d
     """Everything about the data's size that the requested methods need (UserErrors keyed in the block).
 
     Each of ``folds`` folds holds out at least two poses (of those not spanning
-    the box of the data, :func:`.methods.spanning`); every training set (all
-    but the largest fold) must leave the calibration more equations than free
+    the box of the data,
+    :func:`~mechcal.core.compensation.cross_validation.spanning_poses`); every
+    training set (all but the largest fold) must leave the calibration more equations than free
     parameters, the map more poses than its spline's polynomial terms, and the
     extended model more equations than parameters at its highest order.
     """
@@ -32,7 +33,7 @@ def requirements(settings: CompensationSettings, mechanism, data, n_free: int, d
         raise UserError("needs measured outputs at every pose (the residuals are output errors); "
                         "these data leave outputs unmeasured (self-calibration)", key="")
     n, folds = data.n, s.folds
-    held = n - int(spanning(mechanism, data).sum())
+    held = n - int(spanning_poses(mechanism, data).sum())
     if held < 2 * folds:
         raise UserError(f"{folds}-fold cross-validation needs at least {2 * folds} calibration poses to "
                         f"hold out (two per fold) besides the {n - held} that span the data's box; the "
