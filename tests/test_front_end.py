@@ -293,16 +293,26 @@ def mechcal_register(registry):
 '''
 
 
+LONELY_STAGE = (ECHO_STAGE.replace('name = "echo"', 'name = "lonely"')
+                .replace("class Echo(Stage):", "class Lonely(Stage):")
+                .replace("registry.add_stage(Echo)", "registry.add_stage(Lonely)")
+                .replace("    order = 50\n",
+                         "    order = 50\n    conflicts = ('subspace',)\n    losses = ('linear', 'huber')\n")
+                .replace('"echo"', '"lonely"').replace("echo_", "lonely_"))
+
+
 @pytest.fixture
 def plugin_dist(tmp_path, cli_env):
-    """A distribution ``hand-plugins 1.0`` with the modules ``hand_mech`` and ``hand_stage``."""
+    """A distribution ``hand-plugins 1.0``: the modules ``hand_mech``, ``hand_stage``, ``hand_lonely``."""
     site = tmp_path / "site"
     info = site / "hand_plugins-1.0.dist-info"
     info.mkdir(parents=True)
     (info / "METADATA").write_text("Metadata-Version: 2.1\nName: hand-plugins\nVersion: 1.0\n")
-    (info / "entry_points.txt").write_text("[mechcal]\npendulum = hand_mech\necho = hand_stage\n")
+    (info / "entry_points.txt").write_text("[mechcal]\npendulum = hand_mech\necho = hand_stage\n"
+                                           "lonely = hand_lonely\n")
     (site / "hand_mech.py").write_text(HAND)
     (site / "hand_stage.py").write_text(ECHO_STAGE)
+    (site / "hand_lonely.py").write_text(LONELY_STAGE)
     return {**cli_env, "PYTHONPATH": str(site)}
 
 
@@ -343,6 +353,39 @@ def test_a_plugin_stage_runs_in_a_pipeline(plugin_dist, tmp_path):
     replace_text(d / "pipeline.yaml", "echo: {mesage: x}", "echo: {message: ''}")
     proc = _run(plugin_dist, "validate", "pipeline.yaml", cwd=d)
     assert proc.returncode == 2 and "echo.message: must not be empty" in proc.stderr, proc.stderr
+
+
+def test_a_plugin_stage_declares_its_conflicts_and_losses(plugin_dist, tmp_path):
+    """A stage's declarations are checked once, before anything runs, for validate and run alike."""
+    d = copy_example(tmp_path / "work")
+    with open(d / "pipeline.yaml", "a") as fh:
+        fh.write("\nlonely: {message: alone}\nsubspace: {}\n")
+    for command in ("validate", "run"):
+        proc = _run(plugin_dist, command, "pipeline.yaml", cwd=d)
+        assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+        assert "pipeline.yaml: lonely: the lonely stage cannot run with the subspace stage" in proc.stderr
+        assert len(proc.stderr.strip().splitlines()) == 1
+        assert not (d / "results").exists()
+    replace_text(d / "pipeline.yaml", "subspace: {}", "")
+    replace_text(d / "pipeline.yaml", "solver:\n", "solver:\n  loss: cauchy\n")
+    proc = _run(plugin_dist, "validate", "pipeline.yaml", cwd=d)
+    assert proc.returncode == 2
+    assert "lonely: the lonely stage supports the losses linear, huber, not solver.loss 'cauchy'" \
+        in proc.stderr
+
+
+def test_subspace_refuses_a_robust_loss(tmp_path, cli):
+    """solver: {loss: tukey} with a subspace block: one line before anything runs (its steps are least
+    squares), for validate and run alike."""
+    d = copy_example(tmp_path / "work")
+    replace_text(d / "pipeline.yaml", "solver:\n", "solver:\n  loss: tukey\n")
+    with open(d / "pipeline.yaml", "a") as fh:
+        fh.write("\nsubspace: {}\n")
+    for command in ("validate", "run"):
+        proc = cli(command, "pipeline.yaml", cwd=d)
+        assert proc.returncode == 2 and not (d / "results").exists()
+        assert "subspace: the subspace stage supports the losses linear, not solver.loss 'tukey'" \
+            in proc.stderr
 
 
 def test_population_evaluation_equals_single_designs(trijoint, plate):

@@ -26,7 +26,7 @@ from ..io.measurements import read_file_bytes, read_measurements
 from ..io.results import write_results
 from ..plugins import load_mechanism, registry
 from ..report import collect, format_report, report_files
-from ..stages.base import Run
+from ..stages.base import Run, check_declarations
 from .schema import parse_pipeline
 
 #: Data sets a pipeline may name, besides the calibration data.
@@ -139,6 +139,7 @@ def prepare(path_or_dict, quiet: bool = True) -> Prepared:
     run = Run(pipe, where, mech, data, reg, prov, quiet, document=doc)
     stages = [cls(settings) for cls in stage_classes
               if (settings := cls.configured(pipe)) is not None]
+    check_declarations(stages, run)
     for stage in stages:
         stage.check(run)
     return Prepared(run, base, stages)

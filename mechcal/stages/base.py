@@ -18,6 +18,12 @@ runs when the block is there.  A stage provides four things:
 ``report_section(outcome, result)``
     Its lines of the printed report.
 
+and declares what it cannot run with (``conflicts``: other stages' names), the
+calibration losses it supports (``losses``) and what it needs of the data and
+the mechanism (``requires``: names of :data:`REQUIREMENTS`); the declarations
+of every configured stage are checked once, before any stage's own ``check``
+(:func:`check_declarations`), for ``mechcal validate`` and ``run`` alike.
+
 Adding a stage is one new module with a :class:`Stage` subclass and its
 registration (``registry.add_stage(cls)`` in a ``mechcal_register`` hook):
 docs/architecture.md shows it with the weak-subspace stage.
@@ -140,9 +146,20 @@ class Stage(ABC):
     description: ClassVar[str] = ""
     settings_model: ClassVar[Any] = None
     order: ClassVar[int] = 100
+    #: Stages this one cannot run with in one pipeline (by name; checked both ways).
+    conflicts: ClassVar[tuple] = ()
+    #: The calibration's losses (``solver.loss``) the stage supports; None: every one.
+    losses: ClassVar[tuple | None] = None
+    #: What the stage needs of the data and the mechanism (names of :data:`REQUIREMENTS`).
+    requires: ClassVar[tuple] = ()
 
     def __init__(self, settings):
         self.settings = settings
+
+    @classmethod
+    def declared(cls) -> dict:
+        """What the stage declares (``mechcal plugins`` lists it)."""
+        return {"conflicts": tuple(cls.conflicts), "losses": cls.losses, "requires": tuple(cls.requires)}
 
     @classmethod
     def configured(cls, pipeline):
@@ -165,3 +182,58 @@ class Stage(ABC):
     def report_section(cls, outcome, result) -> list[str]:
         """The stage's lines of the printed report."""
         return []
+
+
+def _measured_outputs(run) -> str | None:
+    data = run.data["calibration"]
+    if data.self_calibration:
+        return "every output measured (these data have unmeasured outputs: self-calibration)"
+    return None
+
+
+def _explicit_weights(run) -> str | None:
+    sigma = getattr(getattr(run.pipeline, "weights", None), "sigma", None) or {}
+    mech = run.mechanism
+    if not mech.explicit:
+        return (f"an explicit mechanism (f = measured - computed outputs); {mech.name}'s constraints "
+                f"are implicit")
+    inputs = [n for n in mech.input_names if sigma.get(n)]
+    if inputs:
+        return f"exact inputs (sigma is given for the input(s) {', '.join(inputs)})"
+    return None
+
+
+#: What a stage may require: name -> check(run) returning what is missing, in words (None: met).
+REQUIREMENTS = {"measured_outputs": _measured_outputs, "explicit_weights": _explicit_weights}
+
+
+def check_declarations(stages, run) -> None:
+    """The configured stages' declarations, checked once: conflicts, losses, requirements.
+
+    Raises a :class:`~mechcal.errors.UserError` keyed at the stage's block.
+    """
+    from ..errors import UserError
+
+    loss = getattr(getattr(run.pipeline, "solver", None), "loss", "linear")
+    names = [type(s).name for s in stages]
+    for stage in stages:
+        cls = type(stage)
+        clash = next((n for n in cls.conflicts if n in names and n != cls.name), None)
+        if clash is not None:      # said by the stage that declares it, keyed at its block
+            raise run.locate(UserError(f"the {cls.name} stage cannot run with the {clash} stage in one "
+                                       f"pipeline (run them in separate pipelines)"), cls.name)
+    for stage in stages:
+        cls = type(stage)
+        if cls.losses is not None and loss not in cls.losses:
+            raise run.locate(UserError(
+                f"the {cls.name} stage supports the losses {', '.join(cls.losses)}, not solver.loss "
+                f"{loss!r} (the calibration's robust fit and this stage's least-squares steps would "
+                f"answer different questions)"), cls.name)
+        for need in cls.requires:
+            if need not in REQUIREMENTS:
+                raise UserError(f"stage {cls.name!r} declares an unknown requirement {need!r} (known: "
+                                f"{', '.join(REQUIREMENTS)})")
+            missing = REQUIREMENTS[need](run)
+            if missing:
+                raise run.locate(UserError(f"the {cls.name} stage needs {missing}"), cls.name)
+

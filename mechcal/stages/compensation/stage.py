@@ -95,11 +95,10 @@ class CompensationStage(Stage):
                    "cross-validation")
     settings_model = CompensationSettings
     order = 20
+    #: It compensates the plain calibration, not a subspace variant.
+    conflicts = ("subspace",)
 
     def check(self, run) -> None:
-        if getattr(run.pipeline, "subspace", None) is not None:
-            raise run.locate(UserError("compensates the plain calibration: it cannot follow the "
-                                       "subspace stage (run them in separate pipelines)"), "compensation")
         try:
             declared = error_axes(run.mechanism) if self.settings.method in ("auto", "extended") else None
             requirements(self.settings, run.mechanism, run.data["calibration"], _n_free(run), declared)

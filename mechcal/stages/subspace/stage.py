@@ -87,6 +87,9 @@ class SubspaceStage(Stage):
     description = "weak-subspace optimisation of the Newton steps against error norms (GA or NSGA-II)"
     settings_model = SubspaceSettings
     order = 10
+    #: Its steps are least-squares Gauss-Newton steps, evaluated over a population of designs.
+    losses = ("linear",)
+    requires = ("measured_outputs", "explicit_weights")
 
     def check(self, run) -> None:
         try:
