@@ -32,7 +32,7 @@ converged on.
 Run from the repository root::
 
     python benchmarks/bench_convergence.py [--quick] [--cases 300] [--seed 1] [--jobs 1] [--csv PATH]
-        [--step-control lm|dogleg] [--max-iterations N] [--offsets magnitude|per-axis]
+        [--step-control lm|dogleg] [--max-iterations N] [--offsets magnitude|per-axis|extreme]
         [--free-set design|truth]
 """
 
@@ -331,8 +331,9 @@ def main(argv=None):
                     help="the free set: identifiable at the design (default, as users have it) or at the "
                          "true parameters (a diagnostic: what a free set the truth supports does)")
     ap.add_argument("--offsets", choices=OFFSETS, default="magnitude",
-                    help="base and tool offsets: uniform length/angle up to the limits (default), or each "
-                         "coordinate uniform within them (larger)")
+                    help="base and tool offsets: uniform length/angle up to the limits (default), each "
+                         "coordinate uniform within them (larger), or extreme (a base turned up to 180 deg, "
+                         "joint offsets up to 0.3 rad: a stress test of the step control)")
     args = ap.parse_args(argv)
     if args.cases < 1 or args.jobs < 1:
         ap.error("--cases and --jobs must be >= 1")

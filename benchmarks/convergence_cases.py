@@ -12,6 +12,10 @@ nominal design the way real ones do when a user first calibrates them:
 * every joint offset ``theta_i`` off by U(-0.1, 0.1) rad and every length
   ``a_i``, ``d_i`` by U(-5, 5) mm (``alpha_i`` exact).
 
+With ``offsets="extreme"`` (a stress test of the step control, beyond what
+users meet) the base is turned by a uniform angle in [0, 180] deg about a
+uniform axis and shifted per coordinate U(±500) mm, the tool per coordinate
+U(±200) mm, and the joint offsets are up to ±0.3 rad.
 With ``offsets="per-axis"`` the base and tool offsets are drawn per
 coordinate instead: each of ``base_x, base_y, base_z`` U(±500) mm, each of
 ``base_rz, base_ry, base_rx`` U(±45) deg, each tool coordinate U(±200) mm
@@ -112,7 +116,9 @@ def _direction(rng):
     return v / np.linalg.norm(v)
 
 
-OFFSETS = ("magnitude", "per-axis")
+OFFSETS = ("magnitude", "per-axis", "extreme")
+#: ``offsets="extreme"``: a base turned by up to 180 deg, joint offsets up to this (rad).
+EXTREME_THETA_RAD = 0.3
 
 
 def true_parameters(mech, rng, offsets="magnitude"):
@@ -129,6 +135,17 @@ def true_parameters(mech, rng, offsets="magnitude"):
     base = [names.index(n) for n in ("base_x", "base_y", "base_z", "base_rz", "base_ry", "base_rx")]
     tool_idx = [names.index(n) for n in ("tool_x", "tool_y", "tool_z")]
     nominal_rot = Rotation.from_euler("ZYX", d[base[3:]])
+    if offsets == "extreme":
+        for i in range(1, J + 1):
+            extra = EXTREME_THETA_RAD - THETA_RAD      # beyond the offsets drawn above
+            d[names.index(f"theta{i}")] += rng.uniform(-extra, extra)
+        shift = rng.uniform(-BASE_MM, BASE_MM, 3)
+        d[base[:3]] += shift
+        angle = rng.uniform(0.0, np.pi)
+        d[base[3:]] = (nominal_rot * Rotation.from_rotvec(angle * _direction(rng))).as_euler("ZYX")
+        tool = rng.uniform(-TOOL_MM, TOOL_MM, 3)
+        d[tool_idx] += tool
+        return d, float(np.linalg.norm(shift)), float(np.degrees(angle)), float(np.linalg.norm(tool))
     if offsets == "per-axis":
         shift = rng.uniform(-BASE_MM, BASE_MM, 3)
         d[base[:3]] += shift

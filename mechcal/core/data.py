@@ -229,6 +229,6 @@ def check_gross_errors(residual, data: Measurements, factor: float, unit: str) -
         worst = bad[np.argmax(per_pose[bad])]
         raise GrossError(
             f"gross error: {bad.size} pose(s) have residuals more than {factor:g} times the median "
-            f"({typical:.4g} {unit}) at the design values, up to {per_pose[worst]:.4g} {unit} at "
+            f"({typical:.4g} {unit}) at the start values, up to {per_pose[worst]:.4g} {unit} at "
             f"pose {data.pose[worst]}: poses {describe_rows(data.pose[bad])} (a wrong row? a robust "
             f"loss (solver.loss) fits around them; solver.outlier_factor: 0 accepts them)", data.source)

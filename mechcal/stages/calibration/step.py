@@ -107,19 +107,18 @@ def check_data(mechanism, data_sets, start: Start, options: SolverOptions) -> No
         if data.n == 0:
             continue
         try:
-            check_domain(mechanism, d, data, start.initial)
+            residual = check_domain(mechanism, d, data, start.initial)
         except DomainError as exc:
             # Most poses outside: a data problem more likely than a few unreachable poses.
             raise (explain_error(exc, mechanism, data, d) if len(exc.poses) > data.n // 2 else exc) from None
-        residual = mechanism.f(d, data.S, data.V)
         every_pose_off(mechanism, data, residual, d)
         check_gross_errors(residual, data, factor, mechanism.length_unit)
 
 
-def check_domain(mech, d, data, initial: str = "design"):
-    """Raise naming the poses (by label) that are outside the mechanism's domain at ``d``."""
+def check_domain(mech, d, data, initial: str = "design") -> np.ndarray:
+    """The constraints ``(n, m)`` at ``d``; raise naming the poses (by label) outside the domain there."""
     try:
-        mech.check_domain(d, data.S, data.V)
+        return mech.f(d, data.S, data.V)
     except DomainError as exc:
         labels = data.pose[list(exc.poses)]
         where = "the design values" if initial == "design" else "the start values"
