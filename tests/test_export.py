@@ -191,3 +191,40 @@ def test_table_of_compensated_results_reproduces_the_map_at_the_nodes(cli, compe
     for j, name in enumerate(("dxV", "dyV")):
         assert np.allclose(table.corrections[name].ravel(), expected[:, j], rtol=0, atol=1e-9)
     assert np.abs(e).max() > 1e-4                       # the map is not nothing: > 0.1 um somewhere
+
+
+def test_table_by_spacing_covers_the_range_ends_included(cli, example_results, tmp_path):
+    """Spacing 300 over the plate's -550...550: the nodes run to 550 (a last interval of 200, said)."""
+    proc = cli("export", example_results, "-f", "table", "--spacing", "300", "-o", tmp_path / "t.csv",
+               cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    table = read_table_csv(tmp_path / "t.csv")
+    assert table.nodes[0].tolist() == [-550.0, -250.0, 50.0, 350.0, 550.0]
+    assert table.nodes[1].tolist() == [-450.0, -150.0, 150.0, 450.0]           # 300 divides 900
+    grid = next(line for line in (tmp_path / "t.csv").read_text().splitlines() if line.startswith("# grid:"))
+    assert "5 x 4 nodes" in grid and "spacing 300 mm" in grid, grid
+    assert "last interval shorter" in grid and "xV 200 mm (350 to 550)" in grid and "yV" not in grid[
+        grid.index("shorter"):], grid
+    # The end nodes are corrected like any other: the same as a table with exactly those nodes.
+    d = mechcal.load_results(example_results).d
+    trijoint = mechcal.load_mechanism("trijoint_900h")
+    T = np.array([[550.0, 450.0], [550.0, -450.0]])
+    expected = trijoint.forward(trijoint.nominal, trijoint.inverse(d, T)) - T
+    at = table.interpolate(T)
+    assert np.allclose(np.column_stack([at["dxV"], at["dyV"]]), expected, rtol=0, atol=1e-12)
+
+
+def test_table_nodes_are_written_with_the_decimals_of_the_range_and_spacing(cli, example_results, tmp_path):
+    """A range like a plugin's random poses' (-99.3 ... 99.4): -99.3, -49.3, 0.7, 50.7, 99.4."""
+    from mechcal.results.export import spaced_nodes
+
+    assert spaced_nodes(-99.3, 99.4, 50.0).tolist() == [-99.3, -49.3, 0.7, 50.7, 99.4]
+    assert spaced_nodes(0.0, 1.0, 0.25).tolist() == [0.0, 0.25, 0.5, 0.75, 1.0]       # divides: no extra
+    assert spaced_nodes(-1.0, 1.0, 0.3).tolist() == [-1.0, -0.7, -0.4, -0.1, 0.2, 0.5, 0.8, 1.0]
+    proc = cli("export", example_results, "-f", "table", "--spacing", "50", "--range", "-99.3", "99.4",
+               "-450", "450", "-o", tmp_path / "t.csv", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    rows = [line for line in (tmp_path / "t.csv").read_text().splitlines() if not line.startswith("#")]
+    xs = [r.split(",")[0] for r in rows[1:]]
+    assert list(dict.fromkeys(xs)) == ["-99.3", "-49.3", "0.7", "50.7", "99.4"]
+    assert read_table_csv(tmp_path / "t.csv").nodes[1].tolist() == [float(v) for v in range(-450, 451, 50)]

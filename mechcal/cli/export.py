@@ -71,7 +71,7 @@ def _table(loaded, args, source) -> bytes:
     from ..core import units as _units
     from ..errors import UserError
     from ..io.exports import OUTSIDE_COLUMN, table_csv
-    from ..results.export import compensation_table
+    from ..results.export import compensation_table, decimals_of
 
     mech = loaded.mechanism
     units = {"length": loaded.attrs.get("length_unit", mech.length_unit),
@@ -96,10 +96,11 @@ def _table(loaded, args, source) -> bytes:
     factor = {n: _units.factor(mech.length_unit if kinds[n] == "length" else mech.angle_unit,
                                units[kinds[n]]) for n in mech.output_names}
     grid = grid * np.array([factor[a] for a in axes])
+    if args.spacing is not None:        # written with the decimals of the spacing and the range's ends
+        grid = np.round(grid, decimals_of(args.spacing, *grid.min(axis=0), *grid.max(axis=0)))
     corrections = {c: v * factor[c[1:]] for c, v in corrections.items()}
-    shape = " x ".join(str(len(np.unique(grid[:, j]))) for j in range(len(axes)))
     comments = [source, f"units: length={units['length']}, angle={units['angle']}",
-                f"grid: {', '.join(axes)}; {shape} nodes, the first axis varying fastest",
+                "grid: " + _grid_line(axes, grid, args.spacing, units[kind]),
                 "correction d<output> = FK_nominal(IK_calibrated(target)) - target: what a controller that "
                 "uses the nominal model adds to its target to reach it"]
     if held:
@@ -112,6 +113,23 @@ def _table(loaded, args, source) -> bytes:
                       f"{OUTSIDE_COLUMN}", UserWarning, stacklevel=2)
     comments.append(f"{OUTSIDE_COLUMN}: 1 where the node lies outside the calibrated region (extrapolated)")
     return table_csv(axes, grid, {**corrections, OUTSIDE_COLUMN: outside.astype(float)}, comments)
+
+
+def _grid_line(axes, grid, spacing, unit) -> str:
+    """``xV, yV; 5 x 4 nodes, ...``: the axes, the nodes, and where the last interval is short."""
+    import numpy as np
+
+    nodes = [np.unique(grid[:, j]) for j in range(len(axes))]
+    text = (f"{', '.join(axes)}; {' x '.join(str(len(n)) for n in nodes)} nodes, the first axis varying "
+            f"fastest")
+    if spacing is None:
+        return text
+    text += f"; spacing {spacing:g} {unit} from each axis' low end, the range's end a node"
+    short = [f"{a} {n[-1] - n[-2]:g} {unit} ({n[-2]:g} to {n[-1]:g})" for a, n in zip(axes, nodes)
+             if len(n) > 1 and n[-1] - n[-2] < spacing * (1 - 1e-9)]
+    if short:
+        text += "; the last interval shorter (the spacing does not divide the range): " + ", ".join(short)
+    return text
 
 
 def _urdf(loaded, args, source) -> bytes:

@@ -46,6 +46,36 @@ def calibrated_design(loaded) -> dict:
     return out
 
 
+def decimals_of(*values, most: int = 9) -> int:
+    """The fewest decimals (at most ``most``) that write every one of ``values`` exactly enough.
+
+    A value counts as written by ``k`` decimals where rounding it to ``k`` moves
+    it by less than ``1e-9`` of the largest magnitude: ``300`` needs 0,
+    ``-99.30000000000001`` (float noise of ``-99.3``) 1, ``0.25`` 2.
+    """
+    size = max((abs(float(v)) for v in values), default=0.0) or 1.0
+    for k in range(most + 1):
+        if all(abs(round(float(v), k) - float(v)) <= 1e-9 * size for v in values):
+            return k
+    return most
+
+
+def spaced_nodes(lo: float, hi: float, spacing: float, digits: int | None = None) -> np.ndarray:
+    """Nodes ``lo + k·spacing`` below ``hi``, then ``hi`` itself: the whole range, end included.
+
+    The last interval is shorter where the spacing does not divide the range
+    (a node within ``1e-9`` of the spacing from ``hi`` is ``hi``).  The nodes are
+    rounded to ``digits`` decimals (default: those of ``lo``, ``hi`` and the
+    spacing), so that ``-99.3 + 150`` is ``50.7``, not ``50.70000000000002``.
+    """
+    digits = decimals_of(lo, hi, spacing) if digits is None else digits
+    k = int(np.floor((hi - lo) / spacing + 1e-9))
+    regular = lo + spacing * np.arange(k + 1)
+    if hi - regular[-1] <= 1e-9 * spacing:
+        regular = regular[:-1]
+    return np.round(np.append(regular, hi), digits)
+
+
 def _grid_axes(loaded, box, spacing, nodes):
     """The node values of each grid axis (the positional outputs), in the mechanism's units."""
     mech = loaded.mechanism
@@ -61,7 +91,7 @@ def _grid_axes(loaded, box, spacing, nodes):
         unit = 10.0 ** math.floor(math.log10(region.margin)) if region.margin > 0 else 0.0
         box = np.column_stack([region.lower, region.upper])
         if unit > 0:
-            box = np.round(box / unit) * unit
+            box = np.round(np.round(box / unit) * unit, max(0, -int(math.floor(math.log10(unit)))))
     box = np.asarray(box, float).reshape(len(cols), 2)
     if (box[:, 1] <= box[:, 0]).any():
         raise UserError("each range of the grid needs low < high", key="--range")
@@ -75,14 +105,15 @@ def _grid_axes(loaded, box, spacing, nodes):
     else:
         if not spacing > 0:
             raise UserError(f"the spacing must be > 0, got {spacing!r}", key="--spacing")
-        counts = np.floor((box[:, 1] - box[:, 0]) / spacing + 1e-9).astype(int) + 1
-        counts = np.maximum(counts, 2)
+        # The regular nodes, and the range's end where the spacing does not divide it.
+        steps = (box[:, 1] - box[:, 0]) / spacing
+        counts = np.floor(steps + 1e-9).astype(int) + 1 + (steps - np.floor(steps + 1e-9) > 1e-9)
     if float(np.prod(counts.astype(float))) > MAX_NODES:
         raise UserError(f"{' x '.join(map(str, counts))} nodes: at most {MAX_NODES} (a larger spacing)",
                         key="--spacing" if spacing is not None else "--nodes")
     if nodes is not None:
         return cols, [np.linspace(lo, hi, int(k)) for (lo, hi), k in zip(box, counts)]
-    return cols, [lo + spacing * np.arange(int(k)) for (lo, _), k in zip(box, counts)]
+    return cols, [spaced_nodes(lo, hi, spacing) for lo, hi in box]
 
 
 def compensation_table(loaded, *, spacing=None, nodes=None, box=None, compensate: bool = True):
