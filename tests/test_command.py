@@ -54,7 +54,7 @@ def test_commands_bring_the_calibrated_model_to_the_targets(cli, example_results
     assert proc.stderr == "" and f"({len(T)} commands)" in proc.stdout
     units, header, rows = read_commands(tmp_path / "commands.csv")
     assert units == "# units: length=um, angle=rad"
-    assert header == ["pose", "s12", "s15", "predicted_error_um", "outside_calibrated"]
+    assert header == ["pose", "s12", "s15", "predicted_error_um", "outside_calibrated", "outside_travel"]
     assert np.array_equal(rows[:, 0], pose)
     d = calibrated(example_results, trijoint)
     S = rows[:, 1:3] / 1000                       # the commands in um, as the targets

@@ -18,6 +18,14 @@ def add(sub) -> None:
                    help="command the calibrated model alone (ignore the results' compensation)")
     p.add_argument("--extrapolate", action="store_true",
                    help="let the compensation extrapolate beyond the region it was fitted on")
+    travel = p.add_mutually_exclusive_group()
+    travel.add_argument("--clip", dest="travel", action="store_const", const="clip",
+                        help="commands beyond the design's travel limits (input_ranges): command the nearest "
+                             "limit, flagged outside_travel (default: an error naming the lines)")
+    travel.add_argument("--allow-outside", dest="travel", action="store_const", const="allow",
+                        help="commands beyond the travel limits: command them as computed, flagged "
+                             "outside_travel")
+    p.set_defaults(travel="error")
     p.set_defaults(handler=_command)
 
 
@@ -26,7 +34,7 @@ def _command(args) -> int:
     from ..errors import DomainError, UserError, checkpoint
     from ..io.atomic import atomic_write
     from ..io.commands import commands_csv, read_targets
-    from ..results.commanding import OutsideCompensation
+    from ..results.commanding import OutsideCompensation, OutsideTravel
     from ..results.loaded import load_results
 
     out = Path(args.output)
@@ -41,15 +49,17 @@ def _command(args) -> int:
     checkpoint("solving")
     try:
         commands = results.command(targets.values, targets.start, compensate=args.compensate,
-                                   extrapolate=args.extrapolate)
+                                   extrapolate=args.extrapolate, travel=args.travel)
     except DomainError as exc:
         rows = list(exc.poses)
         if not rows:
             raise exc.located(targets.source) from None
         lines = targets.lines(rows[:8])
         more = f" (and {len(rows) - 8} more)" if len(rows) > 8 else ""
-        what = (exc.bare_message.split(": rows")[0] if isinstance(exc, OutsideCompensation) else
-                f"{len(rows)} target(s) outside the workspace of {mech.name} (no inverse kinematics)")
+        what = (exc.bare_message.split(": rows")[0] if isinstance(exc, (OutsideCompensation, OutsideTravel))
+                else f"{len(rows)} target(s) outside the workspace of {mech.name} (no inverse kinematics)")
+        if isinstance(exc, OutsideTravel):
+            more += " (--clip: command the nearest limit; --allow-outside: as computed)"
         raise UserError(f"{what}: lines {', '.join(map(str, lines))}{more}",
                         f"{targets.source}: line {lines[0]}") from None
     except UserError as exc:
@@ -60,7 +70,10 @@ def _command(args) -> int:
     checkpoint("writing")
     atomic_write(out, commands_csv(mech, commands, targets, header))
     n_out = int(commands.outside_calibrated.sum())
+    n_travel = int(commands.outside_travel.sum())
     print(f"Wrote {args.output} ({len(commands.inputs)} commands"
-          + (f", {n_out} outside the calibrated region" if n_out else "") + ")")
+          + (f", {n_out} outside the calibrated region" if n_out else "")
+          + (f", {n_travel} beyond the travel limits "
+             f"({'clipped' if args.travel == 'clip' else 'as computed'})" if n_travel else "") + ")")
     return 0
 

@@ -34,7 +34,11 @@ class Design:
         Other sections, kept as read: ``pin_plate``, ``manufacturing_errors``, ...
     input_ranges : dict of str to (float, float)
         Travel limits of inputs ``name -> (low, high)`` in the design's units
-        (by the input's kind); inputs not listed are unlimited.
+        (by the input's kind; :attr:`input_range_units` where given); inputs
+        not listed are unlimited.
+    input_range_units : dict or None
+        The units of ``input_ranges`` where they are not ``units`` (kept by
+        :meth:`with_nominal` when it gives the nominal values other units).
     source : str
         Where the design came from (a path or ``"<design>"``), for messages.
     """
@@ -45,6 +49,7 @@ class Design:
     extras: Mapping[str, Any] = field(default_factory=dict)
     input_ranges: Mapping[str, tuple] = field(default_factory=dict)
     source: str = "<design>"
+    input_range_units: Mapping[str, str] | None = None
 
     def values(self, names, kinds, target_units) -> np.ndarray:
         """Nominal values of ``names`` converted to ``target_units``.
@@ -76,5 +81,7 @@ class Design:
         """The same design with other nominal values (e.g. the calibrated ones)."""
         from dataclasses import replace
 
+        # The travel limits keep their own units (the kind of each input is the mechanism's to say).
+        range_units = self.input_range_units or (dict(self.units) if self.input_ranges else None)
         return replace(self, nominal=dict(values), units=dict(units or self.units),
-                       source=source or self.source)
+                       source=source or self.source, input_range_units=range_units)

@@ -186,7 +186,7 @@ class Mechanism(ABC):
         """Travel limits ``name -> (low, high)`` in the mechanism's units (the design's ``input_ranges``)."""
         ranges = getattr(self.design, "input_ranges", None) or {}
         kinds = dict(zip(self.input_names, self.input_kinds))
-        units = getattr(self.design, "units", None) or {}
+        units = getattr(self.design, "input_range_units", None) or getattr(self.design, "units", None) or {}
         out = {}
         for name, (lo, hi) in ranges.items():
             kind = kinds[name]

@@ -150,6 +150,9 @@ def commands_csv(mechanism, commands, targets: Targets, header: str) -> bytes:
     error = f"predicted_error_{small}"
     cols[error] = commands.total_error * to_small
     cols["outside_calibrated"] = commands.outside_calibrated.astype(np.int8)
+    limits = commands.travel_limits or {}
+    if limits:
+        cols["outside_travel"] = commands.outside_travel.astype(np.int8)
     u = targets.units
     comments = [header, f"units: length={u['length']}, angle={u['angle']}",
                 f"{error}: 1-sigma position error at the target (radial, {small}) from the parameters' "
@@ -157,4 +160,13 @@ def commands_csv(mechanism, commands, targets: Targets, header: str) -> bytes:
                                 f", with the compensation's remaining error "
                                 f"{commands.remaining_error * to_small:.3g} {small} (cross-validated)"),
                 "outside_calibrated: 1 where the target lies outside the region of the calibration poses"]
+    if limits:
+        kinds = dict(zip(mechanism.input_names, mechanism.input_kinds))
+        shown = []
+        for name, (lo, hi) in limits.items():
+            f = _units.factor(mechanism.units_of((kinds[name],))[0], u[kinds[name]])
+            shown.append(f"{name} {lo * f:g} ... {hi * f:g} {u[kinds[name]]}")
+        comments.append(f"outside_travel: 1 where the computed command lies beyond the travel limits "
+                        f"({', '.join(shown)}): commanded at the nearest limit (--clip) or as computed "
+                        f"(--allow-outside)")
     return csv_bytes(cols, comments)

@@ -21,7 +21,8 @@ from . import yamlfile
 from .models import Model, show, validate
 
 __all__ = ["load_design", "packaged_design", "option_names", "options_of", "check_options", "FiniteFloat",
-           "Range", "ErrorRanges", "DesignFile", "design_model"]
+           "Range", "ErrorRanges", "InputRanges", "DesignFile", "design_model", "read_input_ranges",
+           "check_input_ranges"]
 
 
 def _finite(value):
@@ -89,6 +90,16 @@ ErrorRanges = Annotated[dict[str, Annotated[Range, AfterValidator(_non_negative)
                         BeforeValidator(_error_ranges)]
 
 
+def _travel(value):
+    if not value[0] < value[1]:
+        raise ValueError(f"expected [low, high] with low < high, got {show(value)}")
+    return value
+
+
+#: ``{input: [low, high]}``: travel limits of inputs, in the design's unit of each input's kind.
+InputRanges = dict[str, Annotated[list[FiniteFloat], BeforeValidator(_pair), AfterValidator(_travel)]]
+
+
 class DesignFile(Model):
     """The keys every design file may have (a mechanism adds its options)."""
 
@@ -100,6 +111,7 @@ class DesignFile(Model):
     outputs: list[str] | None = None
     pin_plate: PinPlate | None = None
     manufacturing_errors: ErrorRanges | None = None
+    input_ranges: InputRanges | None = None
 
     @field_validator("nominal")
     @classmethod
@@ -172,8 +184,54 @@ def load_design(source, cls=None) -> Design:
     options = {k: dumped[k] for k in option_names(cls)} if cls is not None else {}
     extras = {k: dumped[k] for k in ("pin_plate", "manufacturing_errors", "description", "parameters",
                                      "inputs", "outputs") if dumped.get(k) is not None}
+    ranges = {k: (float(lo), float(hi)) for k, (lo, hi) in (checked.input_ranges or {}).items()}
     return Design(nominal=dict(checked.nominal), units=dict(dumped["units"]), options=options,
-                  extras=extras, source=where)
+                  extras=extras, input_ranges=ranges, source=where)
+
+
+class _RangesRecord(Model):
+    input_ranges: InputRanges = Field(default_factory=dict)
+    input_range_units: Units | None = None
+
+
+def read_input_ranges(record, where: str) -> tuple[dict, dict | None]:
+    """``({input: (low, high)}, units or None)`` of a design record (results.nc's ``design``), checked
+    as a design file's ``input_ranges`` is (the record's other keys are not looked at)."""
+    raw = {k: record[k] for k in ("input_ranges", "input_range_units") if record.get(k) is not None}
+    checked = validate(_RangesRecord, raw, where, prefix=("design",))
+    ranges = {k: (float(lo), float(hi)) for k, (lo, hi) in checked.input_ranges.items()}
+    units = None if checked.input_range_units is None else checked.input_range_units.model_dump()
+    return ranges, units
+
+
+def check_input_ranges(mechanism) -> None:
+    """The design's ``input_ranges`` name inputs of the mechanism as built (UserError naming key, line).
+
+    Checked on the built mechanism: its inputs may depend on the design's
+    options (a hexapod's seventh leg, an arm's joints).
+    """
+    design = mechanism.design
+    ranges = getattr(design, "input_ranges", None) or {}
+    names = list(mechanism.input_names)
+    for name in ranges:
+        if name not in names:
+            import difflib
+
+            close = difflib.get_close_matches(str(name), names, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise UserError(f"unknown input {name!r}{hint}; the inputs of {mechanism.name}: "
+                            f"{', '.join(names)}", design.source, key=f"input_ranges.{name}",
+                            line=_line_in(design.source, ["input_ranges", name]))
+
+
+def _line_in(source, path):
+    """The line of ``path`` in the design file ``source`` (None where it is not a readable file)."""
+    try:
+        if not Path(source).is_file():
+            return None
+        return yamlfile.load_file(Path(source), "design file").line(path)
+    except (OSError, ValueError, UserError):
+        return None
 
 
 def check_options(cls, design: Design, options: Mapping[str, Any]) -> Design:

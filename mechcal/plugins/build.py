@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import UserError
-from ..io.designs import check_options, load_design
+from ..io.designs import check_input_ranges, check_options, load_design
 from ..mechanisms.yaml_mechanism import symbolic_mechanism_class
 from .contract import PluginError, check_mechanism_names, describe, shapes, zero_pose
 from .registry import class_path, registry
@@ -33,6 +33,7 @@ def build_mechanism(name: str, design=None, options=None):
             raise
         except Exception as exc:
             raise PluginError(f"{info.where}: building {name!r} failed: {describe(exc)}") from exc
+    check_input_ranges(mech)
     check_shapes(mech)
     return mech
 
@@ -48,6 +49,7 @@ def load_mechanism(name: str | None = None, design=None, *, symbolic=None, **opt
     cls = symbolic_mechanism_class(symbolic)
     base = cls.default_design() if design is None else load_design(design, cls)
     mech = cls(check_options(cls, base, options))
+    check_input_ranges(mech)
     check_shapes(mech)
     return mech
 

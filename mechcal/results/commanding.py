@@ -30,6 +30,14 @@ class OutsideCompensation(DomainError):
     """Targets outside the region the compensation was fitted on (inside the workspace)."""
 
 
+class OutsideTravel(DomainError):
+    """Targets whose commands lie beyond the inputs' travel limits (the design's ``input_ranges``)."""
+
+
+#: What :meth:`Commander.command` does with commands beyond the travel limits.
+TRAVEL_POLICIES = ("error", "clip", "allow")
+
+
 @dataclass(frozen=True)
 class Commands:
     """What :meth:`LoadedResults.command` returns.
@@ -51,6 +59,13 @@ class Commands:
     compensation : str
         The compensation applied: ``none`` (the calibrated model alone),
         ``residual_map`` or ``extended``.
+    outside_travel : ndarray of bool (n,)
+        Targets whose computed commands lie beyond the travel limits (with
+        ``travel="clip"`` their inputs are the nearest limits, and the machine
+        does not reach the target; with ``"allow"`` they are as computed).
+    travel_limits : dict
+        The travel limits ``input -> (low, high)`` checked (mechanism units;
+        empty where the design gives none).
     """
 
     inputs: np.ndarray
@@ -59,6 +74,8 @@ class Commands:
     outside_calibrated: np.ndarray
     region: Region | None
     compensation: str
+    outside_travel: np.ndarray | None = None
+    travel_limits: dict | None = None
 
     @property
     def total_error(self) -> np.ndarray:
@@ -161,7 +178,8 @@ class Commander:
                               f"kinematics): rows {describe_rows(rows)}", rows)
         return S, "none"
 
-    def command(self, targets, start=None, *, compensate: bool = True, extrapolate: bool = False) -> Commands:
+    def command(self, targets, start=None, *, compensate: bool = True, extrapolate: bool = False,
+                travel: str = "error") -> Commands:
         """The inputs that bring the calibrated (and compensated) machine to ``targets``.
 
         Parameters
@@ -177,6 +195,11 @@ class Commander:
             Apply the results' compensation, where they have one.
         extrapolate : bool
             Let the compensation extrapolate beyond the region it was fitted on.
+        travel : {"error", "clip", "allow"}
+            Commands beyond the travel limits of the design's ``input_ranges``:
+            an error (:class:`OutsideTravel`, by row), the nearest limit
+            (``clip``), or as computed (``allow``); the last two flagged in
+            ``outside_travel`` and counted in a warning.
 
         Returns
         -------
@@ -188,6 +211,8 @@ class Commander:
         ------
         DomainError
             Targets outside the workspace (no inverse kinematics), by row.
+        OutsideTravel
+            Commands beyond the travel limits (``travel="error"``), by row.
         """
         mech = self.mechanism
         V = np.array(targets, dtype=float, ndmin=2)
@@ -204,8 +229,15 @@ class Commander:
             if start.shape != (len(V), len(mech.input_names)):
                 raise UserError(f"start: expected shape ({len(V)}, {len(mech.input_names)}), got "
                                 f"{start.shape}")
+        if travel not in TRAVEL_POLICIES:
+            raise UserError(f"travel: expected one of {', '.join(TRAVEL_POLICIES)}, got {travel!r}")
         S, method = self.inputs_for(V, start, compensate, extrapolate)
-        error = self._predicted_error(S, V)
+        S, beyond, limits = self._travel(S, travel)
+        reached = V
+        if beyond.any() and travel == "clip":          # the error where the clipped commands lead
+            reached = V.copy()
+            reached[beyond] = self.mechanism.forward(self.d, S[beyond])
+        error = self._predicted_error(S, reached)
         region = self.region
         outside = np.zeros(len(V), bool) if region is None else ~region.inside(V)
         if region is None:
@@ -217,7 +249,36 @@ class Commander:
                           f"{region.method} of the calibration poses' {names}): flagged outside_calibrated",
                           UserWarning, stacklevel=2)
         remaining = self.remaining_error if method != "none" else float("nan")
-        return Commands(S, error, remaining, outside, region, method)
+        return Commands(S, error, remaining, outside, region, method, beyond, limits)
+
+    def _travel(self, S, travel):
+        """``(S, beyond, limits)``: the commands checked against the travel limits (clipped with
+        ``clip``); raises :class:`OutsideTravel` with ``error``."""
+        mech = self.mechanism
+        limits = mech.input_ranges
+        beyond = np.zeros(len(S), bool)
+        if not limits:
+            return S, beyond, limits
+        cols = [mech.input_names.index(n) for n in limits]
+        lo, hi = (np.array([limits[n][k] for n in limits]) for k in (0, 1))
+        over = (S[:, cols] < lo) | (S[:, cols] > hi)
+        beyond = over.any(axis=1)
+        if not beyond.any():
+            return S, beyond, limits
+        rows = np.flatnonzero(beyond)
+        i, j = rows[0], int(np.flatnonzero(over[rows[0]])[0])
+        name, unit = mech.input_names[cols[j]], mech.units_of((mech.input_kinds[cols[j]],))[0]
+        what = (f"{len(rows)} target(s) beyond the travel limits of {mech.name} (e.g. {name} = "
+                f"{S[i, cols[j]]:.6g} {unit}, travel {lo[j]:g} ... {hi[j]:g} {unit})")
+        if travel == "error":
+            raise OutsideTravel(f"{what}: rows {describe_rows(rows)}", rows)
+        if travel == "clip":
+            S = S.copy()
+            S[:, cols] = np.clip(S[:, cols], lo, hi)
+        done = ("commanded at the nearest travel limit (the target is not reached)" if travel == "clip"
+                else "commanded as computed")
+        warnings.warn(f"{what}: {done}; flagged outside_travel", UserWarning, stacklevel=3)
+        return S, beyond, limits
 
     def _predicted_error(self, S, V) -> np.ndarray:
         """Per target, the parameters' covariance propagated to the position (chunked)."""

@@ -39,6 +39,8 @@ def calibrated_design(loaded) -> dict:
     for key in ("parameters", "inputs", "outputs"):
         if key in extras:
             out[key] = plain(extras[key])
+    if mech.input_ranges:              # the travel limits, in the file's units (the mechanism's)
+        out["input_ranges"] = {n: [float(lo), float(hi)] for n, (lo, hi) in mech.input_ranges.items()}
     out.update(plain(dict(design.options)))
     for key, value in extras.items():
         if key not in out and key != "description":

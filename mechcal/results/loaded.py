@@ -30,6 +30,7 @@ from ..core import units as _units
 from ..core.design import Design
 from ..core.named_parameters import Parameter, Parameters
 from ..errors import UserError
+from ..io.designs import read_input_ranges
 from ..io.stored_results import read_stored_results
 from ..plugins import load_mechanism, registry
 from ..stages.calibration.rebuild import RESULTS_FORMAT
@@ -173,8 +174,10 @@ def design_of(attrs, where) -> Design:
         raise UserError("records no design (attribute 'design')", where)
     try:
         rec = json.loads(attrs["design"])
+        ranges, range_units = read_input_ranges(rec, where)
         return Design(nominal={str(k): float(v) for k, v in rec["nominal"].items()},
                       units=dict(rec["units"]), options=dict(rec["options"]), extras=dict(rec["extras"]),
+                      input_ranges=ranges, input_range_units=range_units,
                       source=f"{where}: design")
     except KeyError:
         raise UserError("records no design (attribute 'design')", where) from None

@@ -47,10 +47,17 @@ def plain(value):
 
 
 def design_record(design) -> dict:
-    """The design as a JSON-ready mapping: ``nominal``, ``units``, ``options``, ``extras``, ``source``."""
-    return {"nominal": {k: float(v) for k, v in design.nominal.items()}, "units": plain(dict(design.units)),
-            "options": plain(dict(design.options)), "extras": plain(dict(design.extras)),
-            "source": str(design.source)}
+    """The design as a JSON-ready mapping: ``nominal``, ``units``, ``options``, ``extras``, ``source``,
+    and ``input_ranges`` (the travel limits, in ``input_range_units`` where given, else ``units``)."""
+    record = {"nominal": {k: float(v) for k, v in design.nominal.items()}, "units": plain(dict(design.units)),
+              "options": plain(dict(design.options)), "extras": plain(dict(design.extras)),
+              "source": str(design.source)}
+    ranges = getattr(design, "input_ranges", None)
+    if ranges:
+        record["input_ranges"] = {str(k): [float(lo), float(hi)] for k, (lo, hi) in ranges.items()}
+        if getattr(design, "input_range_units", None):
+            record["input_range_units"] = plain(dict(design.input_range_units))
+    return record
 
 
 def rebuild_part(result):
