@@ -143,7 +143,7 @@ def test_mixed_calibration_fixes_the_gauge(hexapod7, hexapod_self):
     assert np.isfinite(r.std_error).all()
     assert np.isnan(r.outputs.value[:12]).all() and np.isfinite(r.outputs.value[12:]).all()
     assert r.n_equations == 12 * 7 + 400
-    with pytest.raises(UserError, match="pose label 0 is in .* and in"):
+    with pytest.raises(UserError, match="are given twice"):
         mechcal.calibrate(mech, [data, data], sigma=SIGMA)
 
 

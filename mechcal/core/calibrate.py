@@ -221,7 +221,8 @@ def validation_result(mechanism, d, d_before, validation, sigma=None) -> Validat
             r_before = mechanism.f(d_before, validation.S, validation.V) * fac
     except UserError as exc:
         raise exc.located(validation.source) from None
-    return ValidationResult(r_after, r_before, validation.pose, validation.source, validation.sha256)
+    return ValidationResult(r_after, r_before, validation.pose, validation.source, validation.sha256,
+                            validation.source_file)
 
 
 def make_result(mechanism, problem, state, history, status, nfev, start: Start, validation=None,
@@ -270,7 +271,8 @@ def make_result(mechanism, problem, state, history, status, nfev, start: Start, 
         extra={"calibration_poses": {
             "inputs": mechanism.input_names, "input_units": mechanism.units_of(mechanism.input_kinds),
             "outputs": mechanism.output_names, "output_units": mechanism.units_of(mechanism.output_kinds),
-            "derived": tuple(mechanism.derived_outputs), "S": data.S, "V": data.V},
+            "derived": tuple(mechanism.derived_outputs), "S": data.S, "V": data.V,
+            "source_file": data.source_file},
                **(extra or {})},
         weights=weights, loss=problem.loss, n_equations=problem.n_equations, gauge=gauge,
         design=mechanism.design, d_start=start.d, start=start)

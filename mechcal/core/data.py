@@ -62,6 +62,15 @@ class Measurements:
         return self.blocks or (Block(0, self.n, tuple(self.unmeasured), self.source, self.sha256),)
 
     @property
+    def source_file(self) -> np.ndarray:
+        """The source of each pose ``(n,)`` (str): a pose is identified by its file and its label, so
+        that files combined by :func:`combine` may use the same labels."""
+        out = np.empty(self.n, dtype=object)
+        for b in self.parts:
+            out[b.start:b.stop] = b.source
+        return out.astype(str)
+
+    @property
     def self_calibration(self) -> bool:
         """Whether some poses have unmeasured outputs (estimated with the parameters)."""
         return any(b.unmeasured for b in self.parts)
@@ -103,27 +112,37 @@ def combine(datasets) -> Measurements:
     """One data set from several (e.g. externally measured poses and self-measured ones).
 
     Each keeps the channels it measures (a :class:`Block`); residuals are
-    reported in the first one's units.  Pose labels must be unique across them.
+    reported in the first one's units.  A pose is identified by its source
+    and its label (:attr:`Measurements.source_file`): two files may use the
+    same labels (each numbered from 0); the same data given twice is an
+    error.  Sources that share a name (in-memory data, ``<simulated>``) are
+    told apart by their position, ``<simulated> [2]``.
     """
     datasets = list(datasets)
     if not datasets:
         raise UserError("no data given", key="data")
     if len(datasets) == 1:
         return datasets[0]
+    seen = {}
+    for k, data in enumerate(datasets):
+        digest = data.sha256 or hashlib.sha256(np.ascontiguousarray(data.S).tobytes()
+                                               + np.ascontiguousarray(data.V).tobytes()).hexdigest()
+        key = (data.source, digest, tuple(np.asarray(data.pose)[:1]))
+        if key in seen:
+            raise UserError(f"the data {data.source} are given twice (data sets {seen[key] + 1} and "
+                            f"{k + 1}, the same poses): each pose is identified by its file and its pose "
+                            f"label", key="data")
+        seen.setdefault(key, k)
     first = datasets[0]
-    blocks, start = [], 0
+    names = [b.source for data in datasets for b in data.parts]
+    blocks, start, j = [], 0, 0
     for data in datasets:
         for b in data.parts:
-            blocks.append(replace(b, start=b.start + start, stop=b.stop + start))
+            source = b.source if names.count(b.source) == 1 else f"{b.source} [{j + 1}]"
+            blocks.append(replace(b, start=b.start + start, stop=b.stop + start, source=source))
+            j += 1
         start += data.n
     pose = np.concatenate([np.asarray(d.pose) for d in datasets])
-    order = np.argsort(pose, kind="stable")
-    dup = np.flatnonzero(pose[order][1:] == pose[order][:-1])
-    if dup.size:
-        a, b = order[dup[0]], order[dup[0] + 1]
-        src = [b_.source for b_ in blocks for i in (a, b) if b_.start <= i < b_.stop]
-        raise UserError(f"pose label {pose[a]} is in {src[0]} and in {src[1]}: pose labels must be "
-                        f"unique across the data files", key="data")
     lines = [d.line for d in datasets]
     line = None if all(x is None for x in lines) else np.concatenate(
         [np.full(d.n, "", dtype=object) if d.line is None else np.asarray(d.line, dtype=object)

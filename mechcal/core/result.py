@@ -33,6 +33,8 @@ class ValidationResult:
         Measured minus computed, in the validation data's units.
     pose : ndarray (n_val,)
     source, sha256 : str
+    source_file : ndarray of str (n_val,) or None
+        The file of each pose (with ``pose``, what identifies it).
     """
 
     residual: np.ndarray
@@ -40,6 +42,7 @@ class ValidationResult:
     pose: np.ndarray
     source: str
     sha256: str
+    source_file: np.ndarray | None = None
 
     @staticmethod
     def _stats(r):

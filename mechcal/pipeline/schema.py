@@ -60,7 +60,7 @@ FileList = Annotated[list[FileSpec], BeforeValidator(_files), Field(min_length=1
 
 
 class Data(Model):
-    """The data sets: each one file or a list of files (combined; pose labels unique across them)."""
+    """The data sets: each one file or a list of files (combined; a pose is its file and its label)."""
 
     calibration: FileList
     selection: FileList | None = None

@@ -82,6 +82,12 @@ def dataset_part(result) -> DatasetPart:
         "residual_rms": (("iteration",), r.residual_rms, {"units": res_unit}),
         "residual_max": (("iteration",), r.residual_max, {"units": res_unit}),
     }
+    poses = r.extra.get("calibration_poses") or {}
+    files = poses.get("source_file")
+    if files is None:
+        files = np.full(len(r.pose), r.provenance.get("data_source", ""), dtype=object)
+    data_vars["source_file"] = (("pose",), np.asarray(files).astype(str), {
+        "long_name": "the file of each pose: a pose is identified by its file and its label (pose)"})
     verdict = r.verdict
     if verdict is not None:
         data_vars["outlier"] = (("pose",), np.asarray(verdict.outliers, bool), {
@@ -119,6 +125,9 @@ def dataset_part(result) -> DatasetPart:
         data_vars["validation_residual_nominal"] = (("validation_pose", "output"), v.residual_nominal,
                                                     {"long_name": "validation residual at the design values",
                                                      "units": res_unit})
+        vfiles = v.source_file if v.source_file is not None else np.full(len(v.pose), v.source, dtype=object)
+        data_vars["validation_source_file"] = (("validation_pose",), np.asarray(vfiles).astype(str), {
+            "long_name": "the file of each validation pose (with validation_pose, what identifies it)"})
     attrs = {
         "mechanism": r.mechanism,
         "mechcal_version": r.provenance.get("mechcal_version", ""),
