@@ -7,6 +7,8 @@
 * ``mechcal design select PIPELINE.yaml --criterion d_optimal --count 30
   [--candidates FILE | --random N --seed S] -o CHOSEN.csv`` chooses poses and
   writes them (pose labels, inputs, the nominal outputs: the commanded targets).
+* ``mechcal design show NAME`` prints a mechanism's packaged design and its path
+  (:mod:`mechcal.cli.design_show`).
 
 The mechanism, the weights (``weights.sigma``) and the free parameters come
 from the pipeline (``gauge.hold`` parameters count as fixed).  A candidate or
@@ -53,6 +55,10 @@ def add(sub) -> None:
                      help="task poses (criterion task; default: the validation data)")
     sel.add_argument("--output", "-o", required=True, help="CSV file to write the chosen poses to")
     sel.set_defaults(handler=_select)
+
+    from .design_show import add as add_show
+
+    add_show(inner)
 
 
 # ----------------------------------------------------------------------------- reading poses

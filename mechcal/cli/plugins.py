@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from ..errors import UserError
+from .options import add_option_argument, option_error, parse_options
 
 
 def add(sub) -> None:
@@ -10,6 +11,9 @@ def add(sub) -> None:
     plug.add_argument("--check", metavar="NAME",
                       help="also check the plugin NAME: shapes, and the Jacobians of a mechanism "
                            "against central finite differences (exit status 2 if a check fails)")
+    plug.add_argument("--design", metavar="FILE",
+                      help="--check a mechanism built from this design file (default: its own)")
+    add_option_argument(plug)
     plug.set_defaults(handler=_plugins)
 
 
@@ -20,8 +24,15 @@ def _plugins(args) -> int:
     from ..plugins import check_plugin, registry
 
     check = args.check
+    if check is None and (args.design is not None or args.options):
+        raise UserError("--design and --option are for --check NAME (a mechanism)", "--design")
+    options = parse_options(args.options)
     reg = registry()
-    reports = [] if check is None else list(check_plugin(check))   # an unknown name: nothing printed
+    # An unknown name, a bad design or option: nothing printed.
+    try:
+        reports = [] if check is None else list(check_plugin(check, design=args.design, options=options))
+    except UserError as exc:
+        raise option_error(exc) from None
     rows = [("name", "kind", "distribution", "version", "description")]
     for kind, table in reg.by_kind.items():
         for info in sorted(table.values(), key=lambda i: i.name):

@@ -6,13 +6,16 @@ from dataclasses import replace
 from pathlib import Path
 
 from ..errors import UserError
+from .options import add_option_argument, build, parse_options
 
 
 def add(sub) -> None:
     sim = sub.add_parser("simulate", help="write a synthetic dataset and its truth file")
     sim.add_argument("--mechanism", "-m", required=True,
                      help="a registered mechanism (mechcal plugins lists them) or a mechanism file (.yaml)")
-    sim.add_argument("--design", help="design YAML (default: the mechanism's own)")
+    sim.add_argument("--design", help="design YAML (default: the mechanism's own; a file without "
+                                      "'nominal' changes the packaged design's options or sections only)")
+    add_option_argument(sim)
     sim.add_argument("--targets", metavar="KIND|FILE",
                      help="where the machine is sent: pin_plate (default), grid, random, lines, or a CSV "
                           "file of targets (a column per output, a '# units:' comment; e.g. chosen poses)")
@@ -106,6 +109,8 @@ def _simulate(args) -> int:
         spec = {"kind": "pin_plate", **{k: plate[k] for k in ("nx", "ny", "x", "y")}}
     elif kind == "random" and sampler is not None:
         targets, spec = _random_poses(mech, args)
+    elif kind == "random" and len(_commanded(mech)) != 2:
+        targets, inputs, spec = None, *_random_inputs(mech, args)
     else:
         if xr is None or yr is None:
             raise UserError("give --x and --y: the design has no pin plate to take the ranges from")
@@ -132,12 +137,14 @@ def _simulate(args) -> int:
     sim = simmod.simulate(mech, targets, noise=levels[0] if len(set(levels)) == 1 else levels,
                           encoder_noise=enc, machine_seed=args.machine_seed, seed=args.seed,
                           unmodelled=unmodelled, line=labels, unmeasured=unmeasured, inputs=inputs)
-    if inputs is not None or kind not in TARGET_KINDS:
+    if args.inputs is not None or kind not in TARGET_KINDS:
         sim = replace(sim, data=replace(sim.data, pose=poses))     # the file's pose labels
     out = Path(args.output)
     truth_path = out.with_suffix(".truth.yaml")
     truth = {**sim.truth, "targets": spec, "data_file": out.name,
              "design": str(args.design) if args.design else "built-in"}
+    if args.options:
+        truth["options"] = {k: mech.design.options[k] for k in parse_options(args.options)}
     kinds = {k for n, k in zip(mech.output_names, mech.output_kinds) if n not in unmeasured}
     out_noise = ", ".join([f"{noise} {L}"] * ("length" in kinds)
                           + [f"{angle_noise:g} {mech.angle_unit}"] * ("angle" in kinds))
@@ -167,8 +174,8 @@ TARGET_KINDS = ("pin_plate", "grid", "random", "lines")
 def _mechanism(args, load_mechanism):
     """``-m``: a registered name, or a mechanism file (``.yaml``/``.yml``)."""
     if Path(args.mechanism).suffix.lower() in (".yaml", ".yml"):
-        return load_mechanism(None, args.design, symbolic=args.mechanism)
-    return load_mechanism(args.mechanism, args.design)
+        return build(load_mechanism, None, args.design, args.options, symbolic=args.mechanism)
+    return build(load_mechanism, args.mechanism, args.design, args.options)
 
 
 def _from_file(mech, args):
@@ -225,6 +232,50 @@ def _random_poses(mech, args):
     if ws is not None and np.shape(ws) == (len(mech.output_names), 2):
         spec["workspace"] = {n: [float(lo), float(hi)] for n, (lo, hi) in zip(mech.output_names, ws)}
     return targets, spec
+
+
+#: ``--targets random`` for a mechanism without a sampler or two commanded outputs (an arm): each
+#: input uniform in the design's ``input_ranges``, else in this range of its kind (mechanism units
+#: converted from rad); a length input without a range has no default.
+DEFAULT_ANGLE_RANGE = (-1.5707963267948966, 1.5707963267948966)
+
+
+def _commanded(mech):
+    return [n for n in mech.output_names if n not in set(mech.derived_outputs)]
+
+
+def _random_inputs(mech, args):
+    """``--targets random`` by inputs: each uniform in its travel (``input_ranges``) or the default."""
+    import numpy as np
+
+    from ..core import units as _units
+
+    if args.x is not None or args.y is not None:
+        raise UserError(f"{mech.name} draws random poses from its inputs' ranges; --x and --y are for "
+                        f"planar ranges", "--targets random")
+    if args.n < 1:
+        raise UserError("--n must be >= 1")
+    limits, ranges, lacking = mech.input_ranges, {}, []
+    to_angle = _units.factor("rad", mech.angle_unit)
+    for name, kind in zip(mech.input_names, mech.input_kinds):
+        if name in limits:
+            ranges[name] = limits[name]
+        elif kind == "angle":
+            ranges[name] = tuple(v * to_angle for v in DEFAULT_ANGLE_RANGE)
+        else:
+            lacking.append(name)
+    if lacking:
+        raise UserError(f"{mech.name}: --targets random draws every input in its travel: give the design "
+                        f"input_ranges for {', '.join(lacking)} (a length has no default range), or "
+                        f"--inputs FILE", "--targets random")
+    lo, hi = (np.array([ranges[n][k] for n in mech.input_names]) for k in (0, 1))
+    S = lo + np.random.default_rng([args.seed, 1]).uniform(0.0, 1.0, (args.n, len(lo))) * (hi - lo)
+    spec = {"kind": "random inputs", "n": args.n, "input_ranges": {
+        n: [float(a), float(b)] for n, (a, b) in ranges.items()},
+        "from": "the design's input_ranges" if limits else "the default, +-pi/2 rad per angle input"}
+    if limits and len(limits) < len(ranges):
+        spec["from"] = "the design's input_ranges, else +-pi/2 rad per angle input"
+    return S, spec
 
 
 #: The most poses one simulation may make (a bound on what the command line can be asked to compute).

@@ -12,9 +12,12 @@ from ..errors import UserError
 
 
 def _planar(mechanism, what):
-    if len(mechanism.output_names) != 2:
-        raise UserError(f"{what} targets need a planar mechanism; {mechanism.name} has "
-                        f"{len(mechanism.output_names)} outputs")
+    names = tuple(mechanism.output_names)
+    if len(names) != 2:
+        raise UserError(f"{what} targets are (x, y) points: they need exactly two commanded outputs, the "
+                        f"two positions the points give; {mechanism.name} has {len(names)} "
+                        f"({', '.join(names)}): give targets in a file (--targets FILE), or a "
+                        f"random_poses(n, rng) method on the mechanism for --targets random")
 
 
 def pin_plate(mechanism) -> np.ndarray:

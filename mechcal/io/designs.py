@@ -179,6 +179,8 @@ def load_design(source, cls=None) -> Design:
         raw, where = doc.data, str(source)
     if not isinstance(raw, Mapping):
         raise UserError("a design file must be a mapping of keys to values", where)
+    if "nominal" not in raw and cls is not None:
+        raw = _over_packaged(raw, cls, where, doc)
     checked = validate(model, raw, where, document=doc)
     dumped = checked.model_dump()
     options = {k: dumped[k] for k in option_names(cls)} if cls is not None else {}
@@ -187,6 +189,33 @@ def load_design(source, cls=None) -> Design:
     ranges = {k: (float(lo), float(hi)) for k, (lo, hi) in (checked.input_ranges or {}).items()}
     return Design(nominal=dict(checked.nominal), units=dict(dumped["units"]), options=options,
                   extras=extras, input_ranges=ranges, source=where)
+
+
+def _over_packaged(raw, cls, where, doc) -> dict:
+    """A design without ``nominal``: its keys over the mechanism's packaged design (options only, say).
+
+    The packaged design's nominal values (in its units), sections and options
+    apply where the file gives none; ``units``, which would change what the
+    packaged values mean, must then be the packaged design's.
+    """
+    from ..core.mechanism import Mechanism
+
+    own = getattr(cls.default_design, "__func__", None)
+    if own is None or own is Mechanism.default_design.__func__:
+        return raw                     # no packaged design: 'nominal' stays required
+    base = cls.default_design()
+    units = raw.get("units")
+    if isinstance(units, Mapping) and {**dict(base.units), **dict(units)} != dict(base.units):
+        raise UserError(f"a design without 'nominal' takes the values of {cls.name}'s packaged design "
+                        f"(units {base.units['length']}, {base.units['angle']}): other units need the "
+                        f"nominal values in them", where, key="units",
+                        line=doc.line(["units"]) if doc is not None else None)
+    merged = {"units": dict(base.units), "nominal": dict(base.nominal), **dict(base.options)}
+    merged.update({k: v for k, v in base.extras.items() if k != "description"})
+    if base.input_ranges:
+        merged["input_ranges"] = {k: list(v) for k, v in base.input_ranges.items()}
+    merged.update(raw)
+    return merged
 
 
 class _RangesRecord(Model):

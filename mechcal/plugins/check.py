@@ -48,7 +48,7 @@ class CheckReport:
         self.rows.append((what, result, None if ok is None else bool(ok)))
 
 
-def check_plugin(name: str, n_poses: int = 5) -> list[CheckReport]:
+def check_plugin(name: str, n_poses: int = 5, *, design=None, options=None) -> list[CheckReport]:
     """Check everything registered as ``name`` (a mechanism, objective or optimizer).
 
     For a mechanism: the first-use checks, then at ``n_poses`` sample poses of
@@ -58,12 +58,15 @@ def check_plugin(name: str, n_poses: int = 5) -> list[CheckReport]:
     against Richardson-extrapolated central differences (relative steps
     ``FD_STEP``; the max error per column relative to the column's size must
     stay below ``FD_TOLERANCE``), and the agreement of ``f``, ``f_and_df_dd``,
-    ``jacobians`` and the population functions.
+    ``jacobians`` and the population functions.  ``design`` (a file, mapping
+    or Design) and ``options`` (``{name: value}``) check the mechanism as built
+    from them instead of its default design.
 
     Raises
     ------
     UserError
-        ``name`` is registered as nothing (the message lists what is).
+        ``name`` is registered as nothing (the message lists what is); the
+        design or an option is bad (the user's fault, not the plugin's).
     """
     reg = registry()
     found = [kind for kind in KINDS if name in reg.by_kind[kind] or name in reg.rejected[kind]]
@@ -80,20 +83,32 @@ def check_plugin(name: str, n_poses: int = 5) -> list[CheckReport]:
             continue
         info = reg.by_kind[kind][name]
         report = CheckReport(name, kind, info.where)
-        {"mechanism": _check_mechanism, "objective": _check_objective,
-         "optimizer": _check_optimizer, "stage": _check_stage}[kind](reg, info, report, n_poses)
+        if kind == "mechanism":
+            _check_mechanism(reg, info, report, n_poses, design, options)
+        else:
+            {"objective": _check_objective, "optimizer": _check_optimizer,
+             "stage": _check_stage}[kind](reg, info, report, n_poses)
         reports.append(report)
     return reports
 
 
-def _check_mechanism(reg, info, report, n_poses):
+def _check_mechanism(reg, info, report, n_poses, design=None, options=None):
+    from .contract import PluginError
+
     report.add("registration", "class, name, names and kinds", True)
     try:
         reg.mechanism(info.name)
-        mech = build_mechanism(info.name)
+        mech = build_mechanism(info.name, design, options)
+    except UserError as exc:
+        if not isinstance(exc, PluginError) and (design is not None or options):
+            raise                        # the user's design or option, not the plugin
+        report.add("build and shapes", describe(exc), False)
+        return
     except Exception as exc:
         report.add("build and shapes", describe(exc), False)
         return
+    if options:
+        report.add("options", ", ".join(f"{k}={v!r}" for k, v in options.items()))
     s = mech.shape
     report.add("design", mech.design.source)
     report.add("sizes", f"p={s['p']} parameters, r={s['r']} inputs, q={s['q']} outputs, "
@@ -103,7 +118,6 @@ def _check_mechanism(reg, info, report, n_poses):
     S, V, how, real = sample_poses(mech, n_poses)
     report.add("sample poses", f"{len(S)}, {how}")
     d = mech.nominal
-    L = mech.length_unit
     try:
         f, Jd, Js, Jv = (np.asarray(a, float) for a in mech.evaluate(d, S, V))
         shapes(mech, S, V)
@@ -122,9 +136,11 @@ def _check_mechanism(reg, info, report, n_poses):
     try:
         # From the mechanism's own start (closed form, or Newton from _initial_outputs).
         back = np.asarray(mech.forward(d, S), float)
-        err = float(np.abs(back - V).max(initial=0.0))
+        diff = np.abs(back - V)
+        err = float(diff.max(initial=0.0))
         if real:
-            report.add("forward kinematics", f"max |V - forward(S)| {err:.1e} {L}", err <= 1e-7 * scale)
+            report.add("forward kinematics", "max |V - forward(S)| " + _by_kind(mech, diff),
+                       err <= 1e-7 * scale)
     except NotImplementedError as exc:
         report.add("forward kinematics", f"none: {exc}")
     except Exception as exc:
@@ -156,6 +172,16 @@ def _frames_text(frames) -> str:
                        + (f", rotation ({', '.join(p.rotation_parameters)})" if p.rotation_parameters else "")
                        for p in frames.points)
     return f"base ({', '.join(frames.base)}, {frames.convention}); points {points}"
+
+
+def _by_kind(mech, diff) -> str:
+    """The largest of ``diff (n, q)`` per kind of output, each in its unit: ``5.7e-14 mm, 2.0e-16 rad``."""
+    parts = []
+    for kind, unit in (("length", mech.length_unit), ("angle", mech.angle_unit)):
+        cols = [j for j, k in enumerate(mech.output_kinds) if k == kind]
+        if cols:
+            parts.append(f"{float(diff[:, cols].max(initial=0.0)):.1e} {unit}")
+    return ", ".join(parts)
 
 
 def _fd_error(g, x0, names, J, per_pose):
@@ -204,12 +230,19 @@ def _consistency(mech, S, V, f, Jd):
 def sample_poses(mech, n=5):
     """``(S, V, how, real)``: ``n`` sample poses of ``mech`` at its nominal design, for checks.
 
-    Real poses (``real`` True) from the design's pin plate (centre and inner
-    corners) by inverse kinematics where the design has one and the mechanism
-    is planar, else from the mechanism's ``random_poses`` (its workspace) by
-    inverse kinematics, else from inputs near zero by forward kinematics; failing all,
-    arbitrary points near zero (``real`` False: the constraints need not vanish
-    there, but derivatives can still be compared where ``f`` is finite).
+    The routes, in order (``how`` names the one taken and why each earlier
+    one was not):
+
+    1. the design's ``pin_plate`` (centre and inner corners) by inverse
+       kinematics, for a mechanism with exactly two commanded outputs (the
+       plate's x and y);
+    2. the mechanism's ``random_poses(n, rng)`` (its workspace) by inverse kinematics;
+    3. inputs inside the design's ``input_ranges`` (every input given one)
+       by forward kinematics;
+    4. inputs near zero (1 mm, 0.01 rad) by forward kinematics;
+    5. failing all, arbitrary points near zero (``real`` False: the
+       constraints need not vanish there, but derivatives can still be
+       compared where ``f`` is finite).
     """
     d = mech.nominal
     r, q = mech.shape["r"], mech.shape["q"]
@@ -217,37 +250,65 @@ def sample_poses(mech, n=5):
     why = []
     fractions = [(0.5, 0.5), (0.25, 0.25), (0.75, 0.25), (0.25, 0.75), (0.75, 0.75), (0.5, 0.2),
                  (0.2, 0.5), (0.8, 0.5), (0.5, 0.8)]
-    if isinstance(plate, dict) and q == 2:
+
+    def taken(route):
+        return route + (f" (not the earlier routes: {'; '.join(why)})" if why else "")
+
+    commanded = [n for n in mech.output_names if n not in set(mech.derived_outputs)]
+    if not isinstance(plate, dict):
+        why.append("pin plate: the design has no pin_plate section")
+    elif len(commanded) != 2:
+        why.append(f"pin plate: its targets are (x, y) points for exactly two commanded outputs; "
+                   f"{mech.name} has {len(commanded)} ({', '.join(commanded)})")
+    else:
         try:
             (x0, x1), (y0, y1) = plate["x"], plate["y"]
-            V = np.array([(x0 + a * (x1 - x0), y0 + b * (y1 - y0)) for a, b in fractions[:n]], float)
+            V = np.full((min(n, len(fractions)), q), np.nan)
+            cols = [mech.output_names.index(c) for c in commanded]
+            V[:, cols] = [(x0 + a * (x1 - x0), y0 + b * (y1 - y0)) for a, b in fractions[:n]]
             S = np.asarray(mech.inverse(d, V), float)
             if S.shape == (len(V), r) and np.isfinite(S).all():
-                return S, V, "inside the design's pin plate, by inverse kinematics", True
-            why.append(f"inverse kinematics gave shape {S.shape} or non-finite values")
+                V = np.asarray(mech.forward(d, S), float) if np.isnan(V).any() else V
+                return S, V, taken("inside the design's pin plate, by inverse kinematics"), True
+            why.append(f"pin plate: inverse kinematics gave shape {S.shape} or non-finite values")
         except Exception as exc:
-            why.append(f"inverse kinematics on the pin plate: {describe(exc)}")
+            why.append(f"pin plate: inverse kinematics failed: {describe(exc)}")
     rng = np.random.default_rng(0)
-    if callable(getattr(mech, "random_poses", None)):
+    if not callable(getattr(mech, "random_poses", None)):
+        why.append("random poses: the mechanism has no random_poses(n, rng) method")
+    else:
         # A redundant mechanism's arbitrary readings are no pose: its own workspace gives real ones.
         try:
             V = np.asarray(mech.random_poses(n, rng), float)
             S = np.asarray(mech.inverse(d, V), float)
             if S.shape == (n, r) and np.isfinite(S).all():
-                return S, V, "random poses of the design's workspace, by inverse kinematics", True
-            why.append(f"inverse kinematics gave shape {S.shape} or non-finite values")
+                return S, V, taken("random poses of the design's workspace, by inverse kinematics"), True
+            why.append(f"random poses: inverse kinematics gave shape {S.shape} or non-finite values")
         except Exception as exc:
-            why.append(f"random poses of the workspace: {describe(exc)}")
+            why.append(f"random poses: {describe(exc)}")
+    limits = mech.input_ranges
+    if not limits or set(limits) != set(mech.input_names):
+        why.append("input ranges: the design gives no input_ranges for every input")
+    else:
+        lo, hi = (np.array([limits[name][k] for name in mech.input_names]) for k in (0, 1))
+        S = lo + rng.uniform(0.25, 0.75, (n, r)) * (hi - lo)
+        try:
+            V = np.asarray(mech.forward(d, S), float)
+            if V.shape == (n, q) and np.isfinite(V).all():
+                return S, V, taken("inputs inside the design's input_ranges, by forward kinematics"), True
+            why.append("input ranges: forward kinematics gave non-finite values")
+        except Exception as exc:
+            why.append(f"input ranges: forward kinematics failed: {describe(exc)}")
     S = rng.uniform(-1.0, 1.0, (n, r)) * _unit_sizes(mech, mech.input_kinds)
     try:
         V = np.asarray(mech.forward(d, S), float)
         if V.shape == (n, q) and np.isfinite(V).all():
-            return S, V, "inputs near zero, by forward kinematics", True
-        why.append("forward kinematics gave non-finite values near zero inputs")
+            return S, V, taken("inputs near zero (1 mm, 0.01 rad), by forward kinematics"), True
+        why.append("inputs near zero: forward kinematics gave non-finite values")
     except Exception as exc:
-        why.append(f"forward kinematics near zero inputs: {describe(exc)}")
+        why.append(f"inputs near zero: forward kinematics failed: {describe(exc)}")
     V = rng.uniform(-1.0, 1.0, (n, q)) * _unit_sizes(mech, mech.output_kinds)
-    return S, V, "arbitrary points near zero: no real pose found (" + "; ".join(why) + ")", False
+    return S, V, taken("arbitrary points near zero: no real pose found"), False
 
 
 def _unit_sizes(mech, kinds):
