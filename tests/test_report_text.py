@@ -1,8 +1,10 @@
-"""The printed report as an engineer reads it, and ``result.parameters``.
+"""The printed report of the Trijoint example as an engineer reads it, and ``result.parameters``.
 
 Every number the report prints is recomputed here from the Result, the data
 and the truth file by other code (numpy on the raw arrays, the YAML file read
-with PyYAML), and compared with what the report says.
+with PyYAML), and compared with what the report says; every table is read
+back by splitting its lines on runs of two or more spaces
+(:mod:`_report_util`, not the formatter that wrote them).
 """
 
 from __future__ import annotations
@@ -10,16 +12,19 @@ from __future__ import annotations
 import math
 import re
 import shutil
+from datetime import datetime, timedelta, timezone
 
 import numpy as np
 import pytest
 import yaml
 from _cli_util import EXAMPLE
+from _report_util import check_report, parse_tables, table, um, urad
 
 from mechcal.core.named_parameters import Parameter, Parameters
 from mechcal.core.units import small_angle, small_error, small_length
 
 FILES = ("pipeline.yaml", "calibration.csv", "calibration.truth.yaml", "validation.csv")
+KINDS = {"xV": "length", "yV": "length", "distance (planar)": "length"}
 
 
 @pytest.fixture(scope="module")
@@ -38,6 +43,12 @@ def example(tmp_path_factory, mechcal_cache_dir):
     return prep, result, text
 
 
+@pytest.fixture(scope="module")
+def tables(example):
+    return check_report(example[2], KINDS, expect=(
+        "Errors (measured - computed", "Worst poses", "Iterations", "Parameters", "Identified vs true"))
+
+
 # --------------------------------------------------------------------------- formatters
 def test_small_angle_and_length():
     assert small_angle(3.5625e-6, "rad") == "3.56 µrad"
@@ -54,108 +65,209 @@ def test_small_angle_and_length():
         small_angle(1.0, "rad", style="grad")
 
 
+def test_quantity_to_a_resolution():
+    """A value to the place of a standard error's second digit, in µm / mm / µrad as it falls."""
+    from mechcal.stages.table import quantity, value_at, with_error
+
+    assert quantity(0.435, "mm", 0.01) == "440 µm"                   # 10 µm steps
+    assert quantity(2.1, "mm", 0.001) == "2.100 mm"
+    assert quantity(0.6908, "mm", 1e-4) == "690.8 µm"
+    assert quantity(-1.981e-4, "rad", 1e-7) == "-198.1 µrad"
+    assert quantity(float("nan"), "mm") == "-"
+    assert with_error(1200.58974, 0.0403, "mm") == ("1200.590", "40 µm")
+    assert with_error(600.43, 1.36, "mm") == ("600.4", "1.4 mm")
+    assert with_error(-0.1501980668, 3.56e-6, "rad") == ("-0.1501981", "3.6 µrad")
+    assert with_error(12.5, float("nan"), "mm") == ("12.5", "-")
+    assert value_at(1234.5, 23.4) == "1234"
+
+
+def test_table_text_and_html():
+    """Widths from the content, two spaces between columns, spanning headers, groups; the same
+    table as HTML."""
+    from mechcal.stages.table import Column, Table
+
+    t = Table([Column("joint", align="left"), Column("RMS", groups=("calibration", "after")),
+               Column("max", groups=("calibration", "after")), Column("note", align="left")],
+              title="Errors:", notes=("a note",))
+    t.group("arm 1")
+    t.add("a very long name", "1.87 µm", "5.72 µm", "")
+    t.add("b", "-", "12.3 mm", "two  spaces")
+    lines = t.text()
+    assert lines[0] == "Errors:" and lines[-1] == "a note"
+    got = parse_tables("\n".join(lines))
+    assert len(got) == 1 and got[0].header == ["joint", "RMS", "max", "note"]
+    assert got[0].rows == [["a very long name", "1.87 µm", "5.72 µm", "-"],
+                           ["b", "-", "12.3 mm", "two spaces"]]
+    assert got[0].groups == [(0, "arm 1")]
+    assert "calibration" in lines[1] and "after" in lines[2]
+    html = t.html()
+    assert "<th colspan='2' class='g'>calibration</th>" in html
+    assert "<tr class='group'><th colspan='4' class='l'>arm 1</th></tr>" in html
+    assert html.count("<tr>") == 3 + 2 and "<td class='l'>two spaces</td>" in html
+    with pytest.raises(ValueError, match="a row of 2 cells in a table of 4 columns"):
+        t.add("x", "y") or Table(t.columns, t.rows)
+
+
 # --------------------------------------------------------------------------- the report
-def _row(text, label):
-    """The cells of the report line that starts with ``label``, as (value, unit) pairs."""
-    line = next(x for x in text.splitlines() if x.strip().startswith(label))
-    return re.findall(r"(-?[\d.]+(?:e[-+]\d+)?) (µm|mm|µrad|mrad)", line[len(label) + 2:]), line
+def test_every_table_parses(tables):
+    """Every row as many cells as its header, every cell inside its column, units where declared."""
+    assert len(tables) == 5
+    errors = table(tables, "Errors (measured - computed")
+    assert errors.header == ["output"] + ["RMS", "max"] * 4
+    assert [r[0] for r in errors.rows] == ["xV", "yV", "distance (planar)"]
+    params = table(tables, "Parameters")
+    assert params.header == ["name", "unit", "nominal", "identified", "± s.e.", "change", "change / s.e."]
 
 
-def _um(value, unit):
-    return float(value) * {"µm": 1.0, "mm": 1000.0}[unit]
-
-
-def test_verdict_is_the_first_line(example):
+def test_verdict_is_the_first_line_and_says_what_it_means(example):
     _, r, text = example
-    assert text.splitlines()[0] == f"Verdict: {r.verdict.text()}"
-    assert "the fit explains the data" in text.splitlines()[0]
+    lines = text.splitlines()
+    assert lines[0] == f"Verdict: {r.verdict.text()}"
+    assert "the fit explains the data" in lines[0]
+    from mechcal.core.verdict import explains_limit
+
+    limit = 1 + max(0.25, 3.5 / math.sqrt(r.dof))             # docs/method.md, "Is the fit good?"
+    assert f"{explains_limit(r.dof):.3g}" == f"{limit:.3g}" and f"(limit {limit:.3g})" in lines[0]
+    meaning = lines[1]
+    assert meaning.startswith(f'  ("{r.verdict.scale:.3g} times the stated sigma": the residuals, divided by '
+                              f"the measurement noise stated in weights.sigma")
+    assert f"noise alone stays below {limit:.3g} with {r.dof} degrees of freedom" in meaning
 
 
-def test_errors_before_and_after_in_one_table(example):
-    """Per channel and distance, RMS and max, calibration and validation, before and after (in µm)."""
+def test_errors_before_and_after_in_one_table(example, tables):
+    """Per output and distance, RMS and max, calibration and validation, before and after (in µm)."""
     prep, r, text = example
     mech, cal = prep.mechanism, prep.calibration
     before_cal = mech.f(r.d_nominal, cal.S, cal.V)            # mm (data and mechanism units agree)
     sets = [(before_cal, r.residual), (r.validation.residual_nominal, r.validation.residual)]
-    assert "distance: the length of the planar error vector (xV, yV)" in text
+    t = table(tables, "Errors (measured - computed")
+    assert "distance: the length of the planar error vector (xV, yV)" in t.title
     for label, column in (("xV", lambda e: e[:, 0]), ("yV", lambda e: e[:, 1]),
                           ("distance (planar)", lambda e: np.hypot(e[:, 0], e[:, 1]))):
-        cells, line = _row(text, label)
-        assert len(cells) == 8, line
+        cells = t.row(label)[1:]
         expected = []
         for before, after in sets:
             for e in (before, after):
                 x = column(e)
                 expected += [np.sqrt(np.mean(x**2)), np.abs(x).max()]
-        got = [_um(v, u) for v, u in cells]
-        np.testing.assert_allclose(got, np.array(expected) * 1000, rtol=5e-3, err_msg=line)
+        np.testing.assert_allclose([um(c) for c in cells], np.array(expected) * 1000, rtol=5e-3,
+                                   err_msg=label)
     # small errors in µm, the design's in mm
-    assert re.search(r"distance \(planar\)\s+1\.8\d+ mm", text)
-    assert re.search(r"2\.5\d µm", _row(text, "distance (planar)")[1])
+    assert t.row("distance (planar)")[1].endswith(" mm") and t.row("distance (planar)")[3].endswith(" µm")
 
 
-def test_worst_poses(example):
+def test_headline_is_the_validation_distance(example):
     _, r, text = example
-    lines = text.splitlines()
-    i = next(k for k, x in enumerate(lines) if x.startswith("Worst poses after calibration (by distance"))
+    v = r.validation
+    rms = [np.sqrt(np.mean(np.sum(e**2, axis=1))) for e in (v.residual_nominal, v.residual)]
+    assert (f"Validation data (357 poses), distance RMS: {small_length(rms[0], 'mm')} at the design values, "
+            f"{small_length(rms[1], 'mm')} after calibration.") in text.splitlines()
+
+
+def test_worst_poses(example, tables):
+    _, r, _ = example
+    t = table(tables, "Worst poses after calibration (by distance; calibration data)")
+    assert t.header == ["pose", "xV", "yV", "distance"]
     dist = np.hypot(r.residual[:, 0], r.residual[:, 1])
     order = np.argsort(-dist)[:5]
-    for line, j in zip(lines[i + 2:i + 7], order):
-        cells = line.split()
-        assert int(cells[0]) == r.pose[j]
-        assert cells[-2:] == small_length(dist[j], "mm").split()
+    assert [int(row[0]) for row in t.rows] == list(r.pose[order])
+    assert [row[3] for row in t.rows] == [small_length(x, "mm") for x in dist[order]]
 
 
-def test_condition_numbers_and_their_meaning(example):
-    _, r, text = example
-    s = r.singular_values[-1]
-    root = math.sqrt(s.max() / s.min())                       # cond(J) from the singular values of JᵀJ
-    flat = " ".join(text.split())                             # the meaning is wrapped for a terminal
-    m = re.search(r"√C = cond\(J\) = (\d+): the data determine the weakest combination of parameters "
-                  r"(\d+) times less well", flat)
-    assert m, text
-    assert int(m[1]) == int(m[2]) == round(root)
-    assert abs(root**2 / r.calibrability["scaled"] - 1) < 1e-9
-
-
-def test_iterations_in_micrometres(example):
+def test_condition_numbers_one_headline(example):
+    """One C in the headline (m and rad, the paper's convention), the others on the line below."""
     _, r, text = example
     lines = text.splitlines()
-    i = next(k for k, x in enumerate(lines) if x.startswith("Iterations"))
-    for k in range(r.n_iterations + 1):
-        cells = lines[i + 2 + k].split()
-        assert int(cells[0]) == k
-        assert " ".join(cells[1:3]) == small_length(r.residual_rms[k], "mm")
-        assert " ".join(cells[3:5]) == small_length(r.residual_max[k], "mm")
+    i = next(k for k, x in enumerate(lines) if x.startswith("Calibrability"))
+    c = r.calibrability
+    assert lines[i].startswith(f"Calibrability C = cond(JᵀJ) = {c['si']:.3g} (lengths in m, angles in rad: "
+                               f"the paper's convention")
+    assert f"{c['own_units']:.3g}" not in lines[i] and f"{c['scaled']:.3g}" not in lines[i]
+    others = lines[i + 1]
+    assert others.startswith("  C in the parameters' own units (mm, rad): ")
+    assert f"{c['own_units']:.3g}" in others and f"with unit-norm columns: {c['scaled']:.3g}" in others
+    s = r.singular_values[-1]
+    root = math.sqrt(s.max() / s.min())                       # cond(J) from the singular values of JᵀJ
+    m = re.search(r"√C = cond\(J\) = (\d+): the data determine the weakest combination of parameters "
+                  r"(\d+) times less well", others)
+    assert m and int(m[1]) == int(m[2]) == round(root)
+    assert abs(root**2 / c["scaled"] - 1) < 1e-9
+    # docs/method.md calls the SI number the paper's convention: about 2·10⁶ on the pin plate
+    assert 1e6 < c["si"] < 5e6
 
 
-def test_parameter_table_changes_and_errors_in_small_units(example):
+def test_iterations_in_micrometres(example, tables):
+    _, r, _ = example
+    t = table(tables, "Iterations")
+    assert t.header == ["iteration", "RMS", "max"]
+    assert [int(row[0]) for row in t.rows] == list(range(r.n_iterations + 1))
+    assert [row[1] for row in t.rows] == [small_length(x, "mm") for x in r.residual_rms]
+    assert [row[2] for row in t.rows] == [small_length(x, "mm") for x in r.residual_max]
+
+
+def test_parameters_to_the_precision_of_their_standard_errors(example, tables):
+    """Identified values to the place of the standard error's second significant digit; change and
+    change / s.e. from the Result; the table says what change / s.e. means."""
     _, r, text = example
+    t = table(tables, "Parameters")
     for name, nom, val, ch, se, unit, _ in r.parameter_table():
-        line = next(x for x in text.splitlines() if x.split()[:2] == [name, unit])
-        assert small_error(ch, unit) in line and small_error(se, unit) in line, line
-        cells = line.split()
-        assert float(cells[2]) == pytest.approx(nom, rel=1e-8)
-        assert float(cells[3]) == pytest.approx(val, rel=1e-9)
-    assert re.search(r"^  beta2\s+rad .* µrad\s+\S+ µrad$", text, re.M)
+        row = t.row(name)
+        assert row[1] == unit and float(row[2]) == pytest.approx(nom, rel=1e-8)
+        place = 1 - math.floor(math.log10(se))               # two significant digits of the s.e.
+        assert len(row[3].split(".")[1]) == place, row
+        assert abs(float(row[3]) - val) <= 0.5 * 10.0**-place + 1e-12, row
+        se_printed = um(row[4]) / 1000 if unit == "mm" else urad(row[4]) / 1e6
+        assert abs(se_printed - se) <= 0.5 * 10.0**-place + 1e-15, row
+        assert len(re.sub(r"[^\d]", "", row[4]).lstrip("0")) == 2, row        # two digits of the s.e.
+        change = um(row[5]) / 1000 if unit == "mm" else urad(row[5]) / 1e6
+        assert abs(change - ch) <= 0.5 * 10.0**-place + 1e-15, row
+        assert float(row[6]) == pytest.approx(ch / se, rel=5e-3), row
+    assert t.row("l3")[3:5] == ["1200.590", "40 µm"] and t.row("beta2")[4] == "3.6 µrad"
+    flat = " ".join(text.split())
+    assert ("change / s.e.: the change in standard errors; beyond about 3 the data say the machine "
+            "differs") in flat
 
 
-def test_identified_against_the_truth_file(example):
+def test_identified_against_the_truth_file(example, tables):
     _, r, text = example
     truth = yaml.safe_load((EXAMPLE / "calibration.truth.yaml").read_text(encoding="utf-8"))
-    assert "Identified vs true (simulated data: calibration.truth.yaml; machine seed 7" in text
+    t = table(tables, "Identified vs true (simulated data: calibration.truth.yaml; machine seed 7")
     zs = []
     for j, name in enumerate(r.parameter_names):
         diff = r.d[j] - truth["d_true"][name]
         z = diff / r.std_error[j]
         zs.append(z)
-        line = next(x for x in text.splitlines() if x.split()[:2] == [name, r.parameter_units[j]]
-                    and x.split()[-1].startswith(("+", "-")) and "." in x.split()[-1])
-        assert float(line.split()[-1]) == pytest.approx(z, abs=0.006)
-        assert small_error(diff, r.parameter_units[j]) in line
-    # the standard errors are honest on the example: |z| below 3 for every dimension
-    assert np.abs(zs).max() < 3
+        row = t.row(name)
+        assert float(row[5]) == pytest.approx(z, abs=0.006)
+        assert float(row[2]) == pytest.approx(truth["d_true"][name], rel=1e-9)
+    assert np.abs(zs).max() < 3          # the standard errors are honest on the example
     assert f"RMS {np.sqrt(np.mean(np.square(zs))):.2f}" in text
+
+
+def test_predicted_error_excludes_the_noise_beside_a_validation_rms(example):
+    _, r, text = example
+    line = next(x for x in text.splitlines() if x.startswith("Predicted positioning error"))
+    assert small_length(r.accuracy.calibrated, "mm") + " RMS" in line
+    assert "from the parameters' uncertainty alone; it excludes the probing noise, which the measured " \
+           "validation RMS above includes" in line
+    from dataclasses import replace
+
+    from mechcal.report import format_report
+
+    alone = format_report(replace(r, validation=None))     # no validation: nothing to stand beside
+    line = next(x for x in alone.splitlines() if x.startswith("Predicted positioning error"))
+    assert line.endswith("from the parameters' uncertainty alone")
+
+
+def test_report_date_and_time_utc(example):
+    _, r, text = example
+    m = re.search(r"; report of (\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ)$", text.splitlines()[2])
+    assert m, text.splitlines()[2]
+    when = datetime.strptime(m[1], "%Y-%m-%dT%H:%M:%SZ").replace(tzinfo=timezone.utc)
+    assert abs(datetime.now(timezone.utc) - when) < timedelta(hours=1)
+    from mechcal.report import format_report
+
+    assert "; report of 2025-01-02T03:04:05Z" in format_report(r, now="2025-01-02T03:04:05Z")
 
 
 def test_no_truth_file_no_comparison(example, tmp_path):
@@ -180,11 +292,18 @@ def test_a_report_from_the_result_alone(example):
 
     _, r, _ = example
     text = format_report(r)
-    cells, line = _row(text, "all channels")
-    first = [r.residual_rms[0] * 1000, r.residual_max[0] * 1000]
-    assert [_um(v, u) for v, u in cells] == pytest.approx(first, rel=5e-3)
-    cells, _ = _row(text, "distance (planar)")
-    assert len(cells) == 6                                    # calibration after, validation before and after
+    tables = check_report(text, KINDS)
+    t = table(tables, "Errors (measured - computed")
+    assert t.header == ["output"] + ["RMS", "max"] * 4
+    row = t.row("distance (planar)")
+    assert row[1:3] == ["-", "-"]                             # not recomputed without the data
+    assert um(row[3]) == pytest.approx(1000 * np.sqrt(np.mean(np.sum(r.residual**2, axis=1))), rel=5e-3)
+    assert any(x.startswith("-: not computed") for x in t_notes(text, t))
+
+
+def t_notes(text, t):
+    lines = text.splitlines()
+    return lines[t.line + 1 + len(t.rows) + len(t.groups):][:3]
 
 
 def test_distance_is_3d_for_a_serial_arm():
@@ -201,11 +320,13 @@ def test_distance_is_3d_for_a_serial_arm():
     V = m.forward(d, S) + rng.normal(0, 0.02, (60, 3))
     r = mechcal.calibrate(m, from_arrays(m, S, V), free="identifiable", sigma={c: 0.02 for c in "xyz"})
     text = format_report(r, mechanism=m, data=from_arrays(m, S, V))
-    assert "distance: the length of the 3-D error vector (x, y, z)" in text
-    cells, line = _row(text, "distance (3-D)")
+    tables = check_report(text, {"x": "length", "y": "length", "z": "length"})
+    t = table(tables, "Errors (measured - computed")
+    assert "distance: the length of the 3-D error vector (x, y, z)" in t.title
+    row = t.row("distance (3-D)")
     dist = np.linalg.norm(r.residual, axis=1)
-    assert _um(*cells[2]) == pytest.approx(1000 * np.sqrt(np.mean(dist**2)), rel=5e-3), line
-    assert _um(*cells[3]) == pytest.approx(1000 * dist.max(), rel=5e-3), line
+    assert um(row[3]) == pytest.approx(1000 * np.sqrt(np.mean(dist**2)), rel=5e-3)
+    assert um(row[4]) == pytest.approx(1000 * dist.max(), rel=5e-3)
 
 
 def _stand_in(mechanism, names, kinds):
@@ -219,7 +340,7 @@ def _stand_in(mechanism, names, kinds):
 
 
 def test_implicit_channels_have_no_distance():
-    """Leg lengths are not coordinates of a point: per channel only, no distance row."""
+    """Leg lengths are not coordinates of a point: the constraint residuals have no distance row."""
     from types import SimpleNamespace
 
     from mechcal.report.evidence import collect
@@ -230,11 +351,56 @@ def test_implicit_channels_have_no_distance():
                            length_unit="mm")
     assert collect(hexapod, mech).columns == ()
     assert collect(hexapod).columns == ()             # without the mechanism: its registered class says so
+    assert collect(hexapod).outputs.through_model and collect(hexapod).outputs.position == (0, 1, 2)
     # the registered class of an explicit mechanism: its outputs are the channels
     assert collect(_stand_in("trijoint_900h", ("xV", "yV"), ("length", "length"))).columns == (0, 1)
     assert collect(_stand_in("no_such_mechanism", ("xV", "yV"), ("length", "length"))).columns == ()
 
 
+# --------------------------------------------------------------------------- the subspace stage
+@pytest.fixture(scope="module")
+def subspace_run(mechcal_cache_dir):
+    """A short weak-subspace run on the example, choosing on lines (straightness), with validation."""
+    from mechcal.pipeline.run import prepare, run_stages
+    from mechcal.report import format_report
+
+    pipe = {"mechanism": {"name": "trijoint_900h"},
+            "data": {"calibration": str(EXAMPLE / "unmodelled_calibration.csv"),
+                     "selection": str(EXAMPLE / "unmodelled_lines.csv"),
+                     "validation": str(EXAMPLE / "unmodelled_validation.csv")},
+            "weights": {"sigma": {"xV": 0.002, "yV": 0.002}},
+            "subspace": {"iterations": 2, "free_directions": 1,
+                         "objectives": [{"name": "mean_abs"}, {"name": "max_abs"}],
+                         "optimizer": {"name": "weighted_sum_ga", "population": 12, "evaluations": 120,
+                                       "seed": 1},
+                         "select": "selection:straightness"}}
+    import warnings
+
+    from mechcal.errors import FitWarning
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FitWarning)
+        prep = prepare(pipe)
+        r, _ = run_stages(prep)
+    return prep, r, format_report(r, mechanism=prep.mechanism, data=prep.run.data)
+
+
+def test_subspace_tables_parse_in_micrometres(subspace_run):
+    """The subspace stage's objectives in µm like the rest (no mm in e-notation), one table."""
+    prep, r, text = subspace_run
+    o = r.subspace
+    tables = check_report(text, KINDS, expect=("Objectives of the solutions", "Per data set"))
+    t = table(tables, "Objectives of the solutions")
+    assert t.header == ["solution", *o.objective_labels] and "straightness" in o.objective_labels
+    assert [label for _, label in t.groups] == [f"{w} data" for w in o.F]
+    assert not re.search(r"\de-\d", "\n".join(" ".join(row) for row in t.rows))
+    first = t.rows[0]                                         # calibration data, Gauss-Newton
+    gn = o.F_gauss_newton["calibration"]
+    assert [um(c) if c != "-" else np.nan for c in first[1:]] == pytest.approx(gn * 1000, rel=5e-3,
+                                                                                  nan_ok=True)
+    straight = table(tables, "Per data set")
+    assert "straightness before" in straight.header
+    assert straight.row("selection")[straight.header.index("straightness after")] != "-"
 # --------------------------------------------------------------------------- result.parameters
 def test_parameters_mapping(example):
     _, r, _ = example

@@ -12,11 +12,12 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-__all__ = ["Parameter", "Parameters"]
+__all__ = ["Parameter", "Parameters", "decimals"]
 
 
-def _decimals(std_error: float) -> int:
-    """Decimals that show a standard error to two significant digits (the value to the same place)."""
+def decimals(std_error: float) -> int:
+    """Decimals that show a standard error to two significant digits (the value to the same place);
+    the reports print identified values by the same rule."""
     return min(12, max(0, 1 - math.floor(math.log10(std_error))))
 
 
@@ -59,7 +60,7 @@ class Parameter:
     def __str__(self) -> str:
         se = self.std_error
         if math.isfinite(se) and se > 0 and math.isfinite(self.value):
-            k = _decimals(se)
+            k = decimals(se)
             return f"{self.name} = {self.value:.{k}f} ± {se:.{k}f} {self.unit}"
         why = self.note or ("fixed" if not self.free else "no standard error")
         return f"{self.name} = {self.value:.10g} {self.unit} ({why})"

@@ -9,15 +9,17 @@ error-vector plots) and the straightness of data with line labels.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from ..core.calibrate import validation_result
+from ..core.data import report_factors
+from ..core.poses import solve_outputs
 from ..core.units import factor
 from ..errors import UserError
 from ..plugins import registry
-from ..stages.calibration.report import SetErrors
+from ..stages.calibration.report_errors import Outputs, SetErrors
 
 #: Above this many poses the errors at the design values are not recomputed (the
 #: table then shows the first iteration's RMS and max over every channel).
@@ -75,12 +77,16 @@ class Evidence:
         (empty: none pair with the positions).
     notes : tuple of str
         What could not be shown and why.
+    outputs : Outputs or None
+        The mechanism's outputs, whose errors the sets' ``outputs`` hold
+        (None where the mechanism is not known).
     """
 
     sets: tuple
     columns: tuple = ()
     vector: tuple = ()
     notes: tuple = field(default=())
+    outputs: Outputs | None = None
 
     def get(self, role: str):
         return next((s for s in self.sets if s.role == role), None)
@@ -96,7 +102,11 @@ def _outputs_of(result, mechanism):
     outputs = getattr(cls, "outputs", None)
     if not isinstance(outputs, dict):
         return False, (), ()
-    return bool(getattr(cls, "explicit", False)), tuple(outputs), tuple(outputs.values())
+    explicit = getattr(cls, "explicit", False)
+    if not isinstance(explicit, bool):      # decided by the instance (generated code): by the names
+        constraints = getattr(cls, "constraints", None)
+        explicit = not isinstance(constraints, dict) or list(constraints) == list(outputs)
+    return explicit, tuple(outputs), tuple(outputs.values())
 
 
 def _positions(mechanism, data, names_kinds, estimated=None):
@@ -146,11 +156,17 @@ def collect(result, mechanism=None, data=None) -> Evidence:
                     if explicit and k == "length" and n in out_names)
     columns = columns if len(columns) >= 2 else ()
     notes, sets = [], []
+    outputs = None
+    if out_names:
+        position = tuple(j for j, k in enumerate(out_kinds) if k == "length")
+        outputs = Outputs(out_names, out_kinds, position if len(position) >= 2 else (), not explicit)
     for role in ROLES:
         ds = data.get(role)
         errors = _errors_of(result, role, mechanism, ds, notes)
         if errors is None:
             continue
+        if outputs is not None:
+            errors = _with_outputs(result, errors, outputs, mechanism, ds, notes)
         pos, pos_names = _positions(mechanism, ds, (out_names, out_kinds),
                                     result.outputs if role == "calibration" else None)
         sets.append(DataSetView(errors, getattr(ds, "source", ""), pos, pos_names,
@@ -161,7 +177,74 @@ def collect(result, mechanism=None, data=None) -> Evidence:
     if explicit and sets and sets[0].position_names:
         pair = [names.index(n) for n in sets[0].position_names[:2] if n in names]
         vector = tuple(pair) if len(pair) == 2 else ()
-    return Evidence(tuple(sets), columns, vector, tuple(notes))
+    return Evidence(tuple(sets), columns, vector, tuple(notes), outputs)
+
+
+def _with_outputs(result, errors: SetErrors, outputs: Outputs, mechanism, ds, notes) -> SetErrors:
+    """``errors`` with the measured outputs' errors, before and after (NaN where not measured)."""
+    measured = _measured(result, errors, outputs, ds)
+    if measured is None or not measured.any():
+        return replace(errors, outputs=None if measured is None else np.full(measured.shape, np.nan))
+    if not outputs.through_model:          # explicit: the output channels' residuals
+        cols = [list(result.constraint_names).index(n) if n in result.constraint_names else -1
+                for n in outputs.names]
+        if min(cols) < 0:
+            return errors
+
+        def pick(R):
+            return None if R is None else np.where(measured, R[:, cols], np.nan)
+
+        return replace(errors, outputs=pick(errors.after), outputs_before=pick(errors.before))
+    if mechanism is None or ds is None or ds.n > MAX_RECOMPUTED:
+        return errors
+    est = result.outputs.value if errors.role == "calibration" and result.outputs is not None else None
+    try:
+        after = model_output_errors(mechanism, result.d, ds, est)
+        before = model_output_errors(mechanism, result.d_nominal, ds, est)
+    except (UserError, ValueError, np.linalg.LinAlgError) as exc:
+        notes.append(f"{errors.role} data: the model's outputs at the measured inputs: "
+                     f"{getattr(exc, 'bare_message', exc)}")
+        return errors
+    return replace(errors, outputs=after, outputs_before=before)
+
+
+def _measured(result, errors, outputs, ds):
+    """Which outputs each pose measures ``(n, q)``: from the data, else (the calibration data) from
+    the estimated outputs, else every one."""
+    if ds is not None and ds.V.shape[1] == len(outputs.names):
+        return np.isfinite(ds.V)
+    if errors.role == "calibration" and result.outputs is not None \
+            and result.outputs.value.shape[1] == len(outputs.names):
+        return ~np.isfinite(result.outputs.value)
+    return np.ones((len(errors.pose), len(outputs.names)), bool)   # without the data: as fitted
+
+
+def model_output_errors(mechanism, d, data, estimated=None) -> np.ndarray:
+    """Measured outputs minus the model's outputs at the measured inputs ``(n, q)``, in the data's
+    units; NaN where a pose does not measure an output.
+
+    The model's outputs solve the constraints for every output from the
+    inputs alone (least squares where the constraints are redundant: a
+    seventh leg), starting from the measured outputs (the estimated ones, or
+    the mechanism's start, where not measured).
+    """
+    V = np.asarray(data.V, float)
+    measured = np.isfinite(V)
+    rows = np.flatnonzero(measured.any(axis=1))
+    U = np.full(V.shape, np.nan)
+    if rows.size == 0:
+        return U
+    S = data.S[rows]
+    start = V[rows].copy()
+    fac = report_factors(mechanism.output_kinds, mechanism, data.length_unit, data.angle_unit)
+    if not measured[rows].all():
+        guess = estimated[rows] / fac if estimated is not None else mechanism.initial_outputs(d, S)
+        guess = np.zeros_like(start) if guess is None else np.asarray(guess, float)
+        start = np.where(measured[rows], start, np.nan_to_num(guess))
+    model = solve_outputs(mechanism, np.asarray(d, float), S, start, np.arange(V.shape[1]),
+                          what="the model's outputs at the measured inputs")
+    U[rows] = (V[rows] - model) * fac
+    return np.where(measured, U, np.nan)
 
 
 def _errors_of(result, role, mechanism, ds, notes):

@@ -114,11 +114,21 @@ def error_vectors(result, ev, role: str, compensated=None):
     if view is None or view.position is None or view.position.shape[1] < 2:
         return None
     e = view.errors
-    panels = [("before calibration", e.before), ("after calibration", e.after)]
-    if compensated is not None:
-        panels.append(compensated)
+    pos = list(ev.outputs.position[:2]) if ev.outputs is not None else []
+    arrows = bool(pos) and e.outputs is not None and np.isfinite(e.outputs[:, pos]).all(axis=1).any()
+    if arrows:       # the measured outputs' position errors (never those of unmeasured outputs)
+        panels = [("before calibration", None if e.outputs_before is None else e.outputs_before[:, pos]),
+                  ("after calibration", e.outputs[:, pos])]
+        if compensated is not None and ev.vector:
+            panels.append((compensated[0], compensated[1][:, list(ev.vector)]))
+        poses = np.flatnonzero(np.isfinite(e.outputs[:, pos]).all(axis=1))
+    elif e.measures_outputs or (ev.outputs is not None and not ev.outputs.through_model):
+        return None  # the outputs measured here are not a position: nothing to draw over the workspace
+    else:
+        panels = [("before calibration", e.before), ("after calibration", e.after)]
+        poses = np.arange(len(e.pose))
     panels = [(t, r) for t, r in panels if r is not None]
-    rows = _drawn(len(e.pose))
+    rows = poses[_drawn(len(poses))]
     xy = view.position[rows][:, :2]
     names = (*view.position_names[:2], result.length_unit)
     fig = new_figure(4.8 if len(panels) < 3 else 4.0)
@@ -126,13 +136,13 @@ def error_vectors(result, ev, role: str, compensated=None):
     n_note = "" if len(rows) == len(e.pose) else f", {len(rows)} of {len(e.pose)} poses drawn"
     for ax, (title, r) in zip(axes, panels):
         r = r[rows]
-        if ev.vector:
-            _panel_vectors(fig, ax, xy, r[:, list(ev.vector)], result.length_unit, title + n_note, names)
+        if arrows:
+            _panel_vectors(fig, ax, xy, r, result.length_unit, title + n_note, names)
         else:
             lengths = [j for j, k in enumerate(result.constraint_kinds) if k == "length"]
             size = np.sqrt(np.mean(r[:, lengths] ** 2, axis=1)) if lengths else np.abs(r).max(axis=1)
             _panel_sizes(fig, ax, xy, size, result.length_unit, title + n_note, names,
-                         "RMS of the length channels")
+                         "RMS of the constraint residuals (no output measured)")
     source = Path(view.source).name if view.source and not view.source.startswith("<") else role
     fig.suptitle(f"Errors over the workspace, {role} data ({source}): before = at the design values",
                  fontsize=11)
@@ -148,9 +158,16 @@ def residual_histograms(result, ev):
     nrow = int(np.ceil(m / cols))
     fig = new_figure(2.8 * nrow + 0.4)
     axes = fig.subplots(nrow, cols, squeeze=False).ravel()
+    explicit = ev.outputs is not None and not ev.outputs.through_model
     for j, name in enumerate(result.constraint_names):
         ax, unit = axes[j], channel_unit(result, j)
-        values = [s.errors.after[:, j] for s in ev.sets]
+        # an explicit mechanism's channel is an output: only where the pose measures it
+        values = [_measured_channel(s.errors, ev.outputs, name) if explicit else s.errors.after[:, j]
+                  for s in ev.sets]
+        if not any(np.isfinite(v).any() for v in values):
+            ax.text(0.5, 0.5, f"{name}: not measured", ha="center", va="center", transform=ax.transAxes)
+            ax.set_axis_off()
+            continue
         mult, label = display_unit(np.concatenate(values), unit)
         edges = _edges(np.concatenate(values) * mult)
         for s, v in zip(ev.sets, values):
@@ -166,16 +183,27 @@ def residual_histograms(result, ev):
     return fig
 
 
+def _measured_channel(errors, outputs, name):
+    """The errors of output ``name`` where measured (all NaN where not)."""
+    if errors.outputs is None or name not in outputs.names:
+        return errors.after[:, 0] * np.nan
+    return errors.outputs[:, outputs.names.index(name)]
+
+
 def distance_histogram(result, ev):
-    """The distance of each pose's error vector after calibration (planar or 3-D), per data set."""
-    if not ev.columns or not ev.sets:
+    """The distance of each pose's position error after calibration (planar or 3-D), per data set
+    (the poses that measure the position)."""
+    pos = ev.outputs.position if ev.outputs is not None else ()
+    sets = [s for s in ev.sets if pos and s.errors.outputs is not None
+            and np.isfinite(distance(s.errors.outputs, pos)).any()]
+    if not sets:
         return None
     fig = new_figure(3.0)
     ax = fig.subplots()
-    values = [distance(s.errors.after, ev.columns) for s in ev.sets]
+    values = [(lambda d: d[np.isfinite(d)])(distance(s.errors.outputs, pos)) for s in sets]
     mult, label = display_unit(np.concatenate(values), result.length_unit)
     edges = _edges(np.concatenate(values) * mult)
-    for s, v in zip(ev.sets, values):
+    for s, v in zip(sets, values):
         ax.hist(v * mult, bins=edges, histtype="stepfilled", alpha=0.45, density=True,
                 label=f"{s.role} ({v.size})")
     ax.set_xlabel(f"distance: length of the error vector ({label})")

@@ -12,24 +12,22 @@ import io
 import warnings
 from html import escape
 
-import numpy as np
-
 from .._version import __version__
 from ..stages.calibration import report as cal
 from . import figures, figures_stages
 from .evidence import collect
 from .html_parts import (
     condition_section,
-    error_table,
+    error_tables,
     headline,
-    invariant_table,
-    parameter_table,
+    invariant_section,
+    parameter_section,
     provenance_table,
     stage_sections,
-    straightness_table,
-    worst_table,
+    summary_table,
+    verdict_box,
 )
-from .text import format_report
+from .text import _mechanism_of, format_report, report_time
 from .truth import read_truth
 
 STYLE = """
@@ -46,6 +44,10 @@ td.g,th.g{border-left:1px solid #bbb}.headline{font-size:1.05em}
 figure{margin:1em 0}figure img{max-width:100%;height:auto;border:1px solid #eee}
 figcaption{font-size:.85em;color:#555}.strong{color:#b00;font-weight:600}.muted{color:#777}
 pre{background:#f8f8f8;padding:8px;overflow-x:auto;font-size:.8em}
+div.table{max-width:100%;overflow-x:auto}td.w,th.w{white-space:normal;text-align:left;min-width:16em}
+tr.group th{background:#fafafa;font-weight:600}
+.verdict .meaning{font-weight:400;font-size:.9em;margin-top:4px}
+details summary{cursor:pointer;color:#555}
 """
 
 
@@ -126,36 +128,30 @@ def report_files(result, mechanism=None, data=None, correlation_threshold: float
         return _figure_html(name, figs[name], pngs[name]) if name in pngs else ""
 
     r = result
-    code = r.verdict.code if r.verdict is not None else "warning"
-    verdict = r.verdict.text() if r.verdict is not None else "no verdict"
-    head = cal.header_lines(r)[1:] if r.verdict is not None else cal.header_lines(r)
-    body = [f"<h1>Calibration of {escape(r.mechanism)}</h1>",
-            f'<div class="verdict {code}" id="verdict">Verdict: {escape(verdict)}</div>',
-            headline(r, ev),
+    when = report_time()
+    mech = mechanism or _mechanism_of(r)
+    head = cal.header_lines(r)[2:] if r.verdict is not None else cal.header_lines(r)
+    body = [f"<h1>Calibration of {escape(r.mechanism)}</h1>", verdict_box(r), headline(r, ev),
             "".join(f"<p>{escape(line)}</p>" for line in head),
-            "<h2>Errors before and after calibration</h2>", error_table(r, ev),
-            worst_table(r, ev)]
-    if r.accuracy is not None:
-        a = r.accuracy
-        body.append(f"<p>Predicted positioning error at the calibration poses: "
-                    f"{escape(cal.error_text(a.calibrated, a.unit))} RMS"
-                    + ("" if not np.isfinite(a.nominal) else
-                       f" (the nominal design: {escape(cal.error_text(a.nominal, a.unit))})") + "</p>")
+            "<h2>Errors before and after calibration</h2>", error_tables(r, ev)]
     body += [fig(f"errors_{s.role}") for s in ev.sets]
     body += [fig("residual_histograms"), fig("distance_histogram")]
-    body += ["<h2>Validation and straightness</h2>", straightness_table(r, ev)]
+    body += ["<h2>Validation and straightness</h2>", summary_table(r, ev)]
     body += ["<h2>Iterations and condition</h2>", fig("singular_spectrum"), condition_section(r)]
-    body += ["<h2>Parameters</h2>", parameter_table(r, truth, correlation_threshold), fig("correlation")]
+    body += ["<h2>Parameters</h2>", parameter_section(r, truth, correlation_threshold, mech),
+             fig("correlation")]
+    sections = stage_sections(r)
     if "pareto" in pngs or r.subspace is not None:
-        body += ["<h2>Weak-subspace stage</h2>", fig("pareto")]
+        body += ["<h2>Weak-subspace stage</h2>", fig("pareto"), sections.pop("subspace", "")]
     if r.outputs is not None or r.invariants is not None:
-        body += ["<h2>Self-calibration</h2>", fig("self_calibration"), invariant_table(r)]
+        body += ["<h2>Self-calibration</h2>", fig("self_calibration"), invariant_section(r)]
     if "compensation" in r.stages:
-        body += ["<h2>Compensation</h2>", fig("compensation_map"), fig("compensation_scores")]
-    body += stage_sections(r)
-    text = format_report(r, correlation_threshold, evidence=ev)
+        body += ["<h2>Compensation</h2>", fig("compensation_map"), fig("compensation_scores"),
+                 sections.pop("compensation", "")]
+    body += [f"<h2>Stage {escape(name)}</h2>{html}" for name, html in sections.items() if html]
+    text = format_report(r, correlation_threshold, mechanism=mech, evidence=ev, now=when)
     body += ["<h2>The text report</h2>", f"<details><summary>as printed by mechcal run</summary>"
-             f"<pre>{escape(text)}</pre></details>", "<h2>Provenance</h2>", provenance_table(r)]
+             f"<pre>{escape(text)}</pre></details>", "<h2>Provenance</h2>", provenance_table(r, when)]
     if notes or ev.notes:
         body.append("<h2>Notes</h2>" + "".join(f"<p class='muted'>{escape(n)}</p>"
                                                 for n in (*ev.notes, *notes)))

@@ -16,7 +16,9 @@ runs when the block is there.  A stage provides four things:
     The variables, coordinates and attributes the stage adds to results.nc
     (documented in docs/results.md: a public contract).
 ``report_section(outcome, result)``
-    Its lines of the printed report.
+    Its part of the report: lines (``str``) and tables
+    (:class:`mechcal.stages.table.Table`), which the text report prints and
+    ``report.html`` renders as HTML tables.
 
 Adding a stage is one new module with a :class:`Stage` subclass and its
 registration (``registry.add_stage(cls)`` in a ``mechcal_register`` hook):
@@ -162,6 +164,6 @@ class Stage(ABC):
         return DatasetPart()
 
     @classmethod
-    def report_section(cls, outcome, result) -> list[str]:
-        """The stage's lines of the printed report."""
+    def report_section(cls, outcome, result) -> list:
+        """The stage's part of the report: lines (str) and tables (:class:`~mechcal.stages.table.Table`)."""
         return []

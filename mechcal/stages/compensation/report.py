@@ -10,6 +10,7 @@ from ...core import units as _units
 from ...core.compensation.extended import term_records
 from ...core.compensation.residual_map import DEGREE, KERNEL
 from ..base import DatasetPart
+from ..table import Column, Table, text_lines
 from .choose import LABELS, describe
 
 
@@ -85,39 +86,51 @@ def dataset_part(o) -> DatasetPart:
     return DatasetPart(coords, data_vars, attrs)
 
 
-def report_lines(o) -> list:
-    """The methods' errors side by side, the choice and whether it helps."""
-    s = o.settings
+def score_table(o) -> Table:
+    """Each method's cross-validated (and validation) output errors, and how it was tuned."""
     u = o.mechanism_unit
-    lines = [f"Compensation stage: {LABELS[o.method]} applied ({o.reason})",
-             f"  {s.folds}-fold cross-validation of the calibration data (seed {s.seed}); output errors "
-             f"after compensation:"]
-    head = f"    {'':<16}{'CV RMS':>11}{'CV max':>11}"
+    cols = [Column("method", align="left"), Column("CV RMS"), Column("CV max")]
     if o.validation:
-        head += f"{'valid. RMS':>13}{'valid. max':>13}"
-    lines.append(head)
+        cols += [Column("valid. RMS"), Column("valid. max")]
+    details = {m: _detail(o, m) for m in o.cv}
+    if any(details.values()):
+        cols.append(Column("how", align="left", wrap=True))
+    t = Table(cols, css="compensation",
+              title=f"{o.settings.folds}-fold cross-validation of the calibration data (seed "
+                    f"{o.settings.seed}); output errors after compensation:")
     for m, sc in o.cv.items():
-        row = f"    {LABELS[m]:<16}" + "".join(f"{t:>11}" for t in describe(sc, u))
-        if m in o.validation:
-            row += "".join(f"{t:>13}" for t in describe(o.validation[m], u))
-        lines.append(row + _detail(o, m))
+        row = [LABELS[m], *describe(sc, u)]
+        if o.validation:
+            row += list(describe(o.validation[m], u)) if m in o.validation else ["-", "-"]
+        t.add(*row, *((details[m],) if any(details.values()) else ()))
+    return t
+
+
+def report_items(o) -> list:
+    """The methods' errors side by side (a table), the choice and whether it helps."""
+    items = [f"Compensation stage: {LABELS[o.method]} applied ({o.reason})", score_table(o)]
     for m, (mean, se) in o.gains.items():
         ratio = mean / se if se > 0 else float("inf")
-        lines.append(f"  {LABELS[m]}: cross-validated loss {'lower' if mean > 0 else 'higher'} than the "
+        items.append(f"{LABELS[m]}: cross-validated loss {'lower' if mean > 0 else 'higher'} than the "
                      f"plain model's by {abs(ratio):.1f} standard errors")
-    lines += _verdict(o)
-    lines += [f"  note: {n}" for n in o.notes]
-    return lines
+    items += _verdict(o)
+    items += [f"Note: {n}" for n in o.notes]
+    return items
+
+
+def report_lines(o) -> list:
+    """:func:`report_items` as lines of text."""
+    return text_lines(report_items(o))
 
 
 def _detail(o, m) -> str:
     if m == "residual_map" and o.smoothing is not None:
         grid = "" if len(o.smoothings) == 1 else f" of {len(o.smoothings)} tried"
-        return f"   smoothing {o.smoothing:.3g}{grid}, {o.settings.residual_map.space} space"
+        return f"smoothing {o.smoothing:.3g}{grid}, {o.settings.residual_map.space} space"
     if m == "extended" and o.order is not None:
         fit = o.extended
         rng = f" of {o.orders[0]}..{o.orders[-1]}" if len(o.orders) > 1 else ""
-        return (f"   order {o.order}{rng} ({o.settings.extended.criterion}), "
+        return (f"order {o.order}{rng} ({o.settings.extended.criterion}), "
                 f"{len(fit.parameter_names)} parameters, rank {fit.rank}")
     return ""
 
@@ -125,7 +138,7 @@ def _detail(o, m) -> str:
 def _verdict(o) -> list:
     out = []
     if o.method == "none" and o.requested == "auto":
-        out.append("  Compensation does not help on these data: the plain model is kept (the "
+        out.append("Compensation does not help on these data: the plain model is kept (the "
                    "cross-validated errors are those of noise or of errors no method here captures).")
     if o.validation and o.method != "none" and o.method in o.validation:
         a, b = o.validation[o.method], o.validation["none"]
@@ -135,7 +148,7 @@ def _verdict(o) -> list:
             word = "WORSE than"
         else:
             word = "mixed (better on one of RMS and max, worse on the other) against"
-        out.append(f"  On the validation data the {LABELS[o.method]} is {word} the plain model "
+        out.append(f"On the validation data the {LABELS[o.method]} is {word} the plain model "
                    f"(RMS {describe(a, o.mechanism_unit)[0]} vs {describe(b, o.mechanism_unit)[0]}, "
                    f"max {describe(a, o.mechanism_unit)[1]} vs {describe(b, o.mechanism_unit)[1]}).")
     return out

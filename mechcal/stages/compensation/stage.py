@@ -120,7 +120,7 @@ class CompensationStage(Stage):
 
     @classmethod
     def report_section(cls, outcome, result) -> list:
-        return [""] + report.report_lines(outcome)
+        return [""] + report.report_items(outcome)
 
 
 def _n_free(run) -> int:

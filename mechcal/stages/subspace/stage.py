@@ -11,8 +11,9 @@ from ...core.solver import SolverOptions
 from ...errors import UserError
 from ..base import DatasetPart, Stage
 from ..calibration.dataset import residual_unit
-from ..calibration.report import unit_of
+from ..calibration.report_errors import unit_of
 from .parametrisation import WeakSubspace
+from .report import report_items
 from .search import ObjectiveTerm, modified_result, optimize_subspace, parse_rule
 from .settings import SubspaceSettings
 
@@ -112,7 +113,7 @@ class SubspaceStage(Stage):
 
     @classmethod
     def report_section(cls, outcome, result) -> list:
-        return [""] + report_lines(outcome, unit_of(result))
+        return [""] + report_items(outcome, unit_of(result))
 
 
 def _n_free(run) -> int:
@@ -155,38 +156,3 @@ def dataset_part(o, unit) -> DatasetPart:
     attrs.update(subspace_optimizer=o.optimizer, subspace_select=o.rule,
                  subspace_message=o.message, selected_variant=int(o.selected))
     return DatasetPart(coords, data_vars, attrs)
-
-
-def report_lines(o, unit) -> list:
-    """Variants against the plain Gauss-Newton solution, set by set, with the choice."""
-    lines = [f"Subspace stage: {o.message}; {len(o.labels)} free variables "
-             f"({', '.join(o.labels)}); selection rule {o.rule!r}"]
-    chosen = "the plain Gauss-Newton solution (no variant beats it)" if o.selected < 0 else \
-        f"variant {o.selected} of {len(o.X)}"
-    lines.append(f"  selected: {chosen}")
-    width = max(len(lbl) for lbl in o.objective_labels) + 2
-    for which, F in o.F.items():
-        lines.append(f"  {which} data, {unit}:{'':<4}" + "".join(
-            f"{lbl:>{width + 10}}" for lbl in o.objective_labels))
-        gn = o.F_gauss_newton[which]
-        lines.append(f"    {'Gauss-Newton':<22}" + "".join(_cell(v, width + 10) for v in gn))
-        if o.selected >= 0:
-            sel = F[o.selected]
-            lines.append(f"    {'selected':<22}" + "".join(_cell(v, width + 10) for v in sel))
-            lines.append(f"    {'change':<22}" + "".join(_cell(v, width + 10) for v in sel - gn))
-        if len(F) > 1:
-            best = [np.nan if np.isnan(col).all() else np.nanmin(col) for col in F.T]
-            lines.append(f"    {'best of the variants':<22}" + "".join(_cell(v, width + 10) for v in best))
-    if "validation" in o.F and o.selected >= 0:
-        dv = o.F["validation"][o.selected] - o.F_gauss_newton["validation"]
-        verdict = ("better than" if np.nanmax(dv) < 0 else "worse than" if np.nanmin(dv) > 0
-                   else "mixed (better on some norms, worse on others) against")
-        lines.append(f"  On the validation data the selected variant is {verdict} plain "
-                     f"Gauss-Newton. Tuning fits the calibration set; only errors the model "
-                     f"lacks can be compensated, noise cannot.")
-    lines.append("  (-: the objective needs line labels that this data set lacks)")
-    return lines
-
-
-def _cell(v, width) -> str:
-    return f"{'-':>{width}}" if not np.isfinite(v) else f"{v:>{width}.4g}"
