@@ -122,8 +122,75 @@ def test_the_numbers_of_the_page(run, page):
     assert strong == {("x1P2", "y1P2"), ("l3", "y4V"), ("l4", "x4V")}
     for a, b in strong:
         assert re.search(rf"<span class='strong'>{a}~{b} [+-]0\.9\d\d</span>", page), (a, b)
-    assert "True values from calibration.truth.yaml" in page
+    assert "Identified vs true (simulated data: calibration.truth.yaml; machine seed 7" in page
     assert "± s.e." in page and "µrad" in page
+
+
+class _Tables(HTMLParser):
+    """The cells of every table: ``[[(tag, colspan, text) per cell] per row] per table``; and the
+    tags outside tables."""
+
+    def __init__(self):
+        super().__init__()
+        self.tables, self.cell, self.pre = [], None, 0
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if tag == "table":
+            self.tables.append([])
+        elif tag == "tr":
+            self.tables[-1].append([])
+        elif tag in ("td", "th"):
+            self.cell = [tag, int(a.get("colspan", 1)), ""]
+        elif tag == "pre":
+            self.pre += 1
+
+    def handle_data(self, data):
+        if self.cell is not None:
+            self.cell[2] += data
+
+    def handle_endtag(self, tag):
+        if tag in ("td", "th") and self.cell is not None:
+            self.tables[-1][-1].append(tuple(self.cell))
+            self.cell = None
+
+
+def _parsed(page):
+    p = _Tables()
+    p.feed(page)
+    return p
+
+
+def test_every_table_is_a_table(page):
+    """Every table of the page is an HTML table whose rows all span its columns, no cell empty and
+    numbers with their units; the only preformatted block is the text report."""
+    p = _parsed(page)
+    assert len(p.tables) >= 7 and p.pre == 1
+    for rows in p.tables:
+        widths = {sum(span for _, span, _ in row) for row in rows}
+        assert len(widths) == 1, rows[:3]
+        for row in rows:
+            for tag, _, text in row:
+                assert tag == "th" or text.strip(), row
+    errors = next(t for t in p.tables if [c[2] for c in t[-2]][:1] == ["yV"])
+    assert [c[2] for c in errors[2]] == ["output"] + ["RMS", "max"] * 4
+    assert all(re.fullmatch(r"-?[\d.]+ (µm|mm)", c[2]) for c in errors[-1][1:])
+
+
+def test_what_the_numbers_mean(page):
+    """The verdict's numbers in a clause; one calibrability C with the others in a details element;
+    change / s.e. explained; the report's date and time (UTC, ISO 8601) in the provenance."""
+    box = re.search(r'<div class="verdict explains" id="verdict">(.*?)</div></div>', page, re.S)[1]
+    assert re.search(r'<div class="meaning">\(&quot;0\.\d+ times the stated sigma&quot;: the residuals, '
+                     r"divided by the measurement noise stated in weights.sigma", box)
+    assert re.search(r"<p>Calibrability C = cond\(JᵀJ\) = 2\.\d+e\+06 \(lengths in m, angles in rad: the "
+                     r"paper&#x27;s convention.*?</p><details><summary>C in the other conventions"
+                     r"</summary><p>C in the parameters&#x27; own units \(mm, rad\): \d\.\d+e\+11; with "
+                     r"unit-norm columns", page)
+    assert "change / s.e.: the change in standard errors" in page
+    assert re.search(r"<td class='l'>report_time</td><td class='l'>\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ "
+                     r"\(UTC\)</td>", page)
+    assert "it excludes the probing noise, which the measured validation RMS above includes" in page
 
 
 def test_no_report(cli, tmp_path, run):
@@ -236,7 +303,8 @@ def test_compensation_figures(unmodelled_run):
     assert "could not be drawn" not in page
 
 
-def test_subspace_figure(mechcal_cache_dir, tmp_path):
+@pytest.fixture(scope="module")
+def subspace_page(mechcal_cache_dir):
     from mechcal.pipeline.run import prepare, run_stages
     from mechcal.report import report_files
 
@@ -249,11 +317,23 @@ def test_subspace_figure(mechcal_cache_dir, tmp_path):
                          "select": "knee"}}
     prep = prepare(pipe)
     r, _ = run_stages(prep)
-    files = report_files(r, prep.mechanism, prep.run.data)
+    return r, report_files(r, prep.mechanism, prep.run.data)
+
+
+def test_subspace_figure_and_table(subspace_page):
+    r, files = subspace_page
     assert "figures/pareto.png" in files
     page = files["report.html"].decode()
     assert "<h2>Weak-subspace stage</h2>" in page and 'data-figure="pareto"' in page
     assert "could not be drawn" not in page
+    # the stage's objectives: a table in µm (no preformatted block), the summary a paragraph
+    section = page[page.index("<h2>Weak-subspace stage</h2>"):page.index("<h2>The text report</h2>")]
+    assert "<pre>" not in section and "<p>Subspace stage: NSGA-II" in section
+    p = _parsed(section)
+    (objectives,) = p.tables
+    assert [c[2] for c in objectives[0]] == ["solution", *r.subspace.objective_labels]
+    cells = [c[2] for row in objectives[1:] for c in row[1:] if c[0] == "td"]
+    assert cells and all(re.fullmatch(r"-?[\d.]+ (µm|mm)|-", c) for c in cells), cells
 
 
 # --------------------------------------------------------------------------- in a browser
@@ -270,7 +350,10 @@ window.addEventListener('load', function () {
     widths: imgs.map(function (i) { return i.naturalWidth; }),
     shown: imgs.map(function (i) { return i.getBoundingClientRect().width; }),
     height: document.documentElement.scrollHeight,
-    width: document.documentElement.scrollWidth});
+    width: document.documentElement.scrollWidth,
+    wide: Array.prototype.slice.call(document.querySelectorAll('div.table')).filter(function (d) {
+      return d.scrollWidth > d.clientWidth;
+    }).map(function (d) { return d.querySelector('table').className; })});
 });
 </script>"""
 
@@ -300,6 +383,7 @@ def test_renders_in_chromium(run, page, tmp_path):
         assert 0 < shown <= 1060, (name, shown)
     assert info["width"] <= 1200, "the page is wider than the window"
     assert 3000 < info["height"] < 12000, info["height"]
+    assert info["wide"] == [], "tables wider than the page (they scroll)"
 
     shot = tmp_path / "shot.png"
     proc = _browser("--window-size=1200,2400", f"--screenshot={shot}", (run[0] / "report.html").as_uri())
@@ -308,3 +392,17 @@ def test_renders_in_chromium(run, page, tmp_path):
     assert img.shape[:2] == (2400, 1200)
     ink = (img[..., :3].mean(axis=2) < 0.9).mean()
     assert 0.03 < ink < 0.6, f"the screenshot is {ink:.0%} ink: blank or broken"
+
+
+@pytest.mark.skipif(_chromium() is None, reason="Chromium is not installed (apt-get install chromium; "
+                                                "the browser test then opens report.html)")
+def test_subspace_page_fits_in_chromium(subspace_page, tmp_path):
+    """Three data sets side by side: every table fits the page (none scrolls sideways)."""
+    page = subspace_page[1]["report.html"].decode()
+    probed = tmp_path / "probed.html"
+    probed.write_text(page.replace("</body>", PROBE + "</body>"), encoding="utf-8")
+    proc = _browser("--window-size=1200,900", "--virtual-time-budget=10000", "--dump-dom", probed.as_uri())
+    m = re.search(r"<title>PROBE(\{.*?\})</title>", proc.stdout)
+    assert m, proc.stdout[:500] + proc.stderr[-2000:]
+    info = json.loads(m[1].replace("&quot;", '"'))
+    assert info["width"] <= 1200 and info["wide"] == [], info
