@@ -175,11 +175,13 @@ def test_report(results, example_run):
     i = next(i for i, line in enumerate(lines) if line.startswith("Singular values"))
     sv = [_number(t) for t in lines[i + 1].split()]
     np.testing.assert_allclose(sv, ds["singular_values"].values[-1], rtol=5e-3)
-    # Calibrability C with its units named.
-    cline = next(line for line in lines if "Calibrability" in line)
-    assert "C" in cline and "mm, rad" in cline, cline
-    assert f"{float(ds.attrs['calibrability_own_units']):.3g}" in cline
-    assert f"{float(ds.attrs['calibrability_scaled']):.3g}" in cline
+    # Calibrability C with its units named: in m and rad, the other conventions on the line below.
+    c = next(i for i, line in enumerate(lines) if line.startswith("Calibrability"))
+    si = float(ds.attrs["calibrability_si"])
+    assert f"C = cond(JᵀJ) = {si:.3g} (lengths in m, angles in rad" in lines[c]
+    assert "(mm, rad)" in lines[c + 1], lines[c + 1]
+    assert f"{float(ds.attrs['calibrability_own_units']):.3g}" in lines[c + 1]
+    assert f"{float(ds.attrs['calibrability_scaled']):.3g}" in lines[c + 1]
     # The parameter table: every parameter with its unit, nominal and identified value.
     for name, nom, val in zip(PARAMETERS, ds["d_nominal"].values, ds["d"].values):
         row = next((line for line in lines if line.split()[:1] == [name]), None)
@@ -187,7 +189,9 @@ def test_report(results, example_run):
         cells = row.split()
         assert cells[1] == UNITS[name]
         np.testing.assert_allclose(_number(cells[2]), nom, rtol=1e-7)
-        np.testing.assert_allclose(_number(cells[3]), val, rtol=1e-7)
+        # identified to the place its standard error supports (two significant digits of the s.e.)
+        place = len(cells[3].split(".")[1]) if "." in cells[3] else 0
+        assert abs(_number(cells[3]) - val) <= 0.5 * 10.0**-place + 1e-12, row
     # Validation before and after, beside the calibration's, in one table (RMS, max per channel).
     v = next(i for i, line in enumerate(lines) if line.startswith("Errors (measured - computed"))
     assert "validation (357 poses)" in lines[v + 1]
