@@ -41,6 +41,7 @@ from .plugins import Registrar, check_shapes
 from .stages.base import DatasetPart, Run, Stage
 from .stages.subspace.objective import Objective
 from .stages.subspace.optimizer import OptimizationResult, Optimizer, SearchProblem
+from .stages.table import Column, Table
 from .testing import jacobian_errors
 
 __all__ = [
@@ -48,7 +49,7 @@ __all__ = [
     "Mechanism", "SymbolicMechanism", "Design", "load_design", "packaged_design", "options_of", "Model",
     "FiniteFloat", "Range", "QUANTITY_KINDS", "RESERVED",
     "Objective", "Optimizer", "SearchProblem", "OptimizationResult",
-    "Stage", "Run", "DatasetPart",
+    "Stage", "Run", "DatasetPart", "Table", "Column",
     "UserError", "DomainError", "describe_rows",
     "grid", "lines", "pin_plate", "random_targets",
     "check_shapes", "jacobian_errors",

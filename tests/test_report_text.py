@@ -105,7 +105,9 @@ def test_table_text_and_html():
     assert "<tr class='group'><th colspan='4' class='l'>arm 1</th></tr>" in html
     assert html.count("<tr>") == 3 + 2 and "<td class='l'>two spaces</td>" in html
     with pytest.raises(ValueError, match="a row of 2 cells in a table of 4 columns"):
-        t.add("x", "y") or Table(t.columns, t.rows)
+        t.add("x", "y")
+    with pytest.raises(ValueError, match="a row of 1 cells"):
+        Table(t.columns, [("x",)])
 
 
 # --------------------------------------------------------------------------- the report
@@ -452,3 +454,17 @@ def test_parameters_from_results_file_agree(example, tmp_path):
     back = Parameters.from_arrays(list(ds["parameter"].values), ds["d"].values, ds["std_error"].values,
                                   ds["unit"].values, ds["d_nominal"].values, ds["std_error_note"].values)
     assert [repr(p) for p in back.values()] == [repr(p) for p in r.parameters.values()]
+
+
+def test_parameters_grouped(example):
+    """Parameters under group labels (as a serial arm's by joint), every row still parses."""
+    from mechcal.stages.calibration.report import parameter_table
+
+    _, r, _ = example
+    groups = {n: ("arms" if n in ("l3", "l4") else "guides") for n in r.parameter_names if n[0] != "x"}
+    t = parameter_table(r, groups)
+    (parsed,) = parse_tables("\n".join(t.text()))
+    assert [label for _, label in parsed.groups] == ["other", "guides", "arms"]   # as they first appear
+    names = [row[0] for row in parsed.rows]
+    assert sorted(names) == sorted(r.parameter_names) and names[:3] == ["x1P2", "x1P5", "x4V"]
+    assert names[parsed.groups[2][0]:] == ["l3", "l4"]

@@ -35,8 +35,8 @@ body{font-family:system-ui,-apple-system,"Segoe UI",Helvetica,Arial,sans-serif;m
 padding:16px 24px;color:#1d1d1f;line-height:1.4}
 h1{font-size:1.5em;margin:.2em 0}h2{font-size:1.2em;margin-top:1.6em;border-bottom:1px solid #ccc}
 table{border-collapse:collapse;margin:.5em 0;font-size:.85em}
-th,td{padding:2px 6px;text-align:right;border-bottom:1px solid #e4e4e4;white-space:nowrap}th{white-space:normal}
-th{background:#f3f3f3}th[colspan]{text-align:center}td.l,th.l{text-align:left}
+th,td{padding:2px 6px;text-align:right;border-bottom:1px solid #e4e4e4;white-space:nowrap}
+th{background:#f3f3f3;white-space:normal}th[colspan]{text-align:center}td.l,th.l{text-align:left}
 td.g,th.g{border-left:1px solid #bbb}.headline{font-size:1.05em}
 .verdict{padding:10px 14px;border-radius:6px;margin:10px 0;font-weight:600}
 .explains{background:#e3f4e1;border:1px solid #6bb26b}.warning{background:#fff4d6;border:1px solid #d9a400}

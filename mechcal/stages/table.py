@@ -99,12 +99,17 @@ class Table:
 
     def __post_init__(self):
         self.columns = tuple(self.columns)
+        self.rows = list(self.rows)
         for row in self.rows:
-            if not isinstance(row, Group) and len(row) != len(self.columns):
-                raise ValueError(f"a row of {len(row)} cells in a table of {len(self.columns)} columns "
-                                 f"({self.title!r})")
+            self._check(row)
+
+    def _check(self, row):
+        if not isinstance(row, Group) and len(row) != len(self.columns):
+            raise ValueError(f"a row of {len(row)} cells in a table of {len(self.columns)} columns "
+                             f"({self.title!r})")
 
     def add(self, *cells) -> None:
+        self._check(cells)
         self.rows.append(tuple(cells))
 
     def group(self, label: str) -> None:

@@ -14,7 +14,7 @@ import numpy as np
 
 from ...core.uncertainty import null_space_text
 from ...core.verdict import explains_limit
-from ..table import Column, Table, number, quantity, resolution_of, text_lines, value_at, with_error
+from ..table import Column, Table, number, quantity, resolution_of, text_lines, with_error
 from .report_errors import (  # noqa: F401 - the names other report modules take from here
     WORST,
     Outputs,
@@ -147,8 +147,12 @@ CHANGE_SE = ("change / s.e.: the change in standard errors; beyond about 3 the d
              "differs from its design in that parameter, below about 2 the change may be noise")
 
 
-def parameter_table(result) -> Table:
-    """Nominal, identified (to its standard error's precision) ± s.e., the change and change / s.e."""
+def parameter_table(result, groups: dict | None = None) -> Table:
+    """Nominal, identified (to its standard error's precision) ± s.e., the change and change / s.e.
+
+    ``groups``: parameter name -> a label (e.g. the joint it belongs to): the rows then come group
+    by group, in the order the groups first appear, under their labels.
+    """
     r = result
     notes = any(note for *_, note in r.parameter_table())
     cols = [Column("name", align="left"), Column("unit", align="left"), Column("nominal"),
@@ -158,7 +162,15 @@ def parameter_table(result) -> Table:
                                             "(JᵀJ)⁻¹):",
               notes=("identified: to the decimal place of the standard error's second significant digit; "
                      "± s.e.: its standard error; change: identified - nominal; " + CHANGE_SE,))
-    for name, nom, val, ch, se, u, note in r.parameter_table():
+    rows = r.parameter_table()
+    if groups:
+        order = list(dict.fromkeys(groups.get(row[0], "") for row in rows))
+        rows = sorted(rows, key=lambda row: order.index(groups.get(row[0], "")))
+    label = None
+    for name, nom, val, ch, se, u, note in rows:
+        if groups and groups.get(name, "") != label:
+            label = groups.get(name, "")
+            t.group(label or "other")
         has_se = note == "" and np.isfinite(se) and se > 0
         value, se_txt = with_error(val, se if has_se else np.nan, u)
         z = ch / se if has_se else np.nan
@@ -244,4 +256,4 @@ def report_lines(result, correlation_threshold: float = 0.9, errors=(), outputs:
 
 __all__ = ["report_items", "report_lines", "header_lines", "verdict_meaning", "accuracy_line",
            "iteration_table", "condition_lines", "calibrability_lines", "parameter_table", "invariant_table",
-           "correlation_line", "error_text", "value_at", "CHANGE_SE"]
+           "correlation_line", "error_text", "CHANGE_SE"]
