@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parents[1] / "mechcal"
 
 #: Layers from the bottom up; a module may import its own layer and those below.
 LAYERS = [
-    ("mechcal.errors", "mechcal._version", "mechcal.hookspecs", "mechcal.testing"),
+    ("mechcal.errors", "mechcal._version", "mechcal._threads", "mechcal.hookspecs", "mechcal.testing"),
     ("mechcal.core",),
     ("mechcal.io",),
     ("mechcal.mechanisms", "mechcal.simulation"),

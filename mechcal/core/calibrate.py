@@ -19,8 +19,8 @@ from .data import Measurements, check_gross_errors, extent, report_factors
 from .gauge import gauge_motions, invariants
 from .identifiability import analyse_linearization
 from .model_selection import candidate_order, cross_validate, frames_only
-from .parameters import resolve_free, sigma_in_mechanism_units
-from .problem import CalibrationProblem, restrict
+from .parameters import resolve_free
+from .problem import CalibrationProblem, make_problem, restrict
 from .result import EstimatedOutputs, Result, ValidationResult
 from .robust import DEFAULT_K, Loss, robust_scale
 from .solver import SolverOptions, decompose, gauss_newton
@@ -186,25 +186,6 @@ def _hold_gauge(mechanism, problem, lin_all, lin_design, gauge, options):
                         f"move, one per motion)", key="gauge.hold")
     design = None if lin_design is None else restrict(lin_design, columns)
     return problem.with_free(keep), lin, design
-
-
-def make_problem(mechanism, data, mask, sigma, chunk_size=_DEFAULTS.chunk_size, count=True, prior=None):
-    """The checked problem: weights usable for every block, more equations than free parameters.
-
-    ``sigma`` in the data's units; ``count``: check the equations against ``mask``;
-    ``prior``: the priors' standard deviations ``(p,)`` (:mod:`mechcal.core.priors`).
-    """
-    sigma_mech = sigma_in_mechanism_units(mechanism, sigma, data)
-    try:
-        problem = CalibrationProblem(mechanism, data, mask, sigma_mech, chunk_size, prior=prior)
-    except UserError as exc:
-        raise exc.located(data.source) from None
-    pf = int(np.sum(mask))
-    if count and problem.n_equations <= pf:
-        unknowns = " (after the unmeasured outputs)" if problem.self_calibration else ""
-        raise UserError(f"{data.n} poses give {problem.n_equations} equations{unknowns}, but {pf} "
-                        f"parameters are free: need more than {pf} equations", data.source)
-    return problem
 
 
 #: Passes of the robust fit whose loss scale is re-estimated (``loss_scale: auto``).

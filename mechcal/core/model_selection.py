@@ -24,6 +24,8 @@ import numpy as np
 
 from ..errors import UserError
 from .compensation.cross_validation import fold_labels, spanning_poses
+from .problem import make_problem
+from .solver import gauss_newton
 
 #: Folds of the selection's cross-validation: bounds on what a setting can ask for.
 MIN_FOLDS, MAX_FOLDS = 2, 50
@@ -86,9 +88,6 @@ def candidate_order(mechanism, identifiability) -> tuple:
 
 def _fit(mechanism, data, names, sigma, d0, options, prior=None):
     """The least-squares solution for the free ``names`` from ``d0``, or None where it cannot be had."""
-    from .calibrate import make_problem
-    from .solver import gauss_newton
-
     mask = np.isin(mechanism.parameter_names, names)
     try:
         problem = make_problem(mechanism, data, mask, sigma, options.chunk_size, prior=prior)
@@ -102,8 +101,6 @@ def _fit(mechanism, data, names, sigma, d0, options, prior=None):
 
 def held_out_loss(mechanism, data, d, sigma) -> np.ndarray | None:
     """Per pose the mean whitened squared residual at ``d`` (``(n,)``), or None outside the domain."""
-    from .calibrate import make_problem
-
     try:
         problem = make_problem(mechanism, data, np.ones(len(d), bool), sigma, count=False)
         white, _ = problem.whitened(d)

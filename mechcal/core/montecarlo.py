@@ -23,9 +23,10 @@ import numpy as np
 
 from ..errors import DomainError, UserError
 from .batch_gauss_newton import FAILED, BatchGaussNewton, BatchSolution
-from .calibrate import make_problem, solve
+from .calibrate import solve
 from .data import Measurements
 from .parameters import sigma_in_mechanism_units
+from .problem import make_problem
 from .result import Result
 from .solver import SolverOptions
 

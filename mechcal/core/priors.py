@@ -18,6 +18,7 @@ import numpy as np
 
 from ..errors import UserError
 from . import units as _units
+from .common import lapack, upper_mask
 
 #: A prior this tight (relative to the parameter's design value, or absolute below 1) would pin a
 #: parameter to rounding: the smallest sigma accepted.
@@ -63,4 +64,16 @@ def prior_sigmas(mechanism, spec) -> np.ndarray | None:
     return out
 
 
-__all__ = ["prior_sigmas"]
+def stack_prior_rows(R, columns, weights, residuals) -> np.ndarray:
+    """The triangular factor of ``[J | F]`` (``R``, ``(k, k)`` with ``k = pf + 1``) and the priors'
+    rows ``weights_i e_{columns_i}`` with right-hand side ``residuals``, factored together."""
+    k, kp = R.shape[0], len(columns)
+    A = np.zeros((k + kp, k), order="F")
+    A[:k] = R
+    A[k + np.arange(kp), columns] = weights
+    A[k:, k - 1] = residuals
+    qr = lapack().dgeqrf(A, overwrite_a=True)[0]
+    return qr[:k] * upper_mask(k, k)
+
+
+__all__ = ["prior_sigmas", "stack_prior_rows"]

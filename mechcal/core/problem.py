@@ -21,37 +21,17 @@ from ..errors import DomainError, UserError, describe_rows
 from .common import lapack, upper_mask
 from .data import Measurements, report_factors
 from .linearization import Linearization, restrict
-from .parameters import sigma_vectors
-from .poses import output_covariance, project, solve_outputs
+from .parameters import sigma_in_mechanism_units, sigma_vectors
+from .pose_estimates import PoseEstimates
+from .poses import project
+from .priors import stack_prior_rows
 from .robust import Loss
+from .solve_state import SolveState
 
-__all__ = ["CalibrationProblem", "SolveState", "Linearization", "restrict"]
-
-
-class SolveState:
-    """What changes while one solve runs; the problem itself never does.
-
-    Attributes
-    ----------
-    outputs : ndarray (n, q)
-        Every pose's outputs: measured, or the current estimates of the
-        unmeasured ones (self-calibration: each linearisation solves the poses
-        from the last estimates).
-    damping : Damping or None
-        The solver's step control (:mod:`mechcal.core.step_control`), kept
-        across the robust loss's passes.
-    """
-
-    def __init__(self, problem: "CalibrationProblem"):
-        V = problem.data.V
-        self.outputs = V.copy() if problem.self_calibration else V
-        self.estimated = False
-        self.damping = None
-        self.residuals = None     # (d bytes, raw residuals) of the last linearisation
-        self.white = None         # (d bytes, whitened residuals, pose weights)
+__all__ = ["CalibrationProblem", "SolveState", "Linearization", "restrict", "make_problem"]
 
 
-class CalibrationProblem:
+class CalibrationProblem(PoseEstimates):
     """Everything the solver needs, checked once.
 
     Parameters
@@ -185,26 +165,6 @@ class CalibrationProblem:
 
     def _sigma(self):
         return (None, None) if self.sigma is None else self._sigma_vectors
-
-    def estimate_outputs(self, d, sl, unknown, state: SolveState):
-        """Solve the poses of ``sl`` for their unmeasured outputs at ``d`` (kept in ``state.outputs``)."""
-        V = state.outputs[sl]
-        if not state.estimated:
-            V = V.copy()
-            V[:, unknown] = self._start_outputs(d, self.data.S[sl])[:, unknown]
-        state.outputs[sl] = solve_outputs(self.mechanism, d, self.data.S[sl], V, unknown,
-                                          *self._sigma(), what=self.mechanism.name)
-        return state.outputs[sl]
-
-    def _start_outputs(self, d, S):
-        mech = self.mechanism
-        V = mech.forward_kinematics(d, S)
-        if V is None:
-            V = mech.initial_outputs(d, S)
-        if V is None:
-            raise UserError(f"{mech.name} has neither forward kinematics nor initial outputs: "
-                            f"its unmeasured outputs have no start values")
-        return np.asarray(V, dtype=float)
 
     def _whitened(self, d, sl, unknown, state):
         mech = self.mechanism
@@ -373,37 +333,9 @@ class CalibrationProblem:
 
     def _with_priors(self, R, d, pf, cost):
         """``R`` of ``[J | F]`` with the priors' rows below it, and the cost with their squares."""
-        kp = self._prior_local.size
-        A = np.zeros((pf + 1 + kp, pf + 1), order="F")
-        A[:pf + 1] = R
-        rows = np.arange(kp)
-        A[pf + 1 + rows, self._prior_local] = 1.0 / self.prior[self._prior_index]
         r = self.prior_residuals(d)
-        A[pf + 1:, pf] = r
-        qr = lapack().dgeqrf(A, overwrite_a=True)[0]
-        return qr[:pf + 1] * upper_mask(pf + 1, pf + 1), cost + float(r @ r)
-
-    def output_estimates(self, d, cov_free, s2, state: SolveState | None = None):
-        """``(V, std_error)`` ``(n, q)`` of the unmeasured outputs at ``d`` (NaN where measured).
-
-        ``cov_free``: the covariance of the free parameters; ``s2`` the residual variance.
-        """
-        state = self.new_state() if state is None else state
-        V = np.full(self.data.V.shape, np.nan)
-        se = np.full(self.data.V.shape, np.nan)
-        mech = self.mechanism
-        free = self.free
-        for sl, unknown in self._chunks():
-            if not len(unknown):
-                continue
-            Vs = self.estimate_outputs(d, sl, unknown, state)
-            f, Jd, Js, Jv = mech.evaluate(d, self.data.S[sl], Vs)
-            _, _, (Aw, Jw, _) = project(f, Jd, Js, Jv, unknown, *self._sigma(), what=mech.name,
-                                        whitened=True)
-            cov = output_covariance(Aw, Jw, free, cov_free, s2)
-            V[sl, unknown] = Vs[:, unknown]
-            se[sl, unknown] = np.sqrt(np.maximum(np.diagonal(cov, axis1=1, axis2=2), 0.0))
-        return V, se
+        weights = 1.0 / self.prior[self._prior_index]
+        return stack_prior_rows(R, self._prior_local, weights, r), cost + float(r @ r)
 
     def whitened(self, d, state: SolveState | None = None):
         """``(residuals, pose weights)`` at ``d``: whitened ``(n, m)`` (before the loss) and ``(n,)``."""
@@ -413,3 +345,22 @@ class CalibrationProblem:
             self.linearize(np.asarray(d, dtype=float), state)
             _, white, w = state.white
         return white.copy(), w.copy()
+
+
+def make_problem(mechanism, data, mask, sigma, chunk_size=50_000, count=True, prior=None):
+    """The checked problem: weights usable for every block, more equations than free parameters.
+
+    ``sigma`` in the data's units; ``count``: check the equations against ``mask``;
+    ``prior``: the priors' standard deviations ``(p,)`` (:mod:`mechcal.core.priors`).
+    """
+    sigma_mech = sigma_in_mechanism_units(mechanism, sigma, data)
+    try:
+        problem = CalibrationProblem(mechanism, data, mask, sigma_mech, chunk_size, prior=prior)
+    except UserError as exc:
+        raise exc.located(data.source) from None
+    pf = int(np.sum(mask))
+    if count and problem.n_equations <= pf:
+        unknowns = " (after the unmeasured outputs)" if problem.self_calibration else ""
+        raise UserError(f"{data.n} poses give {problem.n_equations} equations{unknowns}, but {pf} "
+                        f"parameters are free: need more than {pf} equations", data.source)
+    return problem

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from ...core.calibrate import make_problem
 from ...core.parameters import check_sigma, resolve_free
 from ...core.priors import prior_sigmas
+from ...core.problem import make_problem
 from ...errors import UserError
 from ..base import Stage
 from . import dataset, report

@@ -14,10 +14,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...core.calibrate import make_problem, solve
+from ...core.calibrate import solve
 from ...core.data import Measurements, check_gross_errors
 from ...core.parameters import resolve_free, sigma_in_mechanism_units
 from ...core.priors import prior_sigmas
+from ...core.problem import make_problem
 from ...core.solver import SolverOptions
 from ...core.start import Start, choose_start
 from ...errors import DomainError, FitWarning, describe_rows
