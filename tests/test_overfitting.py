@@ -158,6 +158,11 @@ def test_cross_validation_chooses_the_free_set(small_arm):
     again = _quiet(mechcal.calibrate, m, cal, free="identifiable", select="cross_validation", sigma=sigma,
                    folds=5, seed=0)
     np.testing.assert_array_equal(again.selection.error, sel.error)          # seeded
+    from mechcal.report import report_files
+
+    files = _quiet(report_files, r, m, {"calibration": cal, "validation": val})
+    assert "figures/cross_validation.png" in files
+    assert b'data-figure="cross_validation"' in files["report.html"]
 
 
 def test_the_frames_only_check_warns_where_all_parameters_predict_worse(frames_only_arm, small_arm):

@@ -245,7 +245,7 @@ class _NoDataset:
 
 # --------------------------------------------------------------------------- the stages' figures
 def test_nondominated_against_brute_force():
-    from mechcal.report.figures_stages import _nondominated
+    from mechcal.stages.subspace.figures import _nondominated
 
     rng = np.random.default_rng(4)
     F = rng.normal(size=(60, 2))

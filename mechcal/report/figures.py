@@ -15,37 +15,9 @@ import numpy as np
 
 from ..core.units import factor
 from ..stages.calibration.report import channel_unit, distance
-
-#: At most this many poses are drawn in one panel (evenly spaced by row).
-MAX_DRAWN = 4000
-#: Width of a full-width figure, inches (at :data:`DPI`).
-WIDTH = 10.0
-DPI = 100
-#: Correlations above this magnitude are framed.
-STRONG = 0.9
-
-
-def new_figure(height: float = 4.2, width: float = WIDTH):
-    from matplotlib.figure import Figure
-
-    return Figure(figsize=(width, height), dpi=DPI, layout="constrained")
-
-
-def display_unit(values, unit: str) -> tuple[float, str]:
-    """``(multiplier, label)`` that shows ``values`` (in ``unit``) in µm or mm, µrad or mrad."""
-    kind_small = {"length": ("um", "µm", "mm"), "angle": ("urad", "µrad", "mrad")}
-    from ..core.units import kind_of
-
-    small, label, large = kind_small[kind_of(unit)]
-    f = factor(unit, small)
-    peak = np.nanmax(np.abs(values)) * f if np.size(values) and np.isfinite(values).any() else 0.0
-    if peak >= 1000:
-        return factor(unit, large), large
-    return f, label
-
-
-def _drawn(n: int) -> np.ndarray:
-    return np.arange(n) if n <= MAX_DRAWN else np.linspace(0, n - 1, MAX_DRAWN).round().astype(int)
+from ..stages.figure_kit import DPI, MAX_DRAWN, STRONG, WIDTH, arrow_key, display_unit, new_figure  # noqa: F401
+from ..stages.figure_kit import drawn as _drawn
+from ..stages.figure_kit import nice as _nice
 
 
 def _edges(values) -> np.ndarray:
@@ -56,15 +28,6 @@ def _edges(values) -> np.ndarray:
     lo, hi = float(v.min()), float(v.max())
     hi = hi if hi > lo else lo + 1.0
     return np.linspace(lo, hi, min(50, max(10, int(2 * np.sqrt(v.size)))) + 1)
-
-
-def _nice(x: float) -> float:
-    """A round number near ``x`` (1, 2 or 5 times a power of ten)."""
-    if not np.isfinite(x) or x <= 0:
-        return 1.0
-    e = np.floor(np.log10(x))
-    m = x / 10**e
-    return float((1 if m < 1.5 else 2 if m < 3.5 else 5 if m < 7.5 else 10) * 10**e)
 
 
 def _panel_vectors(fig, ax, xy, uv, unit, title, names):
@@ -81,13 +44,6 @@ def _panel_vectors(fig, ax, xy, uv, unit, title, names):
     fig.colorbar(q, ax=ax, label=f"error ({label})", shrink=0.8, location="bottom", aspect=30)
     ax.set_title(title, loc="left", fontsize=10)
     _workspace_axes(ax, names, unit_of_positions=names[2])
-
-
-def arrow_key(ax, q, length: float, label: str) -> None:
-    """The reference arrow, in the empty strip that :func:`_workspace_axes` leaves below the poses."""
-    key = ax.quiverkey(q, 0.86, 0.035, length, f"{length:g} {label}", labelpos="W", coordinates="axes",
-                       fontproperties={"size": 8})
-    key.text.set_backgroundcolor("white")
 
 
 def _workspace_axes(ax, names, unit_of_positions):
@@ -278,3 +234,52 @@ def correlation_matrix(result):
     fig.colorbar(im, ax=ax, label="correlation ρ (dimensionless)", shrink=0.8)
     ax.set_title(f"Correlation of the free parameters (|ρ| > {STRONG:g} framed)", loc="left", fontsize=10)
     return fig
+
+
+def self_calibration(result, ev):
+    """The estimated poses (unmeasured outputs) and their standard errors."""
+    out = result.outputs
+    if out is None:
+        return None
+    est = np.isfinite(out.value).any(axis=1)
+    lengths = [j for j, u in enumerate(out.units) if u == result.length_unit]
+    if est.sum() == 0 or len(lengths) < 2:
+        return None
+    rows = np.flatnonzero(est)
+    rows = rows[_drawn(len(rows))]
+    a, b = lengths[:2]
+    se = np.sqrt(np.nansum(out.std_error[rows][:, lengths] ** 2, axis=1))
+    mult, label = display_unit(se, result.length_unit)
+    fig = new_figure(4.2, 7.5)
+    ax = fig.subplots()
+    sc = ax.scatter(out.value[rows, a], out.value[rows, b], c=se * mult, cmap="magma_r", s=18)
+    fig.colorbar(sc, ax=ax, label=f"standard error of the estimated position ({label})", shrink=0.9)
+    ax.set_xlabel(f"{out.names[a]} ({out.units[a]})")
+    ax.set_ylabel(f"{out.names[b]} ({out.units[b]})")
+    ax.set_aspect("equal", adjustable="box")
+    ax.margins(0.08)
+    ax.set_title(f"Self-calibration: estimated poses ({int(est.sum())} of {len(est)})", loc="left",
+                 fontsize=10)
+    return fig
+
+
+def cross_validation(result):
+    """``select: cross_validation``: the held-out error of every candidate free set, the one chosen."""
+    sel = result.selection
+    if sel is None:
+        return None
+    fig = new_figure(3.6, 7.5)
+    ax = fig.subplots()
+    ok = np.isfinite(sel.error)
+    se = np.where(np.isfinite(sel.error_se[ok]), sel.error_se[ok], 0.0)
+    ax.errorbar(sel.n_free[ok], sel.error[ok], yerr=se, fmt="o-", ms=3, color="0.3", ecolor="0.6", capsize=2,
+                label="held-out poses")
+    pick = int(np.flatnonzero(sel.n_free == sel.selected)[0])
+    ax.plot([sel.selected], [sel.error[pick]], "o", color="tab:red", ms=7,
+            label=f"chosen: {sel.selected} parameters")
+    ax.set_xlabel(f"free parameters (the frames first, then the best determined; {sel.folds} folds)")
+    ax.set_ylabel("mean whitened squared residual (1)")
+    ax.legend(fontsize=8)
+    ax.set_title("How many parameters the data support (cross-validation)", loc="left", fontsize=10)
+    return fig
+

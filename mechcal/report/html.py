@@ -13,8 +13,9 @@ import warnings
 from html import escape
 
 from .._version import __version__
+from ..plugins import registry
 from ..stages.calibration import report as cal
-from . import figures, figures_stages
+from . import figures
 from .evidence import collect
 from .html_parts import (
     condition_section,
@@ -73,14 +74,14 @@ def _figures(result, ev) -> list:
              lambda: figures.singular_spectrum(result)),
             ("correlation", f"Correlations of the free parameters; |ρ| > {figures.STRONG:g} framed",
              lambda: figures.correlation_matrix(result)),
-            ("pareto", "Weak-subspace stage: the variants' objectives (their non-dominated front where "
-                       "there are several) beside the Gauss-Newton solution's, and the chosen variant",
-             lambda: figures_stages.pareto(result)),
+            ("cross_validation", "How many parameters the data support: the held-out error of each "
+                                 "candidate free set (parameters: {select: cross_validation})",
+             lambda: figures.cross_validation(result)),
             ("self_calibration", "Self-calibration: the estimated poses",
-             lambda: figures_stages.self_calibration(result, ev)),
-            ("compensation_map", "The compensation map", lambda: figures_stages.compensation_map(result)),
-            ("compensation_scores", "The compensation methods' errors",
-             lambda: figures_stages.compensation_scores(result))]
+             lambda: figures.self_calibration(result, ev))]
+    stages = registry().by_kind["stage"]
+    for name, outcome in result.stages.items():       # each stage draws its own
+        out += list(stages[name].cls.figures(outcome, result))
     return out
 
 
@@ -140,15 +141,15 @@ def report_files(result, mechanism=None, data=None, correlation_threshold: float
     body += ["<h2>Iterations and condition</h2>", fig("singular_spectrum"), condition_section(r)]
     body += ["<h2>Parameters</h2>", parameter_section(r, truth, correlation_threshold, mech),
              fig("correlation")]
-    sections = stage_sections(r)
-    if "pareto" in pngs or r.subspace is not None:
-        body += ["<h2>Weak-subspace stage</h2>", fig("pareto"), sections.pop("subspace", "")]
+    body.append(fig("cross_validation"))
     if r.outputs is not None or r.invariants is not None:
         body += ["<h2>Self-calibration</h2>", fig("self_calibration"), invariant_section(r)]
-    if "compensation" in r.stages:
-        body += ["<h2>Compensation</h2>", fig("compensation_map"), fig("compensation_scores"),
-                 sections.pop("compensation", "")]
-    body += [f"<h2>Stage {escape(name)}</h2>{html}" for name, html in sections.items() if html]
+    stages = registry().by_kind["stage"]
+    for name, html in stage_sections(r).items():        # every stage under its own title, figures first
+        cls = stages[name].cls
+        own = "".join(fig(f[0]) for f in cls.figures(r.stages[name], r))
+        if own or html:
+            body += [f"<h2>{escape(cls.title or 'Stage ' + name)}</h2>", own, html]
     text = format_report(r, correlation_threshold, mechanism=mech, evidence=ev, now=when)
     body += ["<h2>The text report</h2>", f"<details><summary>as printed by mechcal run</summary>"
              f"<pre>{escape(text)}</pre></details>", "<h2>Provenance</h2>", provenance_table(r, when)]

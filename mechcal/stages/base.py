@@ -3,7 +3,7 @@
 A pipeline is a sequence of stages.  The calibration (:mod:`mechcal.stages.calibration`)
 always runs first; every other stage has its own block in the pipeline file,
 keyed by the stage's ``name`` and described by its ``settings_model``, and
-runs when the block is there.  A stage provides four things:
+runs when the block is there.  A stage provides five things:
 
 ``check(run)``
     Everything that can be checked before anything runs (``mechcal validate``
@@ -19,6 +19,8 @@ runs when the block is there.  A stage provides four things:
     Its part of the report: lines (``str``) and tables
     (:class:`mechcal.stages.table.Table`), which the text report prints and
     ``report.html`` renders as HTML tables.
+``figures(outcome, result)``
+    Its figures for report.html, under its ``title``.
 
 and declares what it cannot run with (``conflicts``: other stages' names), the
 calibration losses it supports (``losses``) and what it needs of the data and
@@ -148,7 +150,9 @@ class Stage(ABC):
     description: ClassVar[str] = ""
     settings_model: ClassVar[Any] = None
     order: ClassVar[int] = 100
-    #: Stages this one cannot run with in one pipeline (by name; checked both ways).
+    #: The heading of the stage's part of report.html (default: its name).
+    title: ClassVar[str] = ""
+    #: Stages this one cannot run with in one pipeline (by name).
     conflicts: ClassVar[tuple] = ()
     #: The calibration's losses (``solver.loss``) the stage supports; None: every one.
     losses: ClassVar[tuple | None] = None
@@ -183,6 +187,12 @@ class Stage(ABC):
     @classmethod
     def report_section(cls, outcome, result) -> list:
         """The stage's part of the report: lines (str) and tables (:class:`~mechcal.stages.table.Table`)."""
+        return []
+
+    @classmethod
+    def figures(cls, outcome, result) -> list:
+        """The stage's figures for report.html: ``[(name, caption, make)]``, ``make()`` giving a
+        matplotlib Figure or None (nothing to show); drawn with :mod:`mechcal.stages.figure_kit`."""
         return []
 
 

@@ -7,7 +7,7 @@ from ...core.priors import prior_sigmas
 from ...core.problem import make_problem
 from ...errors import UserError
 from ..base import Stage
-from . import dataset, report
+from . import dataset
 from .step import CalibrationSettings, calibration_step, check_data, check_domain, start_of
 
 __all__ = ["CalibrationStage", "CalibrationSettings", "check_domain"]
@@ -63,6 +63,5 @@ class CalibrationStage(Stage):
     def dataset_part(cls, outcome, result):
         return dataset.dataset_part(result)
 
-    @classmethod
-    def report_section(cls, outcome, result, correlation_threshold=0.9):
-        return report.report_lines(result, correlation_threshold)
+    # (The calibration's part of the printed report and of report.html is the report's body:
+    # it needs the evidence of every data set, which the report layer gathers.)

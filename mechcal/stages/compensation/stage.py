@@ -91,6 +91,7 @@ class CompensationStage(Stage):
     """Compensation of errors the model lacks: a residual map or an extended model, cross-validated."""
 
     name = "compensation"
+    title = "Compensation"
     description = ("residual map or extended model (guide straightness, drive errors), chosen by "
                    "cross-validation")
     settings_model = CompensationSettings
@@ -121,6 +122,14 @@ class CompensationStage(Stage):
     @classmethod
     def report_section(cls, outcome, result) -> list:
         return [""] + report.report_items(outcome)
+
+    @classmethod
+    def figures(cls, outcome, result) -> list:
+        from .figures import compensation_map, compensation_scores
+
+        return [("compensation_map", "The compensation map", lambda: compensation_map(outcome, result)),
+                ("compensation_scores", "The compensation methods' errors",
+                 lambda: compensation_scores(outcome, result))]
 
 
 def _n_free(run) -> int:

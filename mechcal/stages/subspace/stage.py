@@ -85,6 +85,7 @@ class SubspaceStage(Stage):
     """The paper's modified calibration: optimise the weak components of the Newton steps."""
 
     name = "subspace"
+    title = "Weak-subspace stage"
     description = "weak-subspace optimisation of the Newton steps against error norms (GA or NSGA-II)"
     settings_model = SubspaceSettings
     order = 10
@@ -117,6 +118,14 @@ class SubspaceStage(Stage):
     @classmethod
     def report_section(cls, outcome, result) -> list:
         return [""] + report_items(outcome, unit_of(result))
+
+    @classmethod
+    def figures(cls, outcome, result) -> list:
+        from .figures import pareto
+
+        return [("pareto", "Weak-subspace stage: the variants' objectives (their non-dominated front where "
+                           "there are several) beside the Gauss-Newton solution's, and the chosen variant",
+                 lambda: pareto(outcome, result))]
 
 
 def _n_free(run) -> int:
