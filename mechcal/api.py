@@ -161,9 +161,9 @@ def calibrate(mechanism, data, *, free=None, fixed=None, sigma=None, d0=None,
         (:class:`mechcal.core.solver.SolverOptions` says what each means;
         ``loss``: ``linear``, ``huber``, ``soft_l1``, ``cauchy`` or ``tukey``,
         see :mod:`mechcal.core.robust`).
-    step_control : {'lm', 'dogleg'}
-        What follows a Gauss-Newton step that raises the cost: Levenberg-Marquardt
-        damping (default) or a dogleg trust region (docs/method.md).
+    step_control : {'dogleg', 'lm'}
+        What follows a Gauss-Newton step that raises the cost: a dogleg trust
+        region (default) or Levenberg-Marquardt damping (docs/method.md).
     initial : {'auto', 'design'}
         ``auto`` (default): where the mechanism declares frames (a serial arm's
         base frame and tool point), start from their closed-form estimate if it

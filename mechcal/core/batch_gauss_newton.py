@@ -245,11 +245,14 @@ class BatchGaussNewton:
                 sf, hf, kf, _ = self._rotated(lin, st, failed)
                 sub.engage(sf, hf, kf)
                 damping.put(failed, sub)
+                # Until a trial is evaluated inside the domain, every failure was the domain's.
                 domain_only = np.zeros(len(lin.bad), bool)
+                domain_only[damp] = True
                 domain_only[failed] = new_lin.bad[~ok & ~done]
                 damp = np.concatenate([damp, failed])
             else:
                 domain_only = np.zeros(len(lin.bad), bool)
+                domain_only[damp] = True
             if damp.size:
                 self._damped(evaluate, d, st, lin, c, np.sort(damp), status, active, iters, damping,
                              domain_only)

@@ -63,9 +63,10 @@ class SolverOptions:
     loss_scale : 'auto' or float
         The loss's scale: ``auto`` (k times the residuals' robust scale) or a
         number in multiples of the stated sigma.
-    step_control : {'lm', 'dogleg'}
-        What follows a Gauss-Newton step that raised the cost:
-        Levenberg-Marquardt damping or a dogleg trust region (both on the SVD).
+    step_control : {'dogleg', 'lm'}
+        What follows a Gauss-Newton step that raised the cost: a dogleg trust
+        region (the default) or Levenberg-Marquardt damping, both on the SVD
+        (docs/method.md, "Step control", says why the dogleg).
     initial : {'auto', 'design'}
         The start: the design, or (``auto``) the design with its frames
         (base frame, tool points) estimated in closed form first, where the
@@ -81,7 +82,7 @@ class SolverOptions:
     outlier_factor: float = 100.0
     loss: str = "linear"
     loss_scale: float | str = "auto"
-    step_control: str = "lm"
+    step_control: str = "dogleg"
     initial: str = "auto"
 
 

@@ -17,10 +17,10 @@ the scaled singular values; ``Q`` the right singular vectors):
     the components inside the numerical rank (:mod:`mechcal.core.rank`);
     the others are never moved, damped or not (the minimum-norm member).
 
-**Levenberg-Marquardt** (the default): the step ``u = -h / (s + λ)``; with
-unit-norm columns ``λ I`` in scaled coordinates is Marquardt's ``λ diag(JᵀJ)``.
-**Dogleg**: the Gauss-Newton step ``-h / s`` inside the trust radius, else the
-dogleg path from the Cauchy point toward it, cut at the radius.
+**Dogleg** (the default): the Gauss-Newton step ``-h / s`` inside the trust
+radius, else the dogleg path from the Cauchy point toward it, cut at the
+radius.  **Levenberg-Marquardt**: the step ``u = -h / (s + λ)``; with unit-norm
+columns ``λ I`` in scaled coordinates is Marquardt's ``λ diag(JᵀJ)``.
 
 The undamped step comes first: in every iteration the Gauss-Newton step
 (``λ = 0``, an infinite radius until a step has failed) is tried, and taken
@@ -45,7 +45,7 @@ ATOP = 1e-8
 #: (``cost / dof``): the solution is then within a few per cent of a standard error of it.
 ATOP_STATISTICAL = 1e-3
 
-STEP_CONTROLS = ("lm", "dogleg")
+STEP_CONTROLS = ("dogleg", "lm")
 #: First damping after a failed Gauss-Newton step: this times the largest eigenvalue of ``G``.
 LM_TAU = 1e-3
 #: The damping limit: λ above this times the largest eigenvalue (the step is then the gradient / λ).
