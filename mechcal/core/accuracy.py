@@ -95,8 +95,8 @@ def output_sensitivities(mechanism, d, S, V, free):
     return G[:, lengths]
 
 
-def predicted_accuracy(mechanism, d, S, V, covariance, free, null_directions=None, scale=None
-                       ) -> PredictedAccuracy | None:
+def predicted_accuracy(mechanism, d, S, V, covariance, free, null_directions=None, scale=None,
+                       normal=None) -> PredictedAccuracy | None:
     """The calibrated model's and the nominal design's predicted positioning error.
 
     Parameters
@@ -109,13 +109,21 @@ def predicted_accuracy(mechanism, d, S, V, covariance, free, null_directions=Non
         Directions the data do not determine (in the parameters' units).
     scale : ndarray (p_free,), optional
         The solver's column scaling, in which "along a null direction" is measured.
+    normal : ndarray (p_free, p_free), optional
+        ``Σ_j G_jᵀ G_j / n`` where the caller has it (an explicit mechanism whose outputs are all
+        lengths of one weight: the solver's ``RᵀR`` over the weight squared): the mean of
+        ``G_j C G_jᵀ`` is then ``tr(C M)``, with no pose evaluated again.
     """
     if not any(k == "length" for k in mechanism.output_kinds) or S.shape[0] == 0:
         return None
-    rows = np.unique(np.linspace(0, S.shape[0] - 1, min(S.shape[0], MAX_POSES)).astype(int))
-    G = output_sensitivities(mechanism, d, S[rows], V[rows], free)
     C = covariance[np.ix_(free, free)]
-    calibrated = float(np.sqrt(np.mean(np.einsum("nip,pq,niq->n", G, C, G))))
+    if normal is None:
+        rows = np.unique(np.linspace(0, S.shape[0] - 1, min(S.shape[0], MAX_POSES)).astype(int))
+        G = output_sensitivities(mechanism, d, S[rows], V[rows], free)
+        M = np.einsum("nip,niq->pq", G, G) / len(rows)
+    else:
+        M = normal
+    calibrated = float(np.sqrt(max(float(np.einsum("pq,qp->", C, M)), 0.0)))
     prior = tolerance_covariance(mechanism)
     if prior is None:
         return PredictedAccuracy(calibrated, float("nan"), "the design has no manufacturing_errors: "
@@ -126,7 +134,7 @@ def predicted_accuracy(mechanism, d, S, V, covariance, free, null_directions=Non
         Q = np.linalg.qr(null_directions / s[:, None])[0]
         P = (np.eye(C0.shape[0]) - Q @ Q.T) * (1.0 / s)[None, :] * s[:, None]   # D (I - QQᵀ) D⁻¹
         C0 = P @ C0 @ P.T
-    nominal = float(np.sqrt(np.mean(np.einsum("nip,pq,niq->n", G, C0, G))))
+    nominal = float(np.sqrt(max(float(np.einsum("pq,qp->", C0, M)), 0.0)))
     return PredictedAccuracy(calibrated, nominal,
                              "RMS over the calibration poses of the length outputs' error: the "
                              "calibrated model from the parameters' covariance, the nominal design "

@@ -307,7 +307,7 @@ def _judge_accuracy(problem, state, result):
     null = svd.V[:, svd.rank:] * svd.scale[:, None]
     try:
         acc = predicted_accuracy(mech, result.d, problem.data.S, V, result.covariance, result.free,
-                                 null, svd.scale)
+                                 null, svd.scale, normal=problem.sensitivity_normal(svd.R))
     except (np.linalg.LinAlgError, ValueError, UserError):   # no prediction is no verdict
         return result
     if acc is None:

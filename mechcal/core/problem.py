@@ -326,6 +326,18 @@ class CalibrationProblem(PoseEstimates):
                              float(np.sqrt(sq / raw_all.size)) if raw_all.size else 0.0, mx,
                              rss if self.loss.linear else cost)
 
+    def sensitivity_normal(self, R) -> np.ndarray | None:
+        """``Σ_j G_jᵀ G_j / n`` of the outputs' sensitivities to the free parameters from the triangular
+        factor ``R`` of the whitened Jacobian, where it is that (explicit, every output a length of one
+        stated weight, every output measured, no prior, least squares); else None."""
+        mech = self.mechanism
+        w = self._diag_weight
+        if (w is None or self.self_calibration or self._prior_local.size or not self.loss.linear
+                or any(k != "length" for k in mech.output_kinds) or not np.all(w == w[0])
+                or np.isnan(self.data.V).any()):
+            return None
+        return (R.T @ R) / (w[0] * w[0] * self.data.n)
+
     def prior_residuals(self, d) -> np.ndarray:
         """The priors' whitened residuals ``(d_j - d_design_j) / σ_j`` of the free parameters with one."""
         j = self._prior_index
