@@ -174,10 +174,13 @@ def judge(white, pose, *, weighted: bool, rank: int, n_free: int, cost, cost_nom
                        f"noise level)")
     limit = explains_limit(dof)
     no_better = cost >= (1.0 - NO_BETTER) * cost_nominal
-    if dof < MIN_DOF:
+    # Too few for the free parameters, whatever rank an iterate had (a fit that wanders among
+    # near-redundant directions drops rank on the way).
+    if min(dof, N - n_free) < MIN_DOF:
         code = "fails"
-        reasons.append(f"too few poses: {N} equations for {n_free} free parameters leave {dof} degrees "
-                       f"of freedom (at least {MIN_DOF} are needed for the residuals to mean anything)")
+        reasons.append(f"too few poses: {N} equations for {n_free} free parameters leave "
+                       f"{min(dof, N - n_free)} degrees of freedom (at least {MIN_DOF} are needed for the "
+                       f"residuals to mean anything)")
     if np.isfinite(extent) and extent > 0 and raw_scale > FAIL_EXTENT * extent:
         code = "fails"
         reasons.append(f"residuals of robust scale {raw_scale:.4g} {unit}, {100 * raw_scale / extent:.2g}% "
