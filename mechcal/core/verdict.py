@@ -115,6 +115,8 @@ def not_converged_text(status_text: str, cost: float, cost_start: float, initial
     else:
         fell = f"the cost did not fall (from {cost_start:.4g} to {cost:.4g})"
     advice = ["a start closer to the machine"]
+    if "iteration limit" in status_text:
+        advice.append("more iterations ('solver: {max_iterations: N}')")
     if frames and initial != "auto":
         advice.append("'solver: {initial: auto}' (the frames estimated in closed form)")
     advice.append("fewer free parameters ('parameters: {free: identifiable}' or some fixed)")

@@ -24,6 +24,7 @@ from dataclasses import replace
 import numpy as np
 
 from ...core.data import extent
+from ...core.verdict import FAIL_SCALE
 from ...errors import GrossError, UserError, describe_rows
 from ...io.designs import check_options, option_names
 
@@ -64,8 +65,16 @@ def likely_causes(mechanism, data, result=None, d=None) -> tuple[str, ...]:
     # Poses only where a converged fit points at them (outlying poses); residuals spread over
     # every pose point at the model; an unconverged fit's residuals are the solver's, not the data's.
     if result is not None and result.success:
-        outlying = np.flatnonzero(np.asarray(result.verdict.outliers, bool)) if result.verdict else []
-        if len(outlying):
+        verdict = result.verdict
+        outlying = np.flatnonzero(np.asarray(verdict.outliers, bool)) if verdict else []
+        # Outlying poses mean something where the rest fit (a robust scale short of gross misfit).
+        gross = verdict is not None and verdict.weighted and verdict.scale > FAIL_SCALE
+        if gross and not out:
+            out.append(f"every pose far off (residuals {verdict.scale:.3g} times the stated sigma, robust "
+                       f"scale): a local minimum far from the machine, or a model that does not fit it "
+                       f"(a start closer to the machine: solver: {{initial: auto}} where the mechanism "
+                       f"declares frames, or d0)")
+        elif len(outlying):
             per_pose = np.abs(result.residual).max(axis=1)
             worst = outlying[np.argsort(-per_pose[outlying])][:5]
             out.append(f"the worst poses after the fit: {describe_rows(data.pose[worst])} (up to "
