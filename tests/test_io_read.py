@@ -261,14 +261,14 @@ def test_missing_directory_fifo(tmp_path, trijoint):
 
 def test_permission_denied(tmp_path, trijoint, monkeypatch):
     path = write(tmp_path, GOOD)
-    real_open = open
+    real_open = os.open
 
-    def refusing_open(file, *args, **kw):
+    def refusing_open(file, *args, **kw):      # every user file is opened by mechcal.io.userfiles
         if str(file) == str(path):
             raise PermissionError(13, "Permission denied", str(file))
         return real_open(file, *args, **kw)
 
-    monkeypatch.setattr("builtins.open", refusing_open)
+    monkeypatch.setattr("os.open", refusing_open)
     assert_needles(read_error(path, trijoint), "cannot read the file (Permission denied)")
 
 

@@ -9,6 +9,7 @@ heavy: the engine is loaded inside :func:`main`, where Ctrl-C at any moment
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import sys
 import warnings
@@ -46,7 +47,9 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("mechcal: interrupted", file=sys.stderr)
         return 130
-    with warnings.catch_warnings(record=True) as caught:
+    from ..io.userfiles import command_files
+
+    with warnings.catch_warnings(record=True) as caught, command_files():
         warnings.simplefilter("always")
         try:
             checkpoint("start-up")
@@ -64,19 +67,34 @@ def main(argv=None) -> int:
             print(f"mechcal: error: {_exit_caller(exc)} called sys.exit({exc.code!r}); stopped, nothing "
                   f"written{_folded(caught)}", file=sys.stderr)
             return 2
+        except OSError as exc:
+            if exc.filename is None or exc.errno not in _PATH_ERRORS:
+                return _internal(exc, args, caught)
+            # A path the system refuses (a name too long, a loop of links, no permission) reached
+            # by a check that did not expect it: the user's path, said in one line.
+            print(f"mechcal: error: {exc.filename}: {exc.strerror or exc}{_folded(caught)}", file=sys.stderr)
+            return 2
         except MemoryError:
             print("mechcal: error: out of memory (the input asks for more than this machine has)",
                   file=sys.stderr)
             return 2
         except Exception as exc:
-            _print_warnings(caught)
-            if args.debug:
-                raise
-            print(f"mechcal: internal error: {type(exc).__name__}: {_one_line(str(exc))} (run with "
-                  f"--debug for the traceback, and please report it)", file=sys.stderr)
-            return 1
+            return _internal(exc, args, caught)
     _print_warnings(caught)
     return status
+
+
+#: Errors of a path itself (not of the machine): a user's path that the system refuses.
+_PATH_ERRORS = {errno.ENAMETOOLONG, errno.ELOOP, errno.EACCES, errno.EPERM, errno.ENOTDIR, errno.EROFS}
+
+
+def _internal(exc, args, caught) -> int:
+    _print_warnings(caught)
+    if args.debug:
+        raise exc
+    print(f"mechcal: internal error: {type(exc).__name__}: {_one_line(str(exc))} (run with "
+          f"--debug for the traceback, and please report it)", file=sys.stderr)
+    return 1
 
 
 def _one_line(text: str) -> str:

@@ -32,7 +32,7 @@ def add(sub) -> None:
 def _command(args) -> int:
     from .._version import __version__
     from ..errors import DomainError, UserError, checkpoint
-    from ..io.atomic import atomic_write
+    from ..io.atomic import atomic_write, writable_target
     from ..io.commands import commands_csv, read_targets
     from ..results.commanding import OutsideCompensation, OutsideTravel
     from ..results.loaded import load_results
@@ -46,6 +46,7 @@ def _command(args) -> int:
     results = load_results(args.results)
     mech = results.mechanism
     targets = read_targets(args.targets, mech)
+    writable_target(out, "--output")             # not a directory, a device, or one of the inputs
     checkpoint("solving")
     try:
         commands = results.command(targets.values, targets.start, compensate=args.compensate,

@@ -300,7 +300,7 @@ def _select(args) -> int:
 
     _check_arguments(args)
     out = Path(args.output)
-    writable_target(out)                    # refuse a directory or a device before any work
+    writable_target(out, "--output")        # refuse a directory or a device before any work
     prep, mech, free, fixed, sigma, unmeasured, note = _load(args)
     cands = _candidates(args, prep, mech, unmeasured)
     task, what = None, ""
@@ -309,6 +309,7 @@ def _select(args) -> int:
         if task is None:
             raise UserError("needs task poses: give --task FILE (or data.validation in the pipeline)",
                             "--criterion task")
+    writable_target(out, "--output")        # and not one of the files just read
     try:
         sel = select(mech, cands, args.count, args.criterion, sigma=sigma, free=free, fixed=fixed, task=task)
     except UserError as exc:

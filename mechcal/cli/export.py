@@ -34,7 +34,7 @@ def add(sub) -> None:
 def _export(args) -> int:
     from .._version import __version__
     from ..errors import UserError, checkpoint
-    from ..io.atomic import atomic_write
+    from ..io.atomic import atomic_write, writable_target
     from ..results.loaded import load_results
 
     out = Path(args.output)
@@ -46,6 +46,7 @@ def _export(args) -> int:
         raise UserError(f"--spacing, --nodes and --range are for --format table, not {args.format}")
     checkpoint("reading")
     loaded = load_results(args.results)
+    writable_target(out, "--output")             # not a directory, a device, or a file of the results
     source = (f"mechcal {__version__} export --format {args.format}: {loaded.mechanism.name}, results "
               f"{loaded.stored.path} (sha256 {loaded.stored.sha256[:16]})")
     data = _FORMATS[args.format](loaded, args, source)

@@ -67,12 +67,14 @@ def add(sub) -> None:
 
 
 def _simulate(args) -> int:
+    import hashlib
+
     import numpy as np
     import yaml
 
     from .. import simulation as simmod
     from ..api import load_mechanism
-    from ..io.atomic import atomic_files
+    from ..io.atomic import atomic_files, writable_target
     from ..io.measurements import measurements_csv
 
     _check_counts(args)
@@ -133,14 +135,16 @@ def _simulate(args) -> int:
             targets = simmod.random_targets(mech, args.n, xr, yr,
                                             np.random.default_rng([args.seed, 1]))
             spec = {"kind": "random", "n": args.n, "x": list(xr), "y": list(yr)}
+    out = Path(args.output)
+    truth_path = out.with_suffix(".truth.yaml")
+    for path in (out, truth_path):          # before the work: no directory, device or input replaced
+        writable_target(path, "--output")
     levels = [noise if k == "length" else angle_noise for k in mech.output_kinds]
     sim = simmod.simulate(mech, targets, noise=levels[0] if len(set(levels)) == 1 else levels,
                           encoder_noise=enc, machine_seed=args.machine_seed, seed=args.seed,
                           unmodelled=unmodelled, line=labels, unmeasured=unmeasured, inputs=inputs)
     if args.inputs is not None or kind not in TARGET_KINDS:
         sim = replace(sim, data=replace(sim.data, pose=poses))     # the file's pose labels
-    out = Path(args.output)
-    truth_path = out.with_suffix(".truth.yaml")
     truth = {**sim.truth, "targets": spec, "data_file": out.name,
              "design": str(args.design) if args.design else "built-in"}
     if args.options:
@@ -160,8 +164,11 @@ def _simulate(args) -> int:
             f"{a} {getattr(unmodelled, a)} {L}"
             + (f" at pitch {getattr(unmodelled, pitch_of[a])} {L}" if a in pitch_of else "")
             for a in unmodelled.active)
-    # The data and its truth are written as a pair: both or neither.
+    # The data and its truth are written as a pair: both or neither (atomic_files: no signal ends the
+    # process between the two renames), and the truth names its data by SHA-256, so that a pair torn
+    # all the same (SIGKILL, a power cut) is seen as torn.
     text = measurements_csv(mech, sim.data, header, omit=unmeasured or ())
+    truth["data_sha256"] = hashlib.sha256(text).hexdigest()
     atomic_files([(out, text), (truth_path, yaml.safe_dump(truth, sort_keys=False).encode())])
     print(f"Wrote {out} ({sim.data.n} poses) and {truth_path}")
     return 0

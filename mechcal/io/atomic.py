@@ -13,20 +13,26 @@
   but what mechcal writes there is refused, not replaced.
 
 Every failure removes the temporaries and is a :class:`~mechcal.errors.UserError`
-naming the path (the command line prints one line, status 2).
+naming the path (the command line prints one line, status 2).  No target may be
+one of the running command's inputs (:func:`mechcal.io.userfiles.check_output`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import ctypes.util
 import os
 import shutil
+import signal
 import stat
+import sys
 import tempfile
+import threading
 from pathlib import Path
 
 from ..errors import UserError, checkpoint
+from .userfiles import check_name, check_output, read_text
 
 __all__ = ["atomic_write", "atomic_files", "atomic_with", "replace_directory", "writable_target"]
 
@@ -37,11 +43,23 @@ def _umask() -> int:
     return mask
 
 
-def writable_target(path) -> Path:
-    """The regular file a write to ``path`` replaces (symbolic links followed); checked."""
+#: The most characters of the target's name in the name of a temporary beside it.
+_SHOWN = 64
+
+
+def writable_target(path, key: str | None = None, *, create: bool = False) -> Path:
+    """The regular file a write to ``path`` replaces (symbolic links followed); checked.
+
+    Refused: no name, a name the file system cannot take, a directory or
+    another non-regular file, and an input of the running command.  The
+    missing folders above it are made only with ``create`` (when writing):
+    a check before the work writes nothing.
+    """
     path = Path(path)
     if str(path) in ("", "."):
-        raise UserError("no file name given", str(path) or "''")
+        raise UserError("no file name given", str(path) or "''", key=key)
+    check_name(path, key=key)
+    check_output(path, key)
     real = Path(os.path.realpath(path))
     try:
         st = os.stat(real)
@@ -54,16 +72,22 @@ def writable_target(path) -> Path:
         raise UserError(f"is {what}: refusing to replace it", str(path))
     parent = real.parent
     if not parent.is_dir():
-        try:
-            parent.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise UserError(f"cannot create the folder {parent}: {exc.strerror or exc}", str(path)) from None
+        above = next((p for p in parent.parents if os.path.lexists(p)), None)
+        if above is not None and not above.is_dir():
+            raise UserError(f"cannot create the folder {parent}: {above} is not a directory", str(path),
+                            key=key)
+        if create:
+            try:
+                parent.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise UserError(f"cannot create the folder {parent}: {exc.strerror or exc}",
+                                str(path)) from None
     return real
 
 
 def _temporary(real: Path) -> str:
     try:
-        fd, tmp = tempfile.mkstemp(dir=real.parent, prefix=f".{real.name}.", suffix=".tmp")
+        fd, tmp = tempfile.mkstemp(dir=real.parent, prefix=f".{real.name[:_SHOWN]}.", suffix=".tmp")
     except OSError as exc:
         raise UserError(f"cannot write in {real.parent}: {exc.strerror or exc}", str(real)) from None
     os.close(fd)
@@ -80,7 +104,7 @@ def _fill(tmp: str, data: bytes) -> None:
 
 def atomic_files(items) -> list[Path]:
     """Write ``[(path, bytes), ...]`` as one unit: every temporary first, then the renames."""
-    targets = [(writable_target(p), data, p) for p, data in items]
+    targets = [(writable_target(p, create=True), data, p) for p, data in items]
     temps = []
     try:
         for real, data, shown in targets:
@@ -90,15 +114,48 @@ def atomic_files(items) -> list[Path]:
                 _fill(tmp, data)
             except OSError as exc:
                 raise UserError(f"cannot write: {exc.strerror or exc}", str(shown)) from None
-        for (real, _, shown), tmp in zip(targets, temps):
-            try:
-                os.replace(tmp, real)
-            except OSError as exc:
-                raise UserError(f"cannot write: {exc.strerror or exc}", str(shown)) from None
+        with _signals_deferred():      # the renames of a pair: not a kill between them
+            for (real, _, shown), tmp in zip(targets, temps):
+                try:
+                    os.replace(tmp, real)
+                except OSError as exc:
+                    raise UserError(f"cannot write: {exc.strerror or exc}", str(shown)) from None
     finally:
         for tmp in temps:
             Path(tmp).unlink(missing_ok=True)
     return [Path(p) for p, _ in items]
+
+
+#: The signals that end a process and can be held back for the moment of a pair's renames.
+_DEFERRED = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP", "SIGQUIT")
+                  if hasattr(signal, n))
+
+
+@contextlib.contextmanager
+def _signals_deferred():
+    """Hold back Ctrl-C and termination signals until the block is done, then deliver them.
+
+    Two renames cannot be one atomic step; what can be done is that no signal
+    ends the process between them (only SIGKILL or a power cut can, and the
+    truth file of a simulation names its data file's SHA-256 for that case).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught = []
+    previous = {}
+    for sig in _DEFERRED:
+        try:
+            previous[sig] = signal.signal(sig, lambda number, frame: caught.append(number))
+        except (ValueError, OSError):
+            pass
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        for number in dict.fromkeys(caught):
+            signal.raise_signal(number)
 
 
 def atomic_write(path, data: bytes) -> None:
@@ -108,7 +165,7 @@ def atomic_write(path, data: bytes) -> None:
 
 def atomic_with(path, writer) -> None:
     """Call ``writer(tmp_path)`` and rename the result to ``path``."""
-    real = writable_target(path)
+    real = writable_target(path, create=True)
     tmp = _temporary(real)
     try:
         writer(tmp)
@@ -145,8 +202,8 @@ def _foreign(target: Path, owned) -> list[str]:
     ``owned`` count as mechcal's: a folder the user put there is never removed.
     """
     try:
-        listed = set((target / MANIFEST).read_text(encoding="utf-8").split("\n")) - {""}
-    except (OSError, UnicodeDecodeError):
+        listed = set(read_text(target / MANIFEST, limit=2**20, note=False).split("\n")) - {""}
+    except UserError:
         listed = {n for n in owned if (target / n).is_file()}
     found = []
     for path in sorted(target.rglob("*")):
@@ -169,11 +226,17 @@ def replace_directory(target, files: dict, owned=()) -> list[Path]:
     only names in ``owned`` (what earlier runs wrote); anything else is refused.
     """
     target = Path(target)
+    check_name(target)
+    check_output(target, directory=True)
     if target.is_symlink():
         target = Path(os.path.realpath(target))
     if target.exists():
         if not target.is_dir():
             raise UserError("output directory is a file: refusing to replace it", str(target))
+        locked = _read_only(target)
+        if locked is not None:
+            raise UserError(f"{locked} is read-only: refusing to replace it (make it writable, or give "
+                            f"another output directory)", str(target))
         foreign = _foreign(target, owned)
         if foreign:
             raise UserError(f"output directory holds files mechcal did not write ({', '.join(foreign[:3])}"
@@ -183,7 +246,7 @@ def replace_directory(target, files: dict, owned=()) -> list[Path]:
     parent = target.parent
     try:
         parent.mkdir(parents=True, exist_ok=True)
-        fresh = Path(tempfile.mkdtemp(dir=parent, prefix=f".{target.name}.new-"))
+        fresh = Path(tempfile.mkdtemp(dir=parent, prefix=f".{target.name[:_SHOWN]}.new-"))
     except OSError as exc:
         raise UserError(f"cannot write in {parent}: {exc.strerror or exc}", str(target)) from None
     old = None
@@ -199,7 +262,7 @@ def replace_directory(target, files: dict, owned=()) -> list[Path]:
         elif _exchange(fresh, target):
             old = fresh                                   # now holds the previous results
         else:
-            old = Path(tempfile.mkdtemp(dir=parent, prefix=f".{target.name}.old-"))
+            old = Path(tempfile.mkdtemp(dir=parent, prefix=f".{target.name[:_SHOWN]}.old-"))
             os.rename(target, old / "results")
             os.rename(fresh, target)
     except OSError as exc:
@@ -208,7 +271,28 @@ def replace_directory(target, files: dict, owned=()) -> list[Path]:
         raise UserError(f"cannot write the results: {exc.strerror or exc}", str(target)) from None
     finally:
         if fresh.exists() and fresh != old:
-            shutil.rmtree(fresh, ignore_errors=True)
+            _remove_tree(fresh)
         if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
+            _remove_tree(old)
     return [target / name for name in files if name != MANIFEST]
+
+
+def _read_only(target: Path) -> str | None:
+    """The folder of ``target`` (itself or one below) this process may not change, or None."""
+    for folder in (target, *(p for p in target.rglob("*") if p.is_dir() and not p.is_symlink())):
+        if not os.access(folder, os.W_OK | os.X_OK):
+            return "the output directory" if folder == target else f"its folder {folder.relative_to(target)}"
+    return None
+
+
+def _remove_tree(path: Path) -> None:
+    """Remove a temporary tree whole, also where a folder in it was read-only (previous results)."""
+    def writable_then_retry(fn, name, _exc):
+        try:
+            os.chmod(os.path.dirname(name), 0o700)
+            fn(name)
+        except OSError:
+            pass
+
+    shutil.rmtree(path, onexc=writable_then_retry) if sys.version_info >= (3, 12) else \
+        shutil.rmtree(path, onerror=writable_then_retry)

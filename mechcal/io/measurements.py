@@ -18,9 +18,7 @@ from __future__ import annotations
 import difflib
 import hashlib
 import io
-import os
 import re
-import stat
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +29,7 @@ from ..errors import UserError
 from . import csvfile
 from .atomic import atomic_write
 from .csvwrite import csv_bytes
+from .userfiles import read_bytes
 
 _UNITS_COMMENT = re.compile(r"^#\s*units\s*:\s*(.*)$", re.IGNORECASE)
 OPTIONAL_COLUMNS = ("pose", "line")
@@ -66,8 +65,8 @@ def read_measurements(path, mechanism, units=None, unmeasured=None) -> Measureme
     path = Path(path)
     where = str(path)
     if path.suffix.lower() in NETCDF_SUFFIXES:
-        sha = _hash_file(path, where)
-        table, file_units, absent = _read_netcdf(path, mechanism, spec)
+        raw, sha = read_file_bytes(path, where)
+        table, file_units, absent = _read_netcdf(raw, where, mechanism, spec)
     else:
         table, file_units, absent, sha = _read_csv(path, where, mechanism, spec)
     kinds = dict(zip(mechanism.input_names + mechanism.output_names,
@@ -99,47 +98,14 @@ def column_matrix(table, names, factors) -> np.ndarray:
     return out
 
 
-def _open(path, where):
-    try:
-        st = os.stat(path)
-    except FileNotFoundError:
-        raise UserError("file not found", where) from None
-    except OSError as exc:
-        raise UserError(f"cannot read the file ({exc.strerror or exc})", where) from None
-    if stat.S_ISDIR(st.st_mode):
-        raise UserError("cannot read the file: it is a directory", where)
-    if not stat.S_ISREG(st.st_mode):
-        raise UserError("cannot read the file: not a regular file (a pipe or a device?)", where)
-    try:
-        return open(path, "rb")
-    except OSError as exc:
-        raise UserError(f"cannot read the file ({exc.strerror or exc})", where) from None
-
-
 def read_file_bytes(path, where: str) -> tuple[bytes, str]:
-    """The file's bytes (read once) and their SHA-256 (hashed in 1 MiB blocks)."""
+    """The file's bytes (read once, bounded: :func:`mechcal.io.userfiles.read_bytes`) and their SHA-256."""
+    raw = read_bytes(path, where)
     digest = hashlib.sha256()
-    with _open(path, where) as f:
-        try:
-            raw = f.read()
-        except OSError as exc:
-            raise UserError(f"cannot read the file ({exc.strerror or exc})", where) from None
     with memoryview(raw) as view:
         for pos in range(0, len(raw), _MiB):
             digest.update(view[pos:pos + _MiB])
     return raw, digest.hexdigest()
-
-
-def _hash_file(path, where: str) -> str:
-    """SHA-256 of the file, streamed in 1 MiB blocks."""
-    digest = hashlib.sha256()
-    with _open(path, where) as f:
-        try:
-            while block := f.read(_MiB):
-                digest.update(block)
-        except OSError as exc:
-            raise UserError(f"cannot read the file ({exc.strerror or exc})", where) from None
-    return digest.hexdigest()
 
 
 def _unmeasured_spec(unmeasured, mechanism):
@@ -276,12 +242,11 @@ def _read_csv(path, where: str, mechanism, spec):
     return table, file_units, absent, sha
 
 
-def _read_netcdf(path: Path, mechanism, spec):
+def _read_netcdf(raw: bytes, where: str, mechanism, spec):
     import xarray as xr
 
-    where = str(path)
     try:
-        ds = xr.open_dataset(path)
+        ds = xr.open_dataset(io.BytesIO(raw))
     except Exception as exc:  # the backends raise many types for a bad file
         raise UserError(f"cannot read as netCDF ({type(exc).__name__}: {csvfile.one_line(exc)})",
                         where) from None

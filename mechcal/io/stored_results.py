@@ -12,12 +12,14 @@ import csv
 import hashlib
 import io
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import UserError
+from .userfiles import check_name, read_bytes, read_text
 
 __all__ = ["StoredResults", "read_stored_results", "results_path"]
 
@@ -25,12 +27,22 @@ RESULTS_FILE = "results.nc"
 PARAMETERS_FILE = "parameters.csv"
 
 
+#: The largest parameters.csv read (a line per parameter).
+PARAMETERS_LIMIT = 16 * 2**20
+
+
 def results_path(path) -> Path:
     """``results.nc`` of a results directory (or the file itself)."""
     path = Path(path)
+    check_name(path)
     if path.is_dir():
         return path / RESULTS_FILE
     return path
+
+
+def _exists(path: Path) -> bool:
+    """Whether anything is at ``path`` (a link to nothing counts: reading it says so)."""
+    return os.path.lexists(path)
 
 
 class RecordedAttributes(dict):
@@ -124,14 +136,11 @@ def read_stored_results(path) -> StoredResults:
 
     file = results_path(path)
     where = str(file)
-    if not file.exists():
+    if not _exists(file):
         what = "no results.nc in this directory" if file.parent.is_dir() and file.name == RESULTS_FILE \
             else "no such results directory or file"
         raise UserError(f"{what} (a results directory of 'mechcal run')", where)
-    try:
-        raw = file.read_bytes()
-    except OSError as exc:
-        raise UserError(f"cannot read the file ({exc.strerror or exc})", where) from None
+    raw = read_bytes(file, where)
     sha = hashlib.sha256(raw).hexdigest()
     try:
         with h5py.File(io.BytesIO(raw), "r") as h5:
@@ -140,17 +149,14 @@ def read_stored_results(path) -> StoredResults:
     except OSError:
         raise UserError("not a results file of mechcal (results.nc is netCDF-4/HDF5)", where) from None
     csv_path = file.parent / PARAMETERS_FILE
-    rows = _parameters_csv(csv_path) if csv_path.is_file() else None
+    rows = _parameters_csv(csv_path) if _exists(csv_path) else None
     return StoredResults(file, RecordedAttributes(attrs, file), variables, sha, rows)
 
 
 def _parameters_csv(path: Path) -> list:
     """Rows of parameters.csv as dicts (``identified`` and ``std_error`` as floats)."""
     where = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise UserError(f"cannot read the file ({exc})", where) from None
+    text = read_text(path, where, limit=PARAMETERS_LIMIT)
     reader = csv.DictReader(io.StringIO(text))
     need = ("name", "identified", "std_error", "unit")
     if reader.fieldnames is None or any(k not in reader.fieldnames for k in need):

@@ -22,6 +22,7 @@ from typing import Any, Sequence
 import yaml
 
 from ..errors import UserError
+from .userfiles import read_bytes
 
 #: Largest YAML file read (bytes).
 MAX_BYTES = 4 * 2**20
@@ -105,17 +106,7 @@ def read_text(path, what: str = "file") -> tuple[str, str]:
     """``(text, sha256)`` of a UTF-8 text file, with the size limit; a clear error otherwise."""
     path = Path(path)
     where = str(path)
-    if not path.exists():
-        raise UserError(f"{what} not found", where)
-    if not path.is_file():
-        raise UserError(f"{what} is not a regular file", where)
-    try:
-        with open(path, "rb") as fh:
-            raw = fh.read(MAX_BYTES + 1)
-    except OSError as exc:
-        raise UserError(f"cannot read {what}: {exc.strerror or exc}", where) from None
-    if len(raw) > MAX_BYTES:
-        raise UserError(f"{what} larger than {MAX_BYTES // 2**20} MiB", where)
+    raw = read_bytes(path, where, what=what, limit=MAX_BYTES)
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:

@@ -24,6 +24,7 @@ from ..errors import FitFailed, UserError, checkpoint
 from ..io import yamlfile
 from ..io.measurements import read_file_bytes, read_measurements
 from ..io.results import write_results
+from ..io.userfiles import check_name, check_output, command_files
 from ..plugins import load_mechanism, registry
 from ..report import collect, format_report, report_files
 from ..stages.base import Run, check_declarations
@@ -190,12 +191,22 @@ def run_pipeline(path_or_dict, output=None, quiet=True, relative_to=None, keep_f
         (default: the pipeline's folder).
     report : bool
         Write ``report.html`` and ``figures/*.png`` with the results (``mechcal run --no-report``: False).
+
+    The output directory may not hold any file the pipeline reads
+    (:func:`mechcal.io.userfiles.check_output`).
     """
+    with command_files():
+        return _run_pipeline(path_or_dict, output, quiet, relative_to, keep_failed, report)
+
+
+def _run_pipeline(path_or_dict, output, quiet, relative_to, keep_failed, report):
     prep = prepare(path_or_dict, quiet)
     out = output_directory(prep, output, relative_to)     # checked before any work is done
+    key = None if output is not None else "output.directory"
     if out.exists() and not out.is_dir():
-        raise UserError("is not a directory: refusing to replace it", str(out),
-                        key=None if output is not None else "output.directory")
+        raise UserError("is not a directory: refusing to replace it", str(out), key=key)
+    check_name(out, key=key)
+    check_output(out, key, directory=True)
     run = prep.run
     result, failed = run_stages(prep)
     cal = run.data["calibration"]

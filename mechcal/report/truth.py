@@ -112,6 +112,10 @@ def _load(path, result):
     if not isinstance(data, dict) or data.get("mechanism") != result.mechanism \
             or not isinstance(data.get("d_true"), dict):
         return None
+    recorded = data.get("data_sha256")
+    if recorded is not None and " + " not in str(result.provenance.get("data_source", "")) \
+            and recorded != result.provenance.get("data_sha256"):
+        return None             # the truth of another data file (a pair torn by a kill)
     return data
 
 

@@ -32,6 +32,8 @@ from ..core.named_parameters import Parameter, Parameters
 from ..errors import UserError
 from ..io.designs import read_input_ranges
 from ..io.stored_results import read_stored_results
+from ..io.userfiles import read_bytes
+from ..io.yamlfile import MAX_BYTES
 from ..plugins import load_mechanism, registry
 from ..stages.calibration.rebuild import RESULTS_FORMAT
 from .commanding import Commander
@@ -218,11 +220,7 @@ def _build(stored, design, name, symbolic=None, calibrated=None):
             raise UserError(f"the recorded design does not build the mechanism {name!r} "
                             f"({exc.bare_message})", where) from None
     if symbolic is not None:
-        try:
-            text = Path(symbolic).read_bytes()
-        except OSError as exc:
-            raise UserError(f"cannot read the mechanism file ({exc.strerror or exc})",
-                            str(symbolic)) from None
+        text = read_bytes(symbolic, what="mechanism file", limit=MAX_BYTES)
         if hashlib.sha256(text).hexdigest() != digest:
             raise UserError(f"not the mechanism file these results were calibrated with (its SHA-256 "
                             f"differs from the recorded {digest[:12]}...)", str(symbolic))

@@ -37,6 +37,7 @@ from ..pipeline.schema import parse_pipeline
 from ..plugins import load_mechanism, registry
 from ..simulation import UnmodelledErrors, parse_quantity, simulate
 from . import metrics as M
+from .records import seal
 from .schema import DesignOverride, Simulate
 from .targets import target_set
 
@@ -65,7 +66,7 @@ def run_case(task: dict) -> str:
     except Exception as exc:                       # recorded; the rest of the study goes on
         record.update(metrics={}, vectors={}, verdict="error", error=describe(exc))
     record["run_time"] = time.perf_counter() - t0
-    return json.dumps(record, sort_keys=True, allow_nan=True)
+    return seal(record)
 
 
 def describe(exc: BaseException) -> str:

@@ -27,6 +27,8 @@ from pathlib import Path
 from .._version import __version__
 from ..errors import UserError
 from ..io.atomic import writable_target
+from ..io.userfiles import check_name, check_output, command_files
+from . import records as records_
 from .case import run_case
 from .dataset import study_dataset, write_dataset
 from .plan import Plan, load_study
@@ -95,8 +97,14 @@ def run_study(path, output=None, *, scheduler=None, workers=2, in_process=False,
     ------
     UserError
         A bad study file (naming the file, key and line), a scheduler that
-        does not answer, too many cases, an unwritable output.
+        does not answer, too many cases, an unwritable output, an output (or
+        its work folder) that is one of the files the study reads.
     """
+    with command_files():
+        return _run_study(path, output, scheduler, workers, in_process, progress)
+
+
+def _run_study(path, output, scheduler, workers, in_process, progress) -> StudyRun:
     t0 = time.perf_counter()
     if scheduler is not None and in_process:
         raise UserError("give --scheduler or --in-process, not both", key="--scheduler")
@@ -105,8 +113,11 @@ def run_study(path, output=None, *, scheduler=None, workers=2, in_process=False,
     plan = load_study(path, output)
     if not 1 <= int(workers) <= MAX_WORKERS:
         raise UserError(f"must be from 1 to {MAX_WORKERS}, got {workers}", key="--workers")
-    writable_target(plan.output)
+    key = "--output" if output is not None else "output"
+    check_name(plan.output, key=key, extra=len(plan.work.name) - len(plan.output.name))
+    writable_target(plan.output, key)
     work = plan.work
+    check_output(work, key, directory=True)
     if work.exists() and not work.is_dir():
         raise UserError("the work folder is a file: refusing to replace it", str(work))
     tasks, order = {}, []
@@ -114,7 +125,8 @@ def run_study(path, output=None, *, scheduler=None, workers=2, in_process=False,
         task = plan.task(overrides)
         order.append(task["key"])
         tasks.setdefault(task["key"], task)          # the same case twice runs once
-    records = {key: rec for key in tasks if (rec := _recorded(work, key)) is not None}
+    records = {key: rec for key in tasks
+               if (rec := records_.recorded(work, key, plan.metrics, __version__)) is not None}
     todo = [tasks[k] for k in tasks if k not in records]
     use_dask = not in_process and (scheduler is not None or dask_available())
     executor = "in-process" if todo else "nothing to run"
@@ -123,11 +135,18 @@ def run_study(path, output=None, *, scheduler=None, workers=2, in_process=False,
     done_now = [0]
 
     def finished(text: str):
-        rec = json.loads(text)
-        if rec.get("mechcal_version") != __version__:
-            raise UserError(f"a worker runs mechcal {rec.get('mechcal_version')}, this is {__version__}: "
+        try:
+            version = json.loads(text).get("mechcal_version")
+        except (ValueError, AttributeError):
+            version = None
+        if version != __version__:
+            raise UserError(f"a worker runs mechcal {version}, this is {__version__}: "
                             f"install the same version on the workers", key="--scheduler")
-        _write_record(work, rec["key"], text)
+        rec = records_.parse(text, None, plan.metrics, "a worker")
+        if rec["key"] not in tasks:
+            raise UserError("a worker returned the record of a case this study does not have",
+                            key="--scheduler")
+        records_.write(work, rec["key"], text)
         records[rec["key"]] = rec
         bar.update(1)
         done_now[0] += 1
@@ -147,28 +166,6 @@ def run_study(path, output=None, *, scheduler=None, workers=2, in_process=False,
     write_dataset(ds, plan.output)
     return StudyRun(ds, plan.output, plan.n_cases, len(tasks) - len(todo), len(todo),
                     ds.attrs["n_errors"], executor, time.perf_counter() - t0)
-
-
-def _write_record(work: Path, key: str, text: str) -> None:
-    """The case's record, renamed into place whole (no fsync: a record lost in a crash is run again)."""
-    try:
-        work.mkdir(parents=True, exist_ok=True)
-        tmp = work / f".{key}.{os.getpid()}.tmp"
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, work / f"{key}.json")
-    except OSError as exc:
-        raise UserError(f"cannot write the case's record: {exc.strerror or exc}", str(work)) from None
-
-
-def _recorded(work: Path, key: str):
-    """The case's record in the work folder, or None (missing or unreadable: run it again)."""
-    path = work / f"{key}.json"
-    try:
-        rec = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
-    ok = isinstance(rec, dict) and rec.get("key") == key and rec.get("mechcal_version") == __version__
-    return rec if ok else None
 
 
 class _NoBar:

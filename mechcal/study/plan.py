@@ -21,6 +21,7 @@ from .._version import __version__
 from ..errors import UserError
 from ..io import yamlfile
 from ..io.models import validate
+from ..io.userfiles import read_bytes
 from ..pipeline.schema import pipeline_model
 from ..plugins import registry
 from .case import PLACEHOLDER, mechanism_of
@@ -128,9 +129,11 @@ class Plan:
 
     def _digest(self, path: Path, where: str, key: str) -> str:
         if path not in self._digests:
-            if not path.is_file():
-                raise UserError(f"file not found: {path}", where, key=key)
-            self._digests[path] = hashlib.sha256(path.read_bytes()).hexdigest()
+            try:
+                raw = read_bytes(path)
+            except UserError as exc:
+                raise UserError(f"{exc.bare_message}: {path}", where, key=key) from None
+            self._digests[path] = hashlib.sha256(raw).hexdigest()
         return self._digests[path]
 
 

@@ -25,6 +25,10 @@ from pathlib import Path
 
 from ...errors import CacheWarning, UserError
 from ...io.atomic import atomic_write
+from ...io.userfiles import read_text
+
+#: The largest cached module read back (generated code of a large mechanism is a few MiB).
+_MAX_CODE_BYTES = 256 * 2**20
 
 #: Bump when the generated code changes shape, to invalidate old caches.
 GENERATOR_VERSION = "6"
@@ -89,9 +93,9 @@ def compiled_module(mech, generate) -> types.ModuleType:
 
 
 def _read_verified(path: Path) -> str | None:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError):
+    try:            # (a regular file, bounded: a pipe put in the cache is no hang)
+        text = read_text(path, what="cached code", limit=_MAX_CODE_BYTES, note=False)
+    except UserError:
         return None
     return verified(text)
 

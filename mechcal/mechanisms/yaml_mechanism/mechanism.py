@@ -19,8 +19,11 @@ import numpy as np
 from pydantic import AfterValidator, create_model
 
 from ...core.design import Design
+from ...errors import UserError
 from ...io.designs import check_options, load_design, options_of
 from ...io.models import Model
+from ...io.userfiles import read_bytes
+from ...io.yamlfile import MAX_BYTES
 from ..symbolic import SymbolicMechanism
 from . import expressions
 from .expressions import finite_real, to_sympy
@@ -128,9 +131,9 @@ def symbolic_mechanism_class(path) -> type[YamlMechanism]:
     """The mechanism class of a mechanism file (one per file content, reused)."""
     path = Path(path)
     try:
-        digest = hashlib.sha256(path.read_bytes()).hexdigest()
-    except OSError:
-        digest = None
+        digest = hashlib.sha256(read_bytes(path, what="mechanism file", limit=MAX_BYTES)).hexdigest()
+    except UserError:
+        digest = None           # read_mechanism_file says what is wrong
     key = (str(path.resolve()) if digest else str(path), digest)
     if digest is not None and key in _classes:
         return _classes[key]
