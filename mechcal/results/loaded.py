@@ -10,7 +10,9 @@ to and returns a :class:`LoadedResults` (docs/commands.md):
   (a mechanism file's text, whose SHA-256 must match the one recorded);
 * the rebuilt model must have the same parameters and reproduce the stored
   residuals at the calibration poses (a plugin whose model changed since the
-  run is refused, not silently used).
+  run, or an edited file, is refused, not silently used; nothing the file
+  lacks or adds skips the check), and the covariance must be one
+  (:mod:`mechcal.results.integrity`).
 
 Every refusal is a one-line :class:`~mechcal.errors.UserError`.
 """
@@ -26,7 +28,6 @@ from pathlib import Path
 import numpy as np
 
 from .._version import __version__
-from ..core import units as _units
 from ..core.design import Design
 from ..core.named_parameters import Parameter, Parameters
 from ..errors import UserError
@@ -37,11 +38,10 @@ from ..io.yamlfile import MAX_BYTES
 from ..plugins import load_mechanism, registry
 from ..stages.calibration.rebuild import RESULTS_FORMAT
 from .commanding import Commander
+from .integrity import MODEL_TOLERANCE, check_model, check_values  # noqa: F401  (MODEL_TOLERANCE: public)
 
 __all__ = ["load_results", "LoadedResults", "Parameter", "Parameters"]
 
-#: The stored residuals must be reproduced to this, relative to the size of the outputs.
-MODEL_TOLERANCE = 1e-9
 
 
 class LoadedResults(Commander):
@@ -134,6 +134,7 @@ def load_results(path, *, symbolic=None) -> LoadedResults:
         raise UserError("records no mechanism (attribute 'mechanism')", where)
     design = design_of(attrs, where)
     names = [str(n) for n in stored["parameter"]]
+    check_values(stored, len(names), where)
     d = np.asarray(stored["d"], float)
     _check_parameters_csv(stored, names, d)
     mechanism = _build(stored, design, name, symbolic, calibrated=d)
@@ -141,7 +142,7 @@ def load_results(path, *, symbolic=None) -> LoadedResults:
         raise UserError(f"the mechanism {name!r} built here has the parameters "
                         f"{', '.join(mechanism.parameter_names)}, the results "
                         f"{', '.join(names)}: not the model the results belong to", where)
-    _check_model(stored, mechanism, d, where)
+    check_model(stored, mechanism, d, where)
     se = np.asarray(stored["std_error"], float)
     notes = [str(n) for n in stored["std_error_note"]]
     units = [str(u) for u in stored["unit"]]
@@ -254,27 +255,6 @@ def _with_values(design, cls, stored, values):
     names = [str(n) for n in stored["parameter"]]
     return design.with_nominal(dict(zip(names, map(float, values))),
                                units={"length": cls.length_unit, "angle": cls.angle_unit})
-
-
-def _check_model(stored, mechanism, d, where):
-    """The rebuilt model must reproduce the stored residuals at the calibration poses."""
-    if "calibration_inputs" not in stored or "v_estimated" in stored:
-        return       # (self-calibration: the residuals depend on the poses' estimated outputs)
-    S, V = stored["calibration_inputs"], stored["calibration_outputs"]
-    attrs = stored.attrs
-    data_unit = {"length": attrs.get("length_unit", mechanism.length_unit),
-                 "angle": attrs.get("angle_unit", mechanism.angle_unit)}
-    fac = np.array([_units.factor(u, data_unit[k]) for k, u in
-                    zip(mechanism.constraint_kinds, mechanism.units_of(mechanism.constraint_kinds))])
-    with np.errstate(all="ignore"):
-        f, _ = mechanism.evaluate_f(d, S, V)
-    diff = np.abs(np.asarray(f) * fac - np.asarray(stored["residual"], float))
-    scale = 1.0 + float(np.nanmax(np.abs(V))) if V.size else 1.0
-    worst = float(np.nanmax(diff, initial=0.0)) if np.isfinite(diff).all() else float("inf")
-    if worst > MODEL_TOLERANCE * scale:
-        raise UserError(f"the mechanism {mechanism.name!r} built here does not reproduce the stored "
-                        f"residuals (off by up to {worst:.3g} {data_unit['length']}): its model changed "
-                        f"since mechcal {attrs.get('mechcal_version', '?')} wrote these results", where)
 
 
 def _compensation(stored):
