@@ -19,6 +19,7 @@ generators here (:func:`pin_plate`, :func:`grid`, ...) work on the others.
 from __future__ import annotations
 
 import functools
+import math
 import re
 from dataclasses import dataclass, fields
 from types import SimpleNamespace
@@ -30,10 +31,19 @@ from .core import targets as _targets
 from .core import units as _units
 from .core.data import Measurements
 from .core.kinematics import solve_true_inputs
-from .errors import UserError, describe_rows
+from .errors import DomainError, UserError, describe_rows
 
 __all__ = ["simulate", "Simulation", "UnmodelledErrors", "manufacturing_errors", "parse_quantity",
-           "solve_true_inputs", "grid", "lines", "pin_plate", "random_targets"]
+           "parse_level", "unmodelled_errors", "check_unmodelled", "solve_true_inputs", "grid", "lines",
+           "pin_plate", "random_targets", "MAX_POSES"]
+
+#: The most poses one simulated data set may have (``mechcal simulate``, a study's data sets): 10⁶
+#: poses are about 0.4 GB of work for the simulator and the calibration.
+MAX_POSES = 1_000_000
+#: The largest noise level or unmodelled amplitude (1 sigma): 1 m, 1 rad.  Larger is no measurement.
+MAX_LEVEL = {"length": ("m", 1.0), "angle": ("rad", 1.0)}
+#: The shortest pitch of a periodic unmodelled error: 1 um (a finer one is rounding noise over a travel).
+MIN_PITCH_UM = 1.0
 
 _QUANTITY = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([A-Za-z]+)\s*$")
 
@@ -48,6 +58,46 @@ def parse_quantity(text, kind: str, to_unit: str, where: str) -> float:
         raise UserError(f"expected a number with a {kind} unit (e.g. '2um'), got {text!r}", where)
     unit = _units.check_unit(m.group(2), kind, where)
     return float(m.group(1)) * _units.factor(unit, to_unit)
+
+
+def parse_level(text, kind: str, to_unit: str, where: str) -> float:
+    """A noise level or an error amplitude: :func:`parse_quantity`, >= 0 and at most :data:`MAX_LEVEL`."""
+    value = parse_quantity(text, kind, to_unit, where)
+    unit, most = MAX_LEVEL[kind]
+    if not (math.isfinite(value) and 0 <= value <= most * _units.factor(unit, to_unit)):
+        raise UserError(f"must be >= 0 and at most {most:g} {unit}, got {text!r}", where)
+    return value
+
+
+def unmodelled_errors(texts: dict, length_unit: str, prefix: str = "") -> "UnmodelledErrors":
+    """:class:`UnmodelledErrors` from quantities with units (``{"guide_bow": "8um", ...}``).
+
+    Amplitudes by :func:`parse_level`; pitches must be at least :data:`MIN_PITCH_UM` um.
+    ``prefix`` names where the keys are (``--`` for flags, ``unmodelled.`` in a study).
+    """
+    values = {}
+    for name, text in texts.items():
+        where = f"{prefix}{name.replace('_', '-') if prefix == '--' else name}"
+        if name.endswith("_pitch"):
+            value = parse_quantity(text, "length", length_unit, where)
+            least = MIN_PITCH_UM * _units.factor("um", length_unit)
+            if not (math.isfinite(value) and value >= least):
+                raise UserError(f"must be at least {MIN_PITCH_UM:g} um (a finer period is rounding noise "
+                                f"over the travel), got {text!r}", where)
+        else:
+            value = parse_level(text, "length", length_unit, where)
+        values[name] = value
+    return UnmodelledErrors(**values)
+
+
+def check_unmodelled(mechanism, unmodelled) -> None:
+    """The mechanism models every active unmodelled error (its ``unmodelled_supported``)."""
+    active = unmodelled.active if unmodelled is not None else ()
+    supported = tuple(getattr(mechanism, "unmodelled_supported", ()))
+    missing = [a for a in active if a not in supported]
+    if missing:
+        raise UserError(f"mechanism {mechanism.name} does not support the unmodelled error "
+                        f"{missing[0]!r} (it supports: {', '.join(supported) or 'none'})")
 
 
 def _commanded(fn):
@@ -272,12 +322,7 @@ def simulate(mechanism, targets, *, noise=0.0, encoder_noise=0.0, machine_seed=0
                             f"{describe_rows(np.unique(rows))} (only {', '.join(derived) or 'none'} "
                             f"may be NaN)")
     active = unmodelled.active if unmodelled is not None else ()
-    if active:
-        supported = tuple(getattr(mechanism, "unmodelled_supported", ()))
-        missing = [a for a in active if a not in supported]
-        if missing:
-            raise UserError(f"mechanism {mechanism.name} does not support the unmodelled error "
-                            f"{missing[0]!r} (it supports: {', '.join(supported) or 'none'})")
+    check_unmodelled(mechanism, unmodelled)
     if line is not None:
         line = np.asarray(line).astype(str)
         if line.shape != (len(targets),):
@@ -299,13 +344,23 @@ def simulate(mechanism, targets, *, noise=0.0, encoder_noise=0.0, machine_seed=0
         S_read = S_true
     free = ~np.isfinite(targets)
     if free.any():                     # the readings the true machine gives at the targets
-        reached = (mechanism.forward_unmodelled(d_true, S_true, machine, play) if active
-                   else mechanism.forward(d_true, S_true))
+        with np.errstate(all="ignore"):
+            reached = (mechanism.forward_unmodelled(d_true, S_true, machine, play) if active
+                       else mechanism.forward(d_true, S_true))
         targets[free] = reached[free]
+        lost = np.flatnonzero(~np.isfinite(targets).all(axis=1))
+        if lost.size:
+            raise DomainError(f"the true machine has no forward solution at {lost.size} of the given "
+                              f"poses (rows {describe_rows(lost)})", lost)
     rng = np.random.default_rng(seed)
-    V_meas = targets + rng.normal(0.0, noise, targets.shape) if np.any(noise) else targets.copy()
-    S_meas = (S_read + rng.normal(0.0, encoder_noise, S_true.shape) if np.any(encoder_noise)
-              else S_read.copy())
+    with np.errstate(all="ignore"):
+        V_meas = targets + rng.normal(0.0, noise, targets.shape) if np.any(noise) else targets.copy()
+        S_meas = (S_read + rng.normal(0.0, encoder_noise, S_true.shape) if np.any(encoder_noise)
+                  else S_read.copy())
+    for label, values in (("outputs", V_meas), ("inputs", S_meas)):
+        if not np.isfinite(values).all():
+            raise UserError(f"the simulated {label} are not all finite numbers (a noise level too large "
+                            f"for floating point?)")
     V_meas[:, [mechanism.output_names.index(n) for n in absent]] = np.nan
     data = Measurements(S_meas, V_meas, np.arange(len(targets)), mechanism.length_unit,
                         mechanism.angle_unit, "<simulated>", "", line, unmeasured=absent)

@@ -82,19 +82,14 @@ def _simulate(args) -> int:
         raise UserError("empty: give a file name", "--output")
     mech = _mechanism(args, load_mechanism)
     L = mech.length_unit
-    noise = simmod.parse_quantity(args.noise, "length", L, "--noise")
-    angle_noise = simmod.parse_quantity(args.angle_noise, "angle", mech.angle_unit, "--angle-noise")
+    # Every level is checked, also one this machine has no channel for (--angle-noise without angles).
+    noise = simmod.parse_level(args.noise, "length", L, "--noise")
+    angle_noise = simmod.parse_level(args.angle_noise, "angle", mech.angle_unit, "--angle-noise")
     enc, enc_unit = _input_noise(mech, args.encoder_noise)
     unmeasured = _unmeasured(mech, args.unmeasured)
-    unmodelled = {}
-    for name in ("guide_bow", "guide_wave", "guide_wave_pitch", "drive_error", "drive_pitch", "joint_play"):
-        flag = "--" + name.replace("_", "-")
-        value = simmod.parse_quantity(getattr(args, name), "length", L, flag)
-        pitch = name.endswith("_pitch")
-        if not np.isfinite(value) or (value <= 0 if pitch else value < 0):
-            raise UserError(f"must be {'> 0' if pitch else '>= 0'}, got {getattr(args, name)!r}", flag)
-        unmodelled[name] = value
-    unmodelled = simmod.UnmodelledErrors(**unmodelled)
+    unmodelled = simmod.unmodelled_errors(
+        {name: getattr(args, name) for name in ("guide_bow", "guide_wave", "guide_wave_pitch", "drive_error",
+                                                "drive_pitch", "joint_play")}, L, "--")
     plate = mech.design.extras.get("pin_plate") or {}
     xr = args.x or plate.get("x")
     yr = args.y or plate.get("y")
@@ -192,6 +187,7 @@ def _from_file(mech, args):
     """
     import numpy as np
 
+    from .. import simulation as simmod
     from ..io.targets import read_columns
 
     if args.inputs is not None and args.targets is not None:
@@ -203,6 +199,8 @@ def _from_file(mech, args):
                     else f"{', '.join(TARGET_KINDS)} or a CSV file of targets")
         raise UserError(f"file not found: {path} (expected {expected})", flag)
     cols = read_columns(path, mech, which)
+    if len(cols.values) > simmod.MAX_POSES:
+        raise UserError(f"{len(cols.values)} poses; at most {simmod.MAX_POSES} in one simulation", str(path))
     poses = np.arange(len(cols.values)) if cols.pose is None else cols.pose
     spec = {"kind": f"{which} file", "file": str(path), "sha256": cols.sha256}
     if which == "inputs":
@@ -285,12 +283,10 @@ def _random_inputs(mech, args):
     return S, spec
 
 
-#: The most poses one simulation may make (a bound on what the command line can be asked to compute).
-MAX_POSES = 10_000_000
-
-
 def _check_counts(args) -> None:
     """Seeds are non-negative integers; pose counts positive and bounded; ranges finite."""
+    from ..simulation import MAX_POSES
+
     for flag in ("machine_seed", "seed"):
         if getattr(args, flag) < 0:
             raise UserError(f"must be an integer >= 0, got {getattr(args, flag)}",
@@ -312,13 +308,13 @@ def _input_noise(mech, text):
 
     kinds = set(mech.input_kinds)
     if len(kinds) != 1:
-        value = simmod.parse_quantity(text, "length", mech.length_unit, "--encoder-noise")
+        value = simmod.parse_level(text, "length", mech.length_unit, "--encoder-noise")
         if value:
             raise UserError(f"--encoder-noise: {mech.name} has inputs of kinds "
                             f"{', '.join(sorted(kinds))}; one noise level cannot serve both")
         return 0.0, mech.length_unit
     kind = kinds.pop()
     unit = mech.length_unit if kind == "length" else mech.angle_unit
-    return simmod.parse_quantity(text, kind, unit, "--encoder-noise"), unit
+    return simmod.parse_level(text, kind, unit, "--encoder-noise"), unit
 
 

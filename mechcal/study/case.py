@@ -21,6 +21,7 @@ import tempfile
 import time
 import warnings
 from collections import OrderedDict
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -30,12 +31,12 @@ from .._version import __version__
 from ..core.identifiability import identifiable_subset
 from ..core.observability import candidates_from_targets
 from ..core.parameters import resolve_free
-from ..errors import UserError
+from ..errors import DomainError, GrossError, UserError
 from ..io.measurements import measurements_csv
 from ..pipeline.run import prepare, run_stages
 from ..pipeline.schema import parse_pipeline
 from ..plugins import load_mechanism, registry
-from ..simulation import UnmodelledErrors, parse_quantity, simulate
+from ..simulation import UnmodelledErrors, check_unmodelled, parse_level, simulate, unmodelled_errors
 from . import metrics as M
 from .records import seal
 from .schema import DesignOverride, Simulate
@@ -124,10 +125,10 @@ def mechanism_of(spec: dict, pipeline_base: Path, override: DesignOverride | Non
 
 def _noise(mech, spec, default):
     """Output noise per channel (mechanism units): lengths ``noise``, angles ``angle_noise``."""
-    noise = parse_quantity(spec.noise if spec.noise is not None else default.noise, "length",
-                           mech.length_unit, "noise")
-    angle = parse_quantity(spec.angle_noise if spec.angle_noise is not None else default.angle_noise,
-                           "angle", mech.angle_unit, "angle_noise")
+    noise = parse_level(spec.noise if spec.noise is not None else default.noise, "length",
+                        mech.length_unit, "noise")
+    angle = parse_level(spec.angle_noise if spec.angle_noise is not None else default.angle_noise,
+                        "angle", mech.angle_unit, "angle_noise")
     levels = [noise if k == "length" else angle for k in mech.output_kinds]
     return levels[0] if len(set(levels)) == 1 else levels      # one level: the streams of the CLI
 
@@ -135,13 +136,13 @@ def _noise(mech, spec, default):
 def _encoder_noise(mech, text):
     kinds = set(mech.input_kinds)
     if len(kinds) != 1:
-        if parse_quantity(text, "length", mech.length_unit, "encoder_noise"):
+        if parse_level(text, "length", mech.length_unit, "encoder_noise"):
             raise UserError(f"{mech.name} has inputs of kinds {', '.join(sorted(kinds))}; one noise "
                             f"level cannot serve both", key="simulate.encoder_noise")
         return 0.0
     kind = kinds.pop()
-    return parse_quantity(text, kind, mech.length_unit if kind == "length" else mech.angle_unit,
-                          "encoder_noise")
+    return parse_level(text, kind, mech.length_unit if kind == "length" else mech.angle_unit,
+                       "encoder_noise")
 
 
 def _unmodelled(mech, spec):
@@ -149,63 +150,126 @@ def _unmodelled(mech, spec):
         return None
     if spec == "suggested":
         return UnmodelledErrors.suggested(mech.length_unit)
-    return UnmodelledErrors(**{k: parse_quantity(v, "length", mech.length_unit, f"unmodelled.{k}")
-                               for k, v in spec.model_dump().items()})
+    return unmodelled_errors(spec.model_dump(), mech.length_unit, "unmodelled.")
+
+
+@dataclass
+class _Setup:
+    """A case's settings, built and checked: everything before a machine is simulated."""
+
+    names: tuple
+    pipe: object
+    spec: Simulate
+    mech: object
+    design_map: dict | None
+    sets: dict                  # "simulate", "simulate.selection", "simulate.validation" -> (targets, lines)
+    noise: dict                 # the same keys (calibration, selection) -> output noise levels
+    common: dict                # encoder noise, machine seed, unmodelled errors
+
+
+def _setup(task: dict) -> _Setup:
+    """The case's models, mechanism, target sets (bounded before they are made) and noise levels."""
+    pipe = checked_pipeline(task["pipeline"])
+    spec = Simulate.model_validate(task["simulate"])
+    override = DesignOverride.model_validate(task["design"]) if task["design"] else None
+    pipeline_base, study_base = Path(task["pipeline_base"]), Path(task["study_base"])
+    mech, design_map = mechanism_of(pipe.mechanism.model_dump(), pipeline_base, override)
+    sets, noise = {}, {}
+    for key, sub in (("simulate", spec), ("simulate.selection", spec.selection),
+                     ("simulate.validation", spec.validation)):
+        if sub is not None:
+            sets[key] = target_set(mech, sub, study_base, key)
+            if key != "simulate.validation":
+                noise[key] = _noise(mech, sub, spec)
+    unmodelled = _unmodelled(mech, spec.unmodelled)
+    check_unmodelled(mech, unmodelled)
+    common = dict(encoder_noise=_encoder_noise(mech, spec.encoder_noise), machine_seed=spec.machine_seed,
+                  unmodelled=unmodelled)
+    return _Setup(tuple(task["metrics"]), pipe, spec, mech, design_map, sets, noise, common)
+
+
+def _prepared(task: dict, s: _Setup, tmp: Path, data: dict):
+    """The case's pipeline prepared (as ``mechcal run`` prepares it) on ``data`` ({"calibration": ...})."""
+    raw = copy.deepcopy(task["pipeline"])
+    raw.pop("output", None)
+    mspec = raw["mechanism"]
+    pipeline_base = Path(task["pipeline_base"])
+    for key in ("symbolic", "design"):
+        if mspec.get(key):
+            mspec[key] = str(pipeline_base / mspec[key])
+    if s.design_map is not None:
+        (tmp / "design.yaml").write_text(yaml.safe_dump(s.design_map, sort_keys=False))
+        mspec["design"] = str(tmp / "design.yaml")
+    raw["data"] = {}
+    for name, measurements in data.items():
+        text = measurements_csv(s.mech, measurements, "simulated by mechcal study")
+        (tmp / f"{name}.csv").write_bytes(text)
+        raw["data"][name] = str(tmp / f"{name}.csv")
+    return prepare(raw, quiet=True)
+
+
+#: The most poses of a data set that :func:`check_task` takes (the checks are of the settings).
+CHECK_POSES = 500
+
+
+def check_task(task: dict) -> None:
+    """Everything a case checks before it simulates, on the nominal machine (raises as the case would).
+
+    The same models and functions as :func:`evaluate`: the pipeline, ``simulate:``
+    and ``design:`` blocks, the mechanism with its design, the target sets and
+    noise levels, then the pipeline prepared (every stage's ``check``) on
+    data that the nominal machine gives at (at most :data:`CHECK_POSES` of) the
+    targets.  Errors that depend on the simulated data (poses outside the
+    domain, gross errors) are the case's to record, not the settings'.
+    """
+    s = _setup(task)
+    if "fit" not in M.needs_of(s.names):
+        return
+    data = {}
+    for name, key in (("calibration", "simulate"), ("selection", "simulate.selection")):
+        if key in s.sets:
+            targets, _ = s.sets[key]
+            keep = np.unique(np.linspace(0, len(targets) - 1, min(len(targets), CHECK_POSES)).astype(int))
+            try:
+                data[name] = candidates_from_targets(s.mech, targets[keep], source=f"<{key} targets>")
+            except DomainError:
+                return                   # targets the nominal machine cannot reach: the case says so
+    with tempfile.TemporaryDirectory(prefix="mechcal-check-") as tmp:
+        try:
+            _prepared(task, s, Path(tmp), data)
+        except (DomainError, GrossError):
+            pass
 
 
 def evaluate(task: dict) -> dict:
     """The case's ``metrics``, ``vectors`` and ``verdict`` (raises where the case cannot run)."""
-    names = tuple(task["metrics"])
-    pipe = checked_pipeline(task["pipeline"])
-    sim_spec = Simulate.model_validate(task["simulate"])
-    override = DesignOverride.model_validate(task["design"]) if task["design"] else None
-    pipeline_base, study_base = Path(task["pipeline_base"]), Path(task["study_base"])
-    mech, design_map = mechanism_of(pipe.mechanism.model_dump(), pipeline_base, override)
-    cal_targets, cal_lines = target_set(mech, sim_spec, study_base, "simulate")
-    val_targets = None
-    if sim_spec.validation is not None:
-        val_targets, _ = target_set(mech, sim_spec.validation, study_base, "simulate.validation")
+    s = _setup(task)
+    mech, names, spec = s.mech, s.names, s.spec
+    cal_targets, cal_lines = s.sets["simulate"]
+    val_targets = s.sets.get("simulate.validation", (None, None))[0]
     needs = M.needs_of(names)
-    sigma = pipe.weights.sigma if pipe.weights is not None and pipe.weights.sigma else None
+    sigma = s.pipe.weights.sigma if s.pipe.weights is not None and s.pipe.weights.sigma else None
     out = {"metrics": {}, "vectors": {}, "verdict": "no fit"}
     if "design" in needs:
-        free_names = _free_at_design(mech, cal_targets, pipe, sigma)
+        free_names = _free_at_design(mech, cal_targets, s.pipe, sigma)
         out["metrics"].update(M.design_metrics(mech, names, cal_targets, val_targets, free_names, sigma))
     if not needs & {"machine", "fit"}:
         return out
-    unmodelled = _unmodelled(mech, sim_spec.unmodelled)
-    common = dict(encoder_noise=_encoder_noise(mech, sim_spec.encoder_noise),
-                  machine_seed=sim_spec.machine_seed, unmodelled=unmodelled)
     truth = None
     if val_targets is not None:
-        truth = simulate(mech, val_targets, noise=0.0, seed=sim_spec.validation.seed,
-                         **{**common, "encoder_noise": 0.0})
+        truth = simulate(mech, val_targets, noise=0.0, seed=spec.validation.seed,
+                         **{**s.common, "encoder_noise": 0.0})
         out["metrics"].update(M.machine_metrics(mech, names, truth))
     if "fit" not in needs:
         return out
-    cal = simulate(mech, cal_targets, noise=_noise(mech, sim_spec, sim_spec), seed=sim_spec.seed,
-                   line=cal_lines, **common)
+    cal = simulate(mech, cal_targets, noise=s.noise["simulate"], seed=spec.seed, line=cal_lines, **s.common)
+    data = {"calibration": cal.data}
+    if spec.selection is not None:
+        sel_targets, sel_lines = s.sets["simulate.selection"]
+        data["selection"] = simulate(mech, sel_targets, noise=s.noise["simulate.selection"],
+                                     seed=spec.selection.seed, line=sel_lines, **s.common).data
     with tempfile.TemporaryDirectory(prefix="mechcal-case-") as tmp:
-        tmp = Path(tmp)
-        raw = copy.deepcopy(task["pipeline"])
-        raw.pop("output", None)
-        mspec = raw["mechanism"]
-        for key in ("symbolic", "design"):
-            if mspec.get(key):
-                mspec[key] = str(pipeline_base / mspec[key])
-        if design_map is not None:
-            (tmp / "design.yaml").write_text(yaml.safe_dump(design_map, sort_keys=False))
-            mspec["design"] = str(tmp / "design.yaml")
-        (tmp / "calibration.csv").write_bytes(measurements_csv(mech, cal.data, "simulated by mechcal study"))
-        raw["data"] = {"calibration": str(tmp / "calibration.csv")}
-        if sim_spec.selection is not None:
-            sel_targets, sel_lines = target_set(mech, sim_spec.selection, study_base, "simulate.selection")
-            sel = simulate(mech, sel_targets, noise=_noise(mech, sim_spec.selection, sim_spec),
-                           seed=sim_spec.selection.seed, line=sel_lines, **common)
-            (tmp / "selection.csv").write_bytes(measurements_csv(mech, sel.data))
-            raw["data"]["selection"] = str(tmp / "selection.csv")
-        prep = prepare(raw, quiet=True)
-        result, _ = run_stages(prep)
+        result, _ = run_stages(_prepared(task, s, Path(tmp), data))
     scalars, vectors = M.fit_metrics(mech, names, result, cal.d_true, truth)
     out["metrics"].update(scalars)
     out["vectors"] = vectors

@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,9 +33,8 @@ from . import records as records_
 from .case import run_case
 from .dataset import study_dataset, write_dataset
 from .plan import Plan, load_study
+from .scheduler import CONNECT_TIMEOUT, check_address, connect  # noqa: F401  (CONNECT_TIMEOUT: public)
 
-#: Seconds to wait for a Dask scheduler to answer.
-CONNECT_TIMEOUT = 3
 #: Most local worker processes.
 MAX_WORKERS = 64
 #: Test hook: exit the process (as a kill would) after this many cases are recorded.
@@ -110,6 +110,8 @@ def _run_study(path, output, scheduler, workers, in_process, progress) -> StudyR
         raise UserError("give --scheduler or --in-process, not both", key="--scheduler")
     if scheduler is not None and not dask_available():
         raise UserError('--scheduler needs Dask: pip install "mechcal[dask]"', key="--scheduler")
+    if scheduler is not None:
+        check_address(scheduler)                 # before the study is read: a typo is said at once
     plan = load_study(path, output)
     if not 1 <= int(workers) <= MAX_WORKERS:
         raise UserError(f"must be from 1 to {MAX_WORKERS}, got {workers}", key="--workers")
@@ -186,39 +188,22 @@ def _progress(total, initial, progress):
     return tqdm(total=total, initial=initial, unit="case", desc="study", file=sys.stderr, smoothing=0.1)
 
 
-def _check_address(address: str) -> None:
-    """A Dask address (``tcp://host:port``, ``host:port``, ``tls://...``): else a one-line error."""
-    from distributed.comm.addressing import parse_address, parse_host_port
-
-    try:
-        protocol, location = parse_address(address)
-        if protocol in ("tcp", "tls"):
-            host, _ = parse_host_port(location, 8786)
-            if not host or any(c.isspace() for c in host):
-                raise ValueError(address)
-    except (ValueError, TypeError):
-        raise UserError(f"not a scheduler address: {address!r} (e.g. tcp://127.0.0.1:8786)",
-                        key="--scheduler") from None
-
-
 def _run_dask(tasks, finished, scheduler, workers) -> str:
     """Run ``tasks`` on Dask, calling ``finished(record)`` as each completes; the executor's name."""
     import logging
 
     from distributed import Client, LocalCluster, as_completed
 
-    cluster = None
+    cluster = scratch = None
     if scheduler is not None:
-        _check_address(scheduler)
-        try:
-            client = Client(scheduler, timeout=CONNECT_TIMEOUT, set_as_default=False)
-        except (OSError, TimeoutError) as exc:
-            raise UserError(f"the Dask scheduler {scheduler!r} does not answer (waited {CONNECT_TIMEOUT} s: "
-                            f"{type(exc).__name__})", key="--scheduler") from None
+        client = connect(scheduler)
         name = f"scheduler {scheduler}"
     else:
+        # The workers' scratch folder (their locks, spilled data) is the study's, removed with it.
+        scratch = tempfile.TemporaryDirectory(prefix="mechcal-dask-", ignore_cleanup_errors=True)
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                               dashboard_address=None, silence_logs=logging.ERROR)
+                               dashboard_address=None, silence_logs=logging.ERROR,
+                               local_directory=scratch.name)
         client = Client(cluster, set_as_default=False)
         name = f"LocalCluster ({workers} worker{'s' if workers > 1 else ''})"
     failed = []
@@ -244,6 +229,8 @@ def _run_dask(tasks, finished, scheduler, workers) -> str:
         client.close()
         if cluster is not None:
             cluster.close()
+        if scratch is not None:
+            scratch.cleanup()
     if failed:
         raise UserError(f"{len(failed)} case(s) could not run on the cluster (first: {failed[0]}); the "
                         f"finished cases are kept: run the study again to retry them")

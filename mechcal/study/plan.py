@@ -24,7 +24,7 @@ from ..io.models import validate
 from ..io.userfiles import read_bytes
 from ..pipeline.schema import pipeline_model
 from ..plugins import registry
-from .case import PLACEHOLDER, mechanism_of
+from .case import PLACEHOLDER, check_task, mechanism_of
 from .grid import FORBIDDEN, STUDY_ROOTS, Axis, apply, parse_axes
 from .metrics import METRICS, NEEDS_VALIDATION
 from .schema import TARGET_KINDS, DesignOverride, Simulate, Study
@@ -177,7 +177,39 @@ def load_study(path, output=None) -> Plan:
     plan = Plan(where, doc.sha256, folder, trees, pwhere, psha, pbase, axes, metrics, out,
                 study.description or "")
     plan.task([])                   # the files every case reads exist (a missing one is named here)
+    _check_cases(plan, where, doc)
     return plan
+
+
+def _check_cases(plan: Plan, where, doc) -> None:
+    """The base, then every value of every axis applied alone to it, through a case's own checks.
+
+    :func:`mechcal.study.case.check_task` builds what the case builds (the
+    mechanism, its design, the target sets, the noise levels, the pipeline
+    prepared on the nominal machine's data), so that a value a case would
+    refuse is refused here, with the axis and the value, before anything runs.
+    """
+    try:
+        check_task(plan.task([]))
+    except UserError as exc:
+        raise UserError(_inner(exc), where) from None
+    for axis in plan.axes:
+        for k in range(axis.size):
+            try:
+                check_task(plan.task(axis.overrides(k)))
+            except UserError as exc:
+                key = axis.keys[0] if axis.labels is None else axis.name
+                value = axis.labels[k] if axis.labels is not None else axis.columns[0][k]
+                what = "value" if axis.labels is None else "label"
+                raise UserError(f"{what} {value!r}: {_inner(exc)}", where, key=f"axes.{key}",
+                                line=axis.line) from None
+
+
+def _inner(exc: UserError) -> str:
+    """A case's error as a clause: its file (where it is a real one), key and message."""
+    parts = [p for p in (exc.where, exc.key) if p and not str(p).startswith("<")]
+    text = ": ".join([*parts, exc.bare_message])
+    return text if exc.line is None else f"{text} (line {exc.line})"
 
 
 def _metrics(names, where, doc) -> tuple:

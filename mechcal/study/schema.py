@@ -11,24 +11,22 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import AfterValidator, Field
+from pydantic import AfterValidator, Field, model_validator
 
 from ..errors import UserError
 from ..io.models import Model, show
-from ..simulation import parse_quantity
+from ..simulation import MAX_POSES, parse_level, parse_quantity
 
 #: The most cases one study may have (a bound on what a study file can make mechcal compute).
 MAX_CASES = 100_000
-#: The most poses one simulated data set of a case may have.
-MAX_POSES = 1_000_000
 #: The built-in kinds of target set; anything else is a CSV file of targets.
 TARGET_KINDS = ("pin_plate", "grid", "random", "lines")
 
 
-def _checked_quantity(value, kind):
+def _checked_quantity(value, kind, parse=parse_quantity):
     """``value`` if it is a number with a unit of ``kind`` (the simulator's words otherwise)."""
     try:
-        parse_quantity(value, kind, "mm" if kind == "length" else "rad", "value")
+        parse(value, kind, "mm" if kind == "length" else "rad", "value")
     except UserError as exc:
         raise ValueError(exc.bare_message) from None
     return value
@@ -36,8 +34,12 @@ def _checked_quantity(value, kind):
 
 #: A length with its unit (``2um``; ``0`` needs none).
 Length = Annotated[Union[str, int, float], AfterValidator(lambda v: _checked_quantity(v, "length"))]
-#: An angle with its unit (``5urad``).
-Angle = Annotated[Union[str, int, float], AfterValidator(lambda v: _checked_quantity(v, "angle"))]
+#: A noise level or an amplitude: a length >= 0, bounded (:func:`mechcal.simulation.parse_level`).
+Level = Annotated[Union[str, int, float],
+                  AfterValidator(lambda v: _checked_quantity(v, "length", parse_level))]
+#: An angle noise level with its unit (``5urad``), >= 0, bounded.
+AngleLevel = Annotated[Union[str, int, float],
+                       AfterValidator(lambda v: _checked_quantity(v, "angle", parse_level))]
 
 
 def _pair(value):
@@ -72,24 +74,31 @@ class TargetSet(Model):
     lines_v: int = Field(3, ge=0, le=10_000)
     line_points: int = Field(40, ge=2, le=MAX_POSES)
     seed: int = Field(0, ge=0)
-    noise: Length | None = None
-    angle_noise: Angle | None = None
+    noise: Level | None = None
+    angle_noise: AngleLevel | None = None
 
     def n_poses(self) -> int | None:
         """Poses this set asks for (None: the pin plate's or a file's, known once loaded)."""
         return {"grid": self.nx * self.ny, "random": self.count,
                 "lines": (self.lines_h + self.lines_v) * self.line_points}.get(self.targets)
 
+    @model_validator(mode="after")
+    def _bounded(self):
+        n = self.n_poses()
+        if n is not None and n > MAX_POSES:
+            raise ValueError(f"{self.targets}: {n} poses; at most {MAX_POSES} per data set")
+        return self
+
 
 class Unmodelled(Model):
     """Errors of the true machine the model lacks (:class:`mechcal.simulation.UnmodelledErrors`)."""
 
-    guide_bow: Length = 0
-    guide_wave: Length = 0
+    guide_bow: Level = 0
+    guide_wave: Level = 0
     guide_wave_pitch: Length = "200mm"
-    drive_error: Length = 0
+    drive_error: Level = 0
     drive_pitch: Length = "25mm"
-    joint_play: Length = 0
+    joint_play: Level = 0
 
 
 class Simulate(TargetSet):
@@ -102,8 +111,8 @@ class Simulate(TargetSet):
     """
 
     machine_seed: int = Field(0, ge=0)
-    noise: Length = "2um"
-    angle_noise: Angle = "5urad"
+    noise: Level = "2um"
+    angle_noise: AngleLevel = "5urad"
     encoder_noise: Union[str, int, float] = 0
     unmodelled: Union[Literal["suggested"], Unmodelled, None] = None
     selection: TargetSet | None = None
