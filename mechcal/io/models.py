@@ -12,7 +12,7 @@ import difflib
 import reprlib
 from typing import Any, Sequence
 
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import BaseModel, BeforeValidator, ConfigDict, ValidationError
 
 from ..errors import UserError
 
@@ -29,6 +29,15 @@ def show(value) -> str:
     """A short ``repr`` of a user's value (bounded: values may be huge)."""
     text = _repr.repr(value)
     return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _not_bool(value):
+    """true/false as the words they are: Python counts True as 1, a number setting does not."""
+    return str(value).lower() if isinstance(value, bool) else value
+
+
+#: ``Annotated[Literal[1, -1], NotBool]``: a number choice that ``true`` is not one of.
+NotBool = BeforeValidator(_not_bool)
 
 
 class Model(BaseModel):

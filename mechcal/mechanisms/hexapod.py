@@ -54,7 +54,7 @@ for :meth:`Hexapod.random_poses`), all in the design's units.
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
 
@@ -62,7 +62,7 @@ from ..core import units as _units
 from ..errors import UserError
 from ..hookspecs import hookimpl
 from ..io.designs import FiniteFloat, Range, options_of, packaged_design
-from ..io.models import Model
+from ..io.models import Model, NotBool
 from .symbolic import SymbolicMechanism
 
 POSE = ("x", "y", "z", "phi_x", "phi_y", "phi_z")
@@ -145,7 +145,7 @@ class HexapodOptions(Model):
     """Design options of the hexapod."""
 
     #: 7 adds the measuring leg (a redundant sensor, for self-calibration).
-    legs: Literal[6, 7] = 6
+    legs: Annotated[Literal[6, 7], NotBool] = 6
     #: Nominal values of the seventh leg where ``nominal`` lacks them.
     leg7: dict[str, FiniteFloat] | None = None
     home: Home | None = None

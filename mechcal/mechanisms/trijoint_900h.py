@@ -62,7 +62,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 from types import SimpleNamespace
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
 
@@ -70,7 +70,7 @@ from ..core.targets import pin_plate
 from ..errors import DomainError, UserError, describe_rows
 from ..hookspecs import hookimpl
 from ..io.designs import FiniteFloat, options_of, packaged_design
-from ..io.models import Model
+from ..io.models import Model, NotBool
 from .symbolic import SymbolicMechanism
 
 PARAMETERS = ("x1P2", "y1P2", "x1P5", "y1P5", "beta2", "beta5", "l3", "l4", "x4V", "y4V")
@@ -82,7 +82,7 @@ class TrijointOptions(Model):
     """Design options of the Trijoint 900H."""
 
     #: The sign of gamma: the branch of the arm triangle the machine works on.
-    assembly_mode: Literal[1, -1] = 1
+    assembly_mode: Annotated[Literal[1, -1], NotBool] = 1
     #: ``O54``: an angle encoder on the joint between carriage 5 and arm 4 (self-calibration).
     encoder: Literal["none", "O54"] = "none"
     #: Nominal zero offset ``e54`` of that encoder (design angle unit) where ``nominal`` lacks it.

@@ -101,14 +101,21 @@ def _grid_axes(loaded, box, spacing, nodes):
         raise UserError("give the grid's spacing or its number of nodes per axis (one of the two)",
                         key="--spacing")
     if nodes is not None:
+        if any(int(k) > MAX_NODES for k in nodes):       # (before numpy's integers overflow)
+            raise UserError(f"{max(nodes)} nodes on an axis: at most {MAX_NODES} in all", key="--nodes")
         counts = np.broadcast_to(np.asarray(nodes, int), (len(cols),))
         if (counts < 2).any():
             raise UserError("at least 2 nodes per axis", key="--nodes")
     else:
-        if not spacing > 0:
-            raise UserError(f"the spacing must be > 0, got {spacing!r}", key="--spacing")
+        if not (np.isfinite(spacing) and spacing > 0):
+            raise UserError(f"the spacing must be a finite number > 0, got {spacing!r}", key="--spacing")
         # The regular nodes, and the range's end where the spacing does not divide it.
         steps = (box[:, 1] - box[:, 0]) / spacing
+        with np.errstate(over="ignore"):
+            total = float(np.prod(np.floor(steps + 1e-9) + 2))     # counted in floats first (no overflow)
+        if not np.isfinite(total) or total > MAX_NODES:
+            raise UserError(f"a spacing of {spacing!r} makes {total:.3g} nodes: at most {MAX_NODES} "
+                            f"(a larger spacing)", key="--spacing")
         counts = np.floor(steps + 1e-9).astype(int) + 1 + (steps - np.floor(steps + 1e-9) > 1e-9)
     if float(np.prod(counts.astype(float))) > MAX_NODES:
         raise UserError(f"{' x '.join(map(str, counts))} nodes: at most {MAX_NODES} (a larger spacing)",

@@ -30,6 +30,8 @@ MAX_DEPTH = 200
 #: Longest integer literal (digits) and largest integer power of an exact number.
 MAX_DIGITS = 30
 MAX_POWER = 64
+#: Largest exact number a power may make (bits: about 10^300, the floating-point range).
+MAX_EXACT_BITS = 1024
 #: Largest sympy expression (operations) an expression, or the model built from it, may grow to.
 MAX_OPERATIONS = 200_000
 
@@ -284,8 +286,12 @@ def to_sympy(tree: ast.Expression, env: dict):
             if op is ast.Div:
                 return a / b
             if op is ast.Pow:
-                # An exact number to a large integer power would be computed exactly (slowly).
-                if isinstance(a, sp.Rational) and isinstance(b, sp.Integer) and abs(int(b)) > MAX_POWER:
+                # An exact number to an integer power is computed exactly: bounded by the power
+                # (MAX_POWER) and by the size of the result (MAX_EXACT_BITS; a tower of powers
+                # ((2**64)**64)**64... grows doubly exponentially), else in floating point, where
+                # a result beyond the floating-point range is refused by finite_real.
+                if isinstance(a, sp.Rational) and isinstance(b, sp.Integer) and \
+                        (abs(int(b)) > MAX_POWER or _exact_bits(a) * abs(int(b)) > MAX_EXACT_BITS):
                     a = sp.Float(a)
                 return a**b
         elif isinstance(node, ast.UnaryOp):
@@ -301,6 +307,11 @@ def to_sympy(tree: ast.Expression, env: dict):
         raise AssertionError(f"unchecked node {type(node).__name__}")   # _check rejects it first
 
     return build(tree.body)
+
+
+def _exact_bits(x) -> int:
+    """Bits of the numerator and denominator of an exact rational number."""
+    return max(int(x.p).bit_length(), int(x.q).bit_length(), 1)
 
 
 def finite_real(expr, key, where):

@@ -25,13 +25,19 @@ MAX_ITERATIONS = 10_000
 MAX_CHUNK = 10_000_000
 
 
+#: The smallest loss scale (multiples of the stated sigma): below it the loss takes the stated noise
+#: itself for outliers, down-weights every pose, and the fit has nothing left to be judged on.
+MIN_LOSS_SCALE = 0.1
+
+
 def _loss_scale(value):
     if value == "auto":
         return value
     ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-    if not (ok and value > 0):
-        raise ValueError(f"must be 'auto' or a positive number (in multiples of the stated sigma), "
-                         f"got {show(value)}")
+    if not (ok and value >= MIN_LOSS_SCALE):
+        raise ValueError(f"must be 'auto' or a positive number >= {MIN_LOSS_SCALE} (in multiples of the "
+                         f"stated sigma; a smaller scale takes the noise itself for outliers), got "
+                         f"{show(value)}")
     return float(value)
 
 
