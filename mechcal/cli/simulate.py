@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
-from ..errors import UserError
+from ..errors import DomainError, UserError, describe_rows
 from .options import add_option_argument, build, parse_options
 
 
@@ -135,9 +135,15 @@ def _simulate(args) -> int:
     for path in (out, truth_path):          # before the work: no directory, device or input replaced
         writable_target(path, "--output")
     levels = [noise if k == "length" else angle_noise for k in mech.output_kinds]
-    sim = simmod.simulate(mech, targets, noise=levels[0] if len(set(levels)) == 1 else levels,
-                          encoder_noise=enc, machine_seed=args.machine_seed, seed=args.seed,
-                          unmodelled=unmodelled, line=labels, unmeasured=unmeasured, inputs=inputs)
+    try:
+        sim = simmod.simulate(mech, targets, noise=levels[0] if len(set(levels)) == 1 else levels,
+                              encoder_noise=enc, machine_seed=args.machine_seed, seed=args.seed,
+                              unmodelled=unmodelled, line=labels, unmeasured=unmeasured, inputs=inputs)
+    except DomainError as exc:
+        if spec.get("file") is None or not exc.poses:
+            raise
+        shown = describe_rows(np.asarray(poses)[list(exc.poses)])     # the file's own pose labels
+        raise UserError(f"{exc.bare_message.split(' (rows')[0]} (poses {shown})", spec["file"]) from None
     if args.inputs is not None or kind not in TARGET_KINDS:
         sim = replace(sim, data=replace(sim.data, pose=poses))     # the file's pose labels
     truth = {**sim.truth, "targets": spec, "data_file": out.name,

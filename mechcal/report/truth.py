@@ -95,7 +95,10 @@ def truth_paths(result) -> tuple:
     if not source or source.startswith("<"):
         return ()
     paths = [Path(s.strip()).with_suffix(".truth.yaml") for s in source.split(" + ")]
-    return tuple(paths) if all(p.is_file() for p in paths) else ()
+    try:
+        return tuple(paths) if all(p.is_file() for p in paths) else ()
+    except OSError:             # a name the system cannot take (a data file's name near the limit)
+        return ()
 
 
 def truth_path(result) -> Path | None:
