@@ -20,6 +20,11 @@ exit 130, nothing written.  A few cases are good inputs that must be accepted
 the command done); a tampered code cache must not change the results (at most
 a warning).
 
+Outputs must never be inputs (10), a scheduler address must answer or fail within the
+documented wait (11), tampered results and study records must not be used (12), what
+user input makes mechcal read or compute is bounded (13), and a study's every axis value
+is checked before anything runs (14).
+
 The cases are grouped by category in :data:`CATEGORY`; ``pytest -s -k count``
 prints how many there are per category.  The subprocesses of all selected
 cases are run up front, in parallel (a module fixture), and each case then
@@ -33,6 +38,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import hashlib
+import json
 import os
 import random
 import re
@@ -47,6 +53,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
+import numpy as np
 import pytest
 from _cli_util import EXAMPLE, PREFIX, csv_layout, keep_rows, set_cell
 
@@ -238,7 +245,8 @@ class Spec:
     """What to run for a case and what its outcome must be.
 
     ``expect``: ``error`` (the one-line user error), ``ok`` (a good input),
-    ``interrupt`` (Ctrl-C), ``error_or_warning`` (exit 2 as ``error``, or
+    ``interrupt`` (Ctrl-C), ``interrupt_whole`` (Ctrl-C while files are renamed: exit 130, what
+    was written is whole, ``check`` says what that means), ``error_or_warning`` (exit 2 as ``error``, or
     exit 0 with at least one warning line), ``plugin`` (a broken plugin:
     exit 2 as ``error``, or exit 0 with a warning line naming the plugin).
     """
@@ -269,7 +277,8 @@ class Case:
 
 CATEGORY: dict[str, list[Case]] = {c: [] for c in (
     "1-yaml", "2-settings", "3-data", "4-mechanism-file", "5-design-file", "6-command-line",
-    "7-interrupt", "8-code-cache", "9-plugins")}
+    "7-interrupt", "8-code-cache", "9-plugins", "10-command-outputs", "11-scheduler", "12-tampered-results",
+    "13-resource-bounds", "14-studies")}
 
 
 def add(category, name, setup, heavy=False):
@@ -1251,6 +1260,767 @@ plugin_case("exit_in_hook_validate", plugin_source(register_hook="sys.exit(3)"),
             needles=["exit_in_hook_validate"])
 
 
+# =========================================================================== additions to 2 and 6
+# Degenerate settings that were taken (issue 19): each is refused with its bound or reason.
+setting(S, "loss_scale_1e_300", SC, f"{SC}  loss: huber\n  loss_scale: 1e-300\n", "pipeline.yaml",
+        "solver.loss_scale", ">= 0.1", "outliers")
+setting(S, "gauge_hold_every_parameter", "report:\n", "gauge: {hold: [x1P2, y1P2, x1P5, y1P5, beta2, beta5, "
+        "l3, l4, x4V, y4V]}\nreport:\n", "pipeline.yaml", "gauge.hold", "every free parameter")
+setting(S, "assembly_mode_option_true", "  name: trijoint_900h\n", "  name: trijoint_900h\n  options: "
+        "{assembly_mode: true}\n", "assembly_mode", "'true'")
+setting(S, "assembly_mode_option_false", "  name: trijoint_900h\n", "  name: trijoint_900h\n  options: "
+        "{assembly_mode: false}\n", "assembly_mode", "'false'")
+
+for _name, _flag, _value, _what in (
+        ("simulate_encoder_noise_1e308mm", "--encoder-noise", "1e308mm", "at most 1 m"),
+        ("simulate_noise_1e308um", "--noise", "1e308um", "at most 1 m"),
+        ("simulate_angle_noise_negative_without_angles", "--angle-noise", "-5urad", ">= 0"),
+        ("simulate_drive_pitch_1e_300", "--drive-pitch", "1e-300mm", "at least 1 um"),
+        ("simulate_guide_wave_pitch_zero", "--guide-wave-pitch", "0", "at least 1 um"),
+        ("simulate_joint_play_1e308um", "--joint-play", "1e308um", "at most 1 m"),
+):
+    add(C, _name, lambda d, ctx, f=_flag, v=_value, w=_what: (work(d), simulate(
+        f"{f}={v}", "-o", "x.csv", needles=[f, w]))[1])
+
+
+@case(C)
+def simulate_inputs_without_forward_solution(d, ctx):
+    """Inputs where the true machine's arms cannot meet: named, not written as a row of NaN."""
+    work(d)
+    write(d / "inputs.csv", "# units: length=mm\npose,s12,s15\n1,500,500\n7,5000,-5000\n")
+    return simulate("--inputs", "inputs.csv", "-o", "x.csv", needles=["inputs.csv", "no forward solution",
+                                                                        "poses 7"])
+
+
+# =========================================================================== shared set-ups of 10-14
+class MadeOnce:
+    """What a command makes once per test run (a results directory, a study's records); copied per case."""
+
+    def __init__(self, make):
+        self.lock, self.value, self.make = threading.Lock(), None, make
+
+    def get(self, ctx):
+        with self.lock:
+            if self.value is None:
+                self.value = self.make(ctx)
+            return self.value
+
+
+def _make_results(ctx) -> Path:
+    base = ctx.base / "results-reference"
+    work(base)
+    proc = ctx.cli(["run", "pipeline.yaml", "-q", "--no-report", "--output", "res"], cwd=base)
+    assert proc.returncode == 0, proc.stderr
+    return base / "res"
+
+
+RESULTS = MadeOnce(_make_results)
+TARGETS = "# units: length=mm\nxV,yV\n0,0\n10,10\n-20,5\n"
+#: Enough targets for a calibration of the Trijoint's 10 parameters (a 5 x 3 grid inside the plate).
+PLATE_TARGETS = "# units: length=mm\nxV,yV\n" + "".join(f"{x},{y}\n" for x in (-400, -200, 0, 200, 400)
+                                                      for y in (-300, 0, 300))
+
+
+def with_results(d: Path, ctx, name="res") -> Path:
+    """The example's data, a results directory of ``mechcal run`` (``d/name``) and targets.csv in ``d``."""
+    work(d)
+    shutil.copytree(RESULTS.get(ctx), d / name)
+    write(d / "targets.csv", TARGETS)
+    return d / name
+
+
+def command(res="res", out="out.csv", *needles, **kw) -> Spec:
+    return Spec(["command", res, "targets.csv", "-o", out], list(needles), **kw)
+
+
+def export(fmt, out, *needles, res="res", extra=(), **kw) -> Spec:
+    return Spec(["export", res, "-f", fmt, *extra, "-o", out], list(needles), **kw)
+
+
+BASE = """\
+mechanism:
+  name: trijoint_900h
+parameters:
+  free: all
+weights:
+  sigma: {xV: 0.002, yV: 0.002}
+solver:
+  max_iterations: 20
+"""
+STUDY = """\
+pipeline: base.yaml
+simulate:
+  targets: pin_plate
+  noise: 2um
+axes:
+  simulate.noise: [1um, 2um]
+metrics: [sigma_hat, verdict]
+"""
+
+
+def study(d: Path, *edits, text=STUDY, base=BASE) -> Path:
+    """A study file (``study.yaml``, with ``edits``) over the base pipeline ``base.yaml``."""
+    d.mkdir(parents=True, exist_ok=True)
+    write(d / "base.yaml", base)
+    for old, new in edits:
+        text = replaced(text, old, new)
+    return write(d / "study.yaml", text)
+
+
+def run_study(*needles, args=(), **kw) -> Spec:
+    return Spec(["study", "study.yaml", "--in-process", "-q", *args], list(needles), **kw)
+
+
+def _make_study(ctx) -> Path:
+    base = ctx.base / "study-reference"
+    study(base)
+    proc = ctx.cli(["study", "study.yaml", "--in-process", "-q"], cwd=base)
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+    return base
+
+
+STUDY_RUN = MadeOnce(_make_study)
+
+
+def with_study_records(d: Path, ctx) -> list:
+    """A study run once (its study.nc removed): the records in ``d/study.nc.work``, sorted."""
+    shutil.copytree(STUDY_RUN.get(ctx), d)
+    (d / "study.nc").unlink()
+    return sorted((d / "study.nc.work").glob("*.json"))
+
+
+def _study_value(d: Path, name="sigma_hat"):
+    import xarray as xr
+
+    with xr.open_dataset(d / "study.nc", engine="h5netcdf") as ds:
+        return ds[name].values.copy()
+
+
+# =========================================================================== 10. commands' outputs
+OUT = "10-command-outputs"
+REFUSED = re.compile(r"one of this command's inputs")
+
+
+@case(OUT)
+def command_output_is_results_nc(d, ctx):
+    with_results(d, ctx)
+    return command("res", "res/results.nc", "res/results.nc", REFUSED)
+
+
+@case(OUT)
+def command_output_is_parameters_csv_by_dotdot(d, ctx):
+    with_results(d, ctx)
+    return command("res", "res/../res/./parameters.csv", "parameters.csv", REFUSED)
+
+
+@case(OUT)
+def command_output_is_targets_by_absolute_path(d, ctx):
+    with_results(d, ctx)
+    return command("res", str(d / "targets.csv"), "targets.csv", REFUSED)
+
+
+@case(OUT)
+def command_output_symlink_to_results_nc(d, ctx):
+    with_results(d, ctx)
+    (d / "link.csv").symlink_to(Path("res") / "results.nc")
+    return command("res", "link.csv", "link.csv", REFUSED)
+
+
+@case(OUT)
+def command_output_hard_link_of_targets(d, ctx):
+    with_results(d, ctx)
+    os.link(d / "targets.csv", d / "hard.csv")
+    return command("res", "hard.csv", "hard.csv", "targets.csv", REFUSED)
+
+
+@case(OUT)
+def command_output_through_symlinked_folder(d, ctx):
+    with_results(d, ctx)
+    (d / "alias").symlink_to("res", target_is_directory=True)
+    return command("res", "alias/results.nc", "alias/results.nc", REFUSED)
+
+
+@case(OUT)
+def command_output_good_beside_the_results(d, ctx):
+    """Not every output near the inputs is refused: a new file in the results directory is fine."""
+    with_results(d, ctx)
+
+    def check(o):
+        assert (d / "res" / "commands.csv").is_file()
+        assert "predicted_error_um" in (d / "res" / "commands.csv").read_text()
+    return command("res", "res/commands.csv", expect="ok", check=check)
+
+
+@case(OUT)
+def export_output_is_results_nc(d, ctx):
+    with_results(d, ctx)
+    return export("design", "res/results.nc", "res/results.nc", REFUSED)
+
+
+@case(OUT)
+def export_table_output_is_parameters_csv(d, ctx):
+    with_results(d, ctx)
+    return export("table", "res/parameters.csv", "res/parameters.csv", REFUSED, extra=("--nodes", "3"))
+
+
+@case(OUT)
+def export_output_given_as_the_results_file(d, ctx):
+    """The results given as the file results.nc and the output as the directory's copy of the path."""
+    with_results(d, ctx)
+    return export("design", "./res/results.nc", "results.nc", REFUSED, res="res/results.nc")
+
+
+@case(OUT)
+def study_output_is_the_study_file(d, ctx):
+    study(d)
+    return run_study("study.yaml", REFUSED, args=("-o", "study.yaml"))
+
+
+@case(OUT)
+def study_output_is_its_base_pipeline(d, ctx):
+    study(d)
+    return run_study("base.yaml", REFUSED, args=("-o", "base.yaml"))
+
+
+@case(OUT)
+def study_output_is_its_targets_file(d, ctx):
+    study(d, ("  targets: pin_plate\n", "  targets: t.csv\n"))
+    write(d / "t.csv", PLATE_TARGETS)
+    return run_study("t.csv", REFUSED, args=("-o", "t.csv"))
+
+
+@case(OUT)
+def study_output_key_is_its_design_file(d, ctx):
+    """``output:`` in the study file naming the base pipeline's design file (a relative path)."""
+    study(d, ("metrics:", "output: design.yaml\nmetrics:"),
+          base=BASE.replace("  name: trijoint_900h\n", "  name: trijoint_900h\n  design: design.yaml\n"))
+    write(d / "design.yaml", DESIGN)
+    return run_study("design.yaml", REFUSED)
+
+
+@case(OUT)
+def study_work_folder_holds_an_input(d, ctx):
+    """The work folder beside the output (``OUT.work/``) holding the base pipeline."""
+    study(d, ("pipeline: base.yaml\n", "pipeline: out.nc.work/base.yaml\n"))
+    (d / "out.nc.work").mkdir()
+    shutil.move(d / "base.yaml", d / "out.nc.work" / "base.yaml")
+    return run_study("out.nc.work", REFUSED, args=("-o", "out.nc"))
+
+
+@case(OUT, heavy=True)
+def design_select_output_is_the_pipeline(d, ctx):
+    work(d)
+    return Spec(["design", "select", "pipeline.yaml", "--count", "20", "-o", "pipeline.yaml"],
+                ["pipeline.yaml", REFUSED])
+
+
+@case(OUT, heavy=True)
+def design_select_output_is_the_candidates(d, ctx):
+    work(d)
+    return Spec(["design", "select", "pipeline.yaml", "--count", "20", "--candidates", "validation.csv",
+                 "-o", "./validation.csv"], ["validation.csv", REFUSED])
+
+
+@case(OUT, heavy=True)
+def design_select_output_is_the_calibration_data(d, ctx):
+    work(d)
+    return Spec(["design", "select", "pipeline.yaml", "--count", "20", "-o", "calibration.csv"],
+                ["calibration.csv", REFUSED])
+
+
+@case(OUT)
+def simulate_output_is_its_targets_file(d, ctx):
+    work(d)
+    write(d / "t.csv", TARGETS)
+    return simulate("--targets", "t.csv", "-o", "t.csv", needles=["t.csv", REFUSED])
+
+
+@case(OUT)
+def simulate_truth_would_replace_its_design(d, ctx):
+    """``-o x.csv`` writes x.truth.yaml: here that is the design file it reads."""
+    with_design(d)
+    shutil.move(d / "design.yaml", d / "x.truth.yaml")
+    return simulate("--design", "x.truth.yaml", "-o", "x.csv", needles=["x.truth.yaml", REFUSED])
+
+
+@case(OUT)
+def simulate_output_is_its_inputs_file(d, ctx):
+    work(d)
+    write(d / "inputs.csv", "# units: length=mm\ns12,s15\n500,500\n520,480\n")
+    return simulate("--inputs", "inputs.csv", "-o", "inputs.csv", needles=["inputs.csv", REFUSED])
+
+
+@case(OUT, heavy=True)
+def run_output_is_the_pipelines_folder(d, ctx):
+    work(d)
+    return Spec(["run", "pipeline.yaml", "--output", "."], [re.compile(r"^mechcal: error: \.: "),
+                re.compile(r"holds (pipeline\.yaml|calibration\.csv|validation\.csv)")])
+
+
+@case(OUT, heavy=True)
+def run_output_is_a_folder_of_its_data(d, ctx):
+    work(d, ("calibration: calibration.csv", "calibration: data/calibration.csv"))
+    (d / "data").mkdir()
+    shutil.move(d / "calibration.csv", d / "data" / "calibration.csv")
+    return Spec(["run", "pipeline.yaml", "--output", "data"], ["data", "calibration.csv", REFUSED])
+
+
+@case(OUT, heavy=True)
+def run_output_symlink_to_the_data_folder(d, ctx):
+    work(d, ("calibration: calibration.csv", "calibration: data/calibration.csv"))
+    (d / "data").mkdir()
+    shutil.move(d / "calibration.csv", d / "data" / "calibration.csv")
+    (d / "out").symlink_to("data", target_is_directory=True)
+    return Spec(["run", "pipeline.yaml", "--output", "out"], ["out", "calibration.csv"])
+
+
+def _pair_whole(d: Path, stem="x"):
+    """The data file and its truth file: both there and of one simulation (the truth names its data)."""
+    import yaml
+
+    def check(o):
+        data, truth = d / f"{stem}.csv", d / f"{stem}.truth.yaml"
+        assert data.is_file() == truth.is_file(), f"half a pair: {sorted(p.name for p in d.iterdir())}"
+        if data.is_file():
+            rec = yaml.safe_load(truth.read_text())
+            assert rec["data_sha256"] == hashlib.sha256(data.read_bytes()).hexdigest(), \
+                "the truth file is not of the data file beside it"
+    return check
+
+
+@case(OUT)
+def simulate_pair_names_its_data(d, ctx):
+    work(d)
+    return simulate("-o", "x.csv", expect="ok", check=_pair_whole(d))
+
+
+@case(OUT)
+def simulate_interrupted_between_the_renames(d, ctx):
+    """Ctrl-C between the renames of the pair (an old pair there): the pair stays whole, then exit 130."""
+    work(d)
+    proc = ctx.cli(["simulate", "-m", "trijoint_900h", "--machine-seed", "3", "-o", "x.csv"], cwd=d)
+    assert proc.returncode == 0, proc.stderr
+    return simulate("-o", "x.csv", expect="interrupt_whole", env={"MECHCAL_TEST_INTERRUPT_AT": "renaming"},
+                    check=_pair_whole(d))
+
+
+# =========================================================================== 11. schedulers
+H = "11-scheduler"
+
+
+class FakeServer:
+    """A TCP listener on 127.0.0.1 that is no Dask scheduler; it stops by itself after ``life`` s."""
+
+    def __init__(self, mode: str, life: float = 60.0):
+        import socket
+
+        self.sock = socket.socket()
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.listen(8)
+        self.sock.settimeout(0.5)
+        self.port = self.sock.getsockname()[1]
+        self.mode, self.stop_at, self.conns = mode, time.monotonic() + life, []
+        threading.Thread(target=self._serve, daemon=True).start()
+
+    def _serve(self):
+        while time.monotonic() < self.stop_at:
+            try:
+                conn, _ = self.sock.accept()
+            except OSError:
+                continue
+            self.conns.append(conn)
+            try:
+                if self.mode == "garbage":
+                    conn.sendall(b"SSH-2.0-OpenSSH_9.0\r\n" + b"\xff" * 4096)
+                elif self.mode == "huge_length":
+                    conn.sendall((1 << 62).to_bytes(8, "little"))
+                elif self.mode == "closes":
+                    conn.close()
+            except OSError:
+                pass
+        self.close()
+
+    def close(self):
+        for c in self.conns:
+            c.close()
+        self.sock.close()
+
+
+def scheduler_case(name, mode=None, address=None, needles=()):
+    def setup(d, ctx):
+        study(d)
+        addr = address
+        if mode is not None:
+            server = FakeServer(mode)
+            ctx.cleanups.append(server.close)
+            addr = f"tcp://127.0.0.1:{server.port}"
+        return Spec(["study", "study.yaml", "--scheduler", addr, "-q"], ["--scheduler", *needles],
+                    timeout=45, max_seconds=25)
+    add(H, name, setup)
+
+
+scheduler_case("listener_that_never_speaks", "silent", needles=[re.compile(r"does not answer.*3 s")])
+scheduler_case("server_that_speaks_first", "garbage", needles=[re.compile(r"Dask")])
+scheduler_case("server_that_announces_4_exabytes", "huge_length", needles=[re.compile(r"Dask")])
+scheduler_case("server_that_closes_at_once", "closes", needles=[re.compile(r"does not answer|Dask")])
+for _scheme in ("http", "inproc", "ucx", "tls", "ws"):
+    scheduler_case(f"{_scheme}_address", address=f"{_scheme}://127.0.0.1:8786",
+                   needles=[f"{_scheme}://", "tcp://"])
+
+
+# =========================================================================== 12. tampered results
+T = "12-tampered-results"
+
+
+def tampered(d, ctx, fn, keep_csv=False) -> Path:
+    """Results whose results.nc ``fn(h5py.File)`` edited; parameters.csv removed (it would tell)."""
+    import h5py
+
+    res = with_results(d, ctx)
+    with h5py.File(res / "results.nc", "r+") as h5:
+        fn(h5)
+    if not keep_csv:
+        (res / "parameters.csv").unlink()
+    return res
+
+
+def _replace(h5, name, values):
+    attrs = dict(h5[name].attrs)
+    del h5[name]
+    h5[name] = values
+    for k, v in attrs.items():
+        if k not in ("DIMENSION_LIST", "REFERENCE_LIST"):
+            try:
+                h5[name].attrs[k] = v
+            except (TypeError, ValueError):
+                pass
+
+
+def _d_changed(h5):
+    h5["d"][6] += 0.5
+
+
+def _dummy_v_estimated(h5):
+    h5["v_estimated"] = np.zeros(3)
+    _d_changed(h5)
+
+
+def _no_calibration_inputs(h5):
+    del h5["calibration_inputs"]
+    _d_changed(h5)
+
+
+def _covariance(fn):
+    def edit(h5):
+        c = np.array(h5["covariance"][...])
+        _replace(h5, "covariance", fn(c, np.array(h5["std_error"][...])))
+    return edit
+
+
+def _indefinite(c, se):
+    out = np.diag(se ** 2)
+    out[6, 7] = out[7, 6] = 10 * se[6] * se[7]        # a correlation of 10: no covariance
+    return out
+
+
+for _name, _fn, _needles in (
+        ("dummy_v_estimated_and_d_changed", _dummy_v_estimated, ["results.nc", "reproduce"]),
+        ("calibration_inputs_deleted_and_d_changed", _no_calibration_inputs,
+         ["results.nc", "calibration_inputs"]),
+        ("d_changed", _d_changed, ["results.nc", "reproduce"]),
+        ("residual_doubled", lambda h5: h5["residual"].__setitem__(..., 2 * h5["residual"][...]),
+         ["results.nc", "reproduce"]),
+        ("covariance_nan", _covariance(lambda c, se: np.full_like(c, np.nan)), ["covariance", "finite"]),
+        ("covariance_negative", _covariance(lambda c, se: -np.abs(c)), ["covariance"]),
+        ("covariance_integer", _covariance(lambda c, se: c.astype(np.int64)), ["covariance", "int64"]),
+        ("covariance_asymmetric", _covariance(lambda c, se: c + np.triu(np.abs(c), 1)), ["covariance",
+         "symmetric"]),
+        ("covariance_indefinite", _covariance(_indefinite), ["covariance", "positive semi-definite"]),
+        ("covariance_wrong_shape", _covariance(lambda c, se: c[:3, :3]), ["covariance", "shape"]),
+        ("std_error_negative", lambda h5: h5["std_error"].__setitem__(0, -1.0), ["std_error"]),
+        ("calibrated_flag_2", lambda h5: h5["calibrated"].__setitem__(0, 2), ["calibrated"]),
+):
+    def _setup(d, ctx, fn=_fn, needles=_needles):
+        tampered(d, ctx, fn)
+        return command("res", "out.csv", *needles)
+    add(T, _name, _setup)
+
+
+@case(T)
+def export_of_results_with_a_nan_covariance(d, ctx):
+    tampered(d, ctx, _covariance(lambda c, se: np.full_like(c, np.nan)))
+    return export("design", "x.yaml", "covariance")
+
+
+def _record_edit(fn, needle):
+    """A study whose first record ``fn`` edits: run again, the case is recomputed (a warning names the
+    record) and study.nc holds what the case computes, not the edit."""
+    def setup(d, ctx):
+        records = with_study_records(d, ctx)
+        reference = _study_value(STUDY_RUN.get(ctx))
+        rec = json.loads(records[0].read_text())
+        text = fn(rec)
+        records[0].write_text(text if isinstance(text, str) else json.dumps(text))
+
+        def check(o):
+            lines = o.proc.stderr.splitlines()
+            assert len(lines) == 1 and lines[0].startswith(WARNING) and records[0].name in lines[0] \
+                and needle in lines[0], o.proc.stderr
+            assert np.array_equal(_study_value(d), reference), "study.nc holds an edited record's value"
+        return run_study(expect="ok", check=check)
+    return setup
+
+
+def _edited_metric(rec):
+    rec["metrics"]["sigma_hat"] = 123.0
+    return rec
+
+
+for _name, _fn, _needle in (
+        ("study_record_metric_edited", _edited_metric, "seal"),
+        ("study_record_without_run_time", lambda r: {k: v for k, v in r.items() if k != "run_time"}, "seal"),
+        ("study_record_metrics_a_word", lambda r: {**r, "metrics": "abc"}, "seal"),
+        ("study_record_truncated", lambda r: json.dumps(r)[:40], "JSON"),
+        ("study_record_other_metric", lambda r: {**r, "metrics": {"validation_rms": 1.0}}, "seal"),
+):
+    add(T, _name, _record_edit(_fn, _needle))
+
+
+@case(T)
+def study_record_resealed_with_a_missing_field(d, ctx):
+    """A record whose seal was made again after a field was removed: its fields are still checked."""
+    def fn(rec):
+        from mechcal.study.records import seal
+
+        body = {k: v for k, v in rec.items() if k not in ("run_time", "record_sha256")}
+        return seal(body)
+    return _record_edit(fn, "run_time")(d, ctx)
+
+
+# =========================================================================== 13. resource bounds
+B = "13-resource-bounds"
+
+
+@case(B)
+def results_nc_is_a_fifo_command(d, ctx):
+    res = with_results(d, ctx)
+    (res / "results.nc").unlink()
+    os.mkfifo(res / "results.nc")
+    return command("res", "out.csv", "results.nc", "not a regular file", timeout=30, max_seconds=20)
+
+
+@case(B)
+def results_nc_is_a_fifo_export(d, ctx):
+    res = with_results(d, ctx)
+    (res / "results.nc").unlink()
+    os.mkfifo(res / "results.nc")
+    return export("design", "x.yaml", "results.nc", "not a regular file", timeout=30, max_seconds=20)
+
+
+@case(B)
+def results_nc_links_to_dev_zero(d, ctx):
+    res = with_results(d, ctx)
+    (res / "results.nc").unlink()
+    (res / "results.nc").symlink_to("/dev/zero")
+    return command("res", "out.csv", "results.nc", "not a regular file", timeout=30, max_seconds=20)
+
+
+@case(B)
+def parameters_csv_is_a_fifo(d, ctx):
+    res = with_results(d, ctx)
+    (res / "parameters.csv").unlink()
+    os.mkfifo(res / "parameters.csv")
+    return command("res", "out.csv", "parameters.csv", "not a regular file", timeout=30, max_seconds=20)
+
+
+@case(B)
+def targets_file_is_a_fifo(d, ctx):
+    with_results(d, ctx)
+    (d / "targets.csv").unlink()
+    os.mkfifo(d / "targets.csv")
+    return command("res", "out.csv", "targets.csv", "not a regular file", timeout=30, max_seconds=20)
+
+
+@case(B)
+def design_file_is_a_fifo(d, ctx):
+    with_design(d)
+    (d / "design.yaml").unlink()
+    os.mkfifo(d / "design.yaml")
+    return validate("design.yaml", "not a regular file", timeout=30, max_seconds=20)
+
+
+@case(B)
+def results_nc_sparse_3_gib(d, ctx):
+    """A results.nc of 3 GiB (sparse): refused by its size, not read."""
+    res = d / "res"
+    res.mkdir(parents=True)
+    with open(res / "results.nc", "wb") as fh:
+        fh.truncate(3 * 2**30)
+    work(d)
+    write(d / "targets.csv", TARGETS)
+    return command("res", "out.csv", "results.nc", re.compile(r"3 GiB.*2 GiB"), timeout=30, max_seconds=20)
+
+
+@case(B)
+def study_record_is_a_fifo(d, ctx):
+    records = with_study_records(d, ctx)
+    records[0].unlink()
+    os.mkfifo(records[0])
+
+    def check(o):
+        assert any(records[0].name in x for x in o.proc.stderr.splitlines()), o.proc.stderr
+    return run_study(expect="ok", check=check, timeout=60, max_seconds=45)
+
+
+for _name, _edit, _needles in (
+        ("study_validation_grid_1e4_by_1e4",
+         ("  noise: 2um\n", "  noise: 2um\n  validation: {targets: grid, nx: 10000, ny: 10000}\n"),
+         ["simulate.validation", "at most 1000000"]),
+        ("study_lines_1e4_by_1e6", ("  targets: pin_plate\n", "  targets: lines\n  lines_h: 10000\n"
+                                    "  line_points: 1000000\n"), ["simulate", "at most 1000000"]),
+        ("study_axis_of_huge_grids",
+         ("  simulate.noise: [1um, 2um]\n", "  grid:\n    zip: {simulate.targets: [grid, grid], simulate.nx: "
+          "[10, 10000], simulate.ny: [10, 10000]}\n"), ["axes.grid", "label 1", "at most 1000000"]),
+):
+    def _setup(d, ctx, edit=_edit, needles=_needles):
+        study(d, edit)
+        return run_study("study.yaml", *needles, timeout=30, max_seconds=20)
+    add(B, _name, _setup)
+
+
+for _name, _args, _needles in (
+        ("simulate_random_1e7_targets", ("--targets", "random", "--n", "10000000"), ["at most 1000000"]),
+        ("simulate_lines_1e7", ("--targets", "lines", "--lines-h", "100", "--line-points", "100000"),
+         ["at most 1000000"]),
+):
+    add(B, _name, lambda d, ctx, a=_args, n=_needles: (work(d), simulate(
+        *a, "-o", "x.csv", needles=["--targets", *n], timeout=20, max_seconds=10))[1])
+
+for _name, _expr, _expect in (("power_tower_of_integers", "((((2**64)**64)**64)**64)**64", "error"),
+                              ("power_tower_of_floats", "((((2.0**64)**64)**64)**64)**64", "error"),
+                              ("power_tower_of_integers_minus_itself",
+                               "((((2**64)**64)**64)**64)**64 - ((((2**64)**64)**64)**64)**64", "ok"),
+                              ("power_tower_of_a_fraction", "((((1/3)**64)**64)**64)**64", "ok")):
+    def _setup(d, ctx, expr=_expr, expect=_expect):
+        """A tower of exact powers: refused (beyond floating point) or taken, within seconds either way."""
+        with_mechanism(d, term(expr))
+        if expect == "error":
+            return validate("mech.yaml", "intermediates.a", re.compile(r"floating-point range"), timeout=40,
+                            max_seconds=20)
+        return validate("mech.yaml", expect="ok", timeout=180)     # (the model's code is generated)
+    add(B, _name, _setup)
+
+
+@case(B)
+def export_spacing_1e_300(d, ctx):
+    with_results(d, ctx)
+    return export("table", "t.csv", "--spacing", "at most 2000000", extra=("--spacing", "1e-300"),
+                  timeout=30, max_seconds=20)
+
+
+@case(B)
+def export_nodes_1e23(d, ctx):
+    with_results(d, ctx)
+    return export("table", "t.csv", "--nodes", "at most 2000000",
+                  extra=("--nodes", "100000000000000000000000"), timeout=30, max_seconds=20)
+
+
+@case(B)
+def data_file_name_251_characters_run(d, ctx):
+    """A data file whose name is near the system's limit: its truth file name would not fit; fine."""
+    name = "c" * 247 + ".csv"
+    work(d, ("calibration: calibration.csv", f"calibration: {name}"))
+    shutil.move(d / "calibration.csv", d / name)
+
+    def check(o):
+        assert (d / "out" / "results.nc").is_file()
+    return Spec(["run", "pipeline.yaml", "--output", "out", "--no-report"], expect="ok", check=check)
+
+
+@case(B)
+def study_file_name_250_characters(d, ctx):
+    """Its output's work folder (``<study>.nc.work``) would be longer than a name may be: said first."""
+    study(d)
+    name = "s" * 250 + ".yaml"
+    shutil.move(d / "study.yaml", d / name)
+    return Spec(["study", name, "--in-process", "-q"], ["at most 255", re.compile(r"\.nc")])
+
+
+@case(B)
+def simulate_output_name_250_characters(d, ctx):
+    work(d)
+    name = "x" * 246 + ".csv"
+    return simulate("-o", name, needles=[".truth.yaml", re.compile(r"at most 255")])
+
+
+# =========================================================================== 14. studies
+ST = "14-studies"
+for _name, _axis, _needles in (
+        ("noise_negative", "simulate.noise: [1um, -2um]", ["'-2um'", ">= 0"]),
+        ("sigma_nan", "weights.sigma.xV: [0.002, .nan]", ["weights.sigma.xV", "nan"]),
+        ("nominal_nan", "design.nominal.l3: [1200.0, .nan]", ["nominal.l3", "finite"]),
+        ("assembly_mode_0", "mechanism.options.assembly_mode: [1, 0]", ["assembly_mode", "0"]),
+        ("assembly_mode_true", "mechanism.options.assembly_mode: [1, true]", ["assembly_mode", "true"]),
+        ("unknown_free_parameter", "parameters.free: [all, [l3, l9]]", ["parameters.free", "'l9'"]),
+        ("encoder_noise_word", "simulate.encoder_noise: [0, abc]", ["encoder_noise", "'abc'"]),
+        ("encoder_noise_of_an_angle", "simulate.encoder_noise: [0, 5urad]", ["encoder_noise", "urad"]),
+        ("targets_not_a_csv", "simulate.targets: [pin_plate, base.yaml]", ["base.yaml", "column"]),
+        ("targets_missing_file", "simulate.targets: [pin_plate, none.csv]", ["none.csv", "not found"]),
+        ("drive_pitch_1e_300", "simulate.unmodelled: [null, {drive_error: 1um, drive_pitch: 1e-300mm}]",
+         ["drive_pitch", "at least 1 um"]),
+        ("unmodelled_amplitude_negative", "simulate.unmodelled: [null, {guide_bow: -1um}]",
+         ["guide_bow", ">= 0"]),
+        ("loss_scale_1e_300", "solver.loss_scale: [1e-300]", ["loss_scale", ">= 0.1"]),
+        ("gauge_holding_everything", "gauge: [{hold: [x1P2, y1P2, x1P5, y1P5, beta2, beta5, l3, l4, x4V, "
+         "y4V]}]", ["gauge.hold", "every free parameter"]),
+):
+    def _setup(d, ctx, axis=_axis, needles=_needles):
+        study(d, ("  simulate.noise: [1um, 2um]\n", f"  {axis}\n"))
+
+        def check(o):
+            assert not (d / "study.nc.work").exists(), "cases ran before the error"
+        return run_study("study.yaml", "axes.", *needles, check=check, timeout=60, max_seconds=40)
+    add(ST, _name, _setup)
+
+for _name, _edit, _needles in (
+        ("base_encoder_noise_word", ("  noise: 2um\n", "  noise: 2um\n  encoder_noise: abc\n"),
+         ["encoder_noise", "'abc'"]),
+        ("base_validation_noise_negative", ("  noise: 2um\n", "  noise: 2um\n  validation: {targets: grid, "
+                                            "nx: 5, ny: 5, noise: -1um}\n"), ["noise", "-1um"]),
+        ("base_targets_not_a_csv", ("  targets: pin_plate\n", "  targets: base.yaml\n"), ["base.yaml"]),
+):
+    def _setup(d, ctx, edit=_edit, needles=_needles):
+        study(d, edit)
+        return run_study("study.yaml", *needles, timeout=60, max_seconds=40)
+    add(ST, _name, _setup)
+
+
+@case(ST)
+def good_study_runs(d, ctx):
+    """The checks of every axis value do not refuse a good study."""
+    study(d)
+
+    def check(o):
+        assert (d / "study.nc").is_file()
+        assert list(_study_value(d)) == list(_study_value(STUDY_RUN.get(ctx)))
+    return run_study(expect="ok", check=check)
+
+
+@case(ST)
+def local_cluster_leaves_no_scratch(d, ctx):
+    """On Dask's LocalCluster the workers' scratch folder (lock files) goes with the study."""
+    pytest.importorskip("distributed")
+    study(d, ("  simulate.noise: [1um, 2um]\n", "  simulate.noise: [1um]\n"))
+    tmp = d / "tmp"
+    tmp.mkdir()
+
+    def check(o):
+        left = sorted(p.name for p in tmp.rglob("*"))
+        assert not left, f"left in the temporary folder: {left}"
+    return Spec(["study", "study.yaml", "--workers", "1", "-q"], expect="ok", check=check,
+                env={"TMPDIR": str(tmp)}, timeout=120)
+
+
 # =========================================================================== running the cases
 CASES = {c.key: c for cases in CATEGORY.values() for c in cases}
 #: Environment variable naming a file to write each case's time, exit status and stderr to.
@@ -1430,6 +2200,9 @@ def test_hostile(key, outcomes):
         check_good(o)
     elif spec.expect == "interrupt":
         check_interrupt(o)
+    elif spec.expect == "interrupt_whole":      # interrupted after a pair was written whole: check says
+        p = o.proc
+        assert p.returncode == 130 and p.stderr.splitlines() == [INTERRUPTED] and p.stdout == "", _describe(o)
     elif spec.expect == "error_or_warning":
         assert o.proc.returncode in (0, 2), _describe(o)
         if o.proc.returncode == 2:

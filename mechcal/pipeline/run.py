@@ -14,6 +14,7 @@ The steps, in order (``mechcal validate`` stops after the checks, writing nothin
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -76,11 +77,17 @@ def load_pipeline_file(path_or_dict):
     return doc.data, str(path), path.parent, doc.sha256, doc
 
 
+def _read_named(path: Path, where: str, key: str) -> tuple[bytes, str]:
+    """The bytes and SHA-256 of a file the pipeline names (``where``, ``key``: where it names it)."""
+    try:
+        return read_file_bytes(path, str(path))
+    except UserError as exc:         # (missing, a directory, a pipe, too large: said at the key)
+        raise UserError(f"{exc.bare_message}: {path}", where, key=key) from None
+
+
 def _file_digest(path: Path, where: str, key: str) -> str:
     """The SHA-256 of a file the pipeline names (``where``, ``key``: where it names it)."""
-    if not path.is_file():
-        raise UserError(f"file not found: {path}", where, key=key)
-    return read_file_bytes(path, str(path))[1]
+    return _read_named(path, where, key)[1]
 
 
 def prepare(path_or_dict, quiet: bool = True) -> Prepared:
@@ -98,11 +105,9 @@ def prepare(path_or_dict, quiet: bool = True) -> Prepared:
                         where, key="mechanism")
     if spec.symbolic is not None:
         symbolic = base / spec.symbolic
-        if not symbolic.is_file():
-            raise UserError(f"file not found: {symbolic}", where, key="mechanism.symbolic")
         # The digest and the text from one read: results that rebuild their mechanism without the
         # file (mechcal.load_results) check the text against the digest.
-        raw_mech, prov["mechanism_file_sha256"] = read_file_bytes(symbolic, str(symbolic))
+        raw_mech, prov["mechanism_file_sha256"] = _read_named(symbolic, where, "mechanism.symbolic")
         prov["mechanism_file_text"] = raw_mech.decode("utf-8", "replace")
     if spec.design is not None:
         design = base / spec.design
@@ -123,7 +128,7 @@ def prepare(path_or_dict, quiet: bool = True) -> Prepared:
             units = entry.units or default_units
             udict = None if units is None else {k: v for k, v in units.model_dump().items() if v}
             path = base / entry.file
-            if not path.exists():
+            if not os.path.lexists(path):
                 raise UserError(f"data file not found: {path}", where, key=at)
             checkpoint("reading")
             try:

@@ -232,13 +232,18 @@ def check_task(task: dict) -> None:
             keep = np.unique(np.linspace(0, len(targets) - 1, min(len(targets), CHECK_POSES)).astype(int))
             try:
                 data[name] = candidates_from_targets(s.mech, targets[keep], source=f"<{key} targets>")
-            except DomainError:
-                return                   # targets the nominal machine cannot reach: the case says so
+            except UserError:
+                return      # targets the nominal machine cannot reach: the cases say so, each its own
     with tempfile.TemporaryDirectory(prefix="mechcal-check-") as tmp:
         try:
             _prepared(task, s, Path(tmp), data)
         except (DomainError, GrossError):
             pass
+        except UserError as exc:       # about the simulated data: named as the study's, not a temporary
+            if exc.where and exc.where.startswith(tmp):
+                name = Path(exc.where.split(":")[0]).stem
+                raise exc._copy(where=f"the {name} data the study simulates") from None
+            raise
 
 
 def evaluate(task: dict) -> dict:

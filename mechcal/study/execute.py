@@ -17,6 +17,7 @@ the same records, the same dataset.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sys
@@ -33,7 +34,7 @@ from . import records as records_
 from .case import run_case
 from .dataset import study_dataset, write_dataset
 from .plan import Plan, load_study
-from .scheduler import CONNECT_TIMEOUT, check_address, connect  # noqa: F401  (CONNECT_TIMEOUT: public)
+from .scheduler import CONNECT_TIMEOUT, connect, probe  # noqa: F401  (CONNECT_TIMEOUT: public)
 
 #: Most local worker processes.
 MAX_WORKERS = 64
@@ -111,7 +112,7 @@ def _run_study(path, output, scheduler, workers, in_process, progress) -> StudyR
     if scheduler is not None and not dask_available():
         raise UserError('--scheduler needs Dask: pip install "mechcal[dask]"', key="--scheduler")
     if scheduler is not None:
-        check_address(scheduler)                 # before the study is read: a typo is said at once
+        probe(scheduler)            # before the study is read: a scheduler that is not one is said at once
     plan = load_study(path, output)
     if not 1 <= int(workers) <= MAX_WORKERS:
         raise UserError(f"must be from 1 to {MAX_WORKERS}, got {workers}", key="--workers")
@@ -192,18 +193,22 @@ def _run_dask(tasks, finished, scheduler, workers) -> str:
     """Run ``tasks`` on Dask, calling ``finished(record)`` as each completes; the executor's name."""
     import logging
 
+    import dask
     from distributed import Client, LocalCluster, as_completed
 
-    cluster = scratch = None
+    cluster = None
+    scratch = contextlib.ExitStack()
     if scheduler is not None:
         client = connect(scheduler)
         name = f"scheduler {scheduler}"
     else:
-        # The workers' scratch folder (their locks, spilled data) is the study's, removed with it.
-        scratch = tempfile.TemporaryDirectory(prefix="mechcal-dask-", ignore_cleanup_errors=True)
+        # Dask's scratch space (the workers' folders, its lock files) is a temporary folder of the
+        # study's, removed with it: nothing is left in the system's temporary folder.
+        folder = scratch.enter_context(tempfile.TemporaryDirectory(prefix="mechcal-dask-",
+                                                                   ignore_cleanup_errors=True))
+        scratch.enter_context(dask.config.set({"temporary-directory": folder}))
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                               dashboard_address=None, silence_logs=logging.ERROR,
-                               local_directory=scratch.name)
+                               dashboard_address=None, silence_logs=logging.ERROR, local_directory=folder)
         client = Client(cluster, set_as_default=False)
         name = f"LocalCluster ({workers} worker{'s' if workers > 1 else ''})"
     failed = []
@@ -229,8 +234,7 @@ def _run_dask(tasks, finished, scheduler, workers) -> str:
         client.close()
         if cluster is not None:
             cluster.close()
-        if scratch is not None:
-            scratch.cleanup()
+        scratch.close()
     if failed:
         raise UserError(f"{len(failed)} case(s) could not run on the cluster (first: {failed[0]}); the "
                         f"finished cases are kept: run the study again to retry them")

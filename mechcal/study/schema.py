@@ -114,7 +114,7 @@ class Simulate(TargetSet):
     noise: Level = "2um"
     angle_noise: AngleLevel = "5urad"
     encoder_noise: Union[str, int, float] = 0
-    unmodelled: Union[Literal["suggested"], Unmodelled, None] = None
+    unmodelled: Union[Unmodelled, Literal["suggested"], None] = None
     selection: TargetSet | None = None
     validation: TargetSet | None = None
 
