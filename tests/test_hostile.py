@@ -1890,7 +1890,7 @@ for _name, _edit, _needles in (
 
 for _name, _args, _needles in (
         ("simulate_random_1e7_targets", ("--targets", "random", "--n", "10000000"), ["at most 1000000"]),
-        ("simulate_lines_1e7", ("--targets", "lines", "--lines-h", "100", "--line-points", "100000"),
+        ("simulate_lines_1_3e6", ("--targets", "lines", "--lines-h", "10", "--line-points", "100000"),
          ["at most 1000000"]),
 ):
     add(B, _name, lambda d, ctx, a=_args, n=_needles: (work(d), simulate(

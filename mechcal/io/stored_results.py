@@ -98,7 +98,10 @@ class StoredResults:
         if "ds" not in self._cache:
             import xarray as xr
 
-            with xr.open_dataset(self.path, engine="h5netcdf") as ds:
+            raw = read_bytes(self.path)           # the same reader, and the same bytes as read first
+            if hashlib.sha256(raw).hexdigest() != self.sha256:
+                raise UserError("changed since it was read: read the results again", str(self.path))
+            with xr.open_dataset(io.BytesIO(raw), engine="h5netcdf") as ds:
                 self._cache["ds"] = ds.load()
         return self._cache["ds"]
 
