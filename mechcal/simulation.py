@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import functools
 import math
-import re
 from dataclasses import dataclass, fields
 from types import SimpleNamespace
 
@@ -32,6 +31,7 @@ from .core import units as _units
 from .core.data import Measurements
 from .core.kinematics import solve_true_inputs
 from .errors import DomainError, UserError, describe_rows
+from .io.quantities import MAX_LEVEL, channel_levels, parse_level, parse_quantity  # noqa: F401
 
 __all__ = ["simulate", "Simulation", "UnmodelledErrors", "manufacturing_errors", "parse_quantity",
            "parse_level", "unmodelled_errors", "check_unmodelled", "solve_true_inputs", "grid", "lines",
@@ -40,34 +40,8 @@ __all__ = ["simulate", "Simulation", "UnmodelledErrors", "manufacturing_errors",
 #: The most poses one simulated data set may have (``mechcal simulate``, a study's data sets): 10⁶
 #: poses are about 0.4 GB of work for the simulator and the calibration.
 MAX_POSES = 1_000_000
-#: The largest noise level or unmodelled amplitude (1 sigma): 1 m, 1 rad.  Larger is no measurement.
-MAX_LEVEL = {"length": ("m", 1.0), "angle": ("rad", 1.0)}
 #: The shortest pitch of a periodic unmodelled error: 1 um (a finer one is rounding noise over a travel).
 MIN_PITCH_UM = 1.0
-
-_QUANTITY = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([A-Za-z]+)\s*$")
-
-
-def parse_quantity(text, kind: str, to_unit: str, where: str) -> float:
-    """``'2um'`` -> value in ``to_unit``; a unit is required."""
-    if (isinstance(text, (int, float)) and not isinstance(text, bool) and text == 0) or \
-            str(text).strip() in ("0", "0.0"):
-        return 0.0          # zero needs no unit
-    m = _QUANTITY.match(str(text))
-    if not m:
-        raise UserError(f"expected a number with a {kind} unit (e.g. '2um'), got {text!r}", where)
-    unit = _units.check_unit(m.group(2), kind, where)
-    return float(m.group(1)) * _units.factor(unit, to_unit)
-
-
-def parse_level(text, kind: str, to_unit: str, where: str) -> float:
-    """A noise level or an error amplitude: :func:`parse_quantity`, >= 0 and at most :data:`MAX_LEVEL`."""
-    value = parse_quantity(text, kind, to_unit, where)
-    unit, most = MAX_LEVEL[kind]
-    if not (math.isfinite(value) and 0 <= value <= most * _units.factor(unit, to_unit)):
-        raise UserError(f"must be >= 0 and at most {most:g} {unit}, got {text!r}", where)
-    return value
-
 
 def unmodelled_errors(texts: dict, length_unit: str, prefix: str = "") -> "UnmodelledErrors":
     """:class:`UnmodelledErrors` from quantities with units (``{"guide_bow": "8um", ...}``).
@@ -310,8 +284,8 @@ def simulate(mechanism, targets, *, noise=0.0, encoder_noise=0.0, machine_seed=0
         S_given = _given_inputs(mechanism, inputs, targets)
         targets = np.full((len(S_given), len(mechanism.output_names)), np.nan)   # all reached
     targets = np.array(targets, float)
-    noise = _levels(noise, mechanism.output_names, "noise")
-    encoder_noise = _levels(encoder_noise, mechanism.input_names, "encoder_noise")
+    noise = channel_levels(noise, mechanism.output_names, "noise")
+    encoder_noise = channel_levels(encoder_noise, mechanism.input_names, "encoder_noise")
     absent = _unmeasured(mechanism, unmeasured)
     derived = tuple(mechanism.derived_outputs)
     if S_given is None and targets.ndim == 2 and targets.shape[1] == len(mechanism.output_names):
@@ -405,23 +379,6 @@ def _given_inputs(mechanism, inputs, targets) -> np.ndarray:
         raise UserError(f"input {mechanism.input_names[cols[0]]!r} is not finite in rows "
                         f"{describe_rows(np.unique(rows))}", key="inputs")
     return S
-
-
-def _levels(value, names, label):
-    """A noise level: a float as given (the streams stay those of before), else one per channel."""
-    if isinstance(value, dict):
-        unknown = [k for k in value if k not in names]
-        if unknown:
-            raise UserError(f"{label}: unknown channel {unknown[0]!r} (channels: {', '.join(names)})")
-        value = [value.get(n, 0.0) for n in names]
-    try:
-        arr = np.array(np.nan if isinstance(value, bool) else value, float)
-    except (TypeError, ValueError):
-        arr = np.array(np.nan)
-    if arr.shape not in ((), (len(names),)) or not (np.isfinite(arr).all() and (arr >= 0).all()):
-        raise UserError(f"{label}: must be >= 0 (one level, or one per channel: {', '.join(names)}), "
-                        f"got {value!r}")
-    return float(arr) if arr.ndim == 0 else arr
 
 
 def _unmeasured(mechanism, unmeasured) -> tuple:
