@@ -38,10 +38,10 @@ class CalibrationStage(Stage):
         except UserError as exc:
             raise run.locate(exc, "parameters") from None
         try:
-            held = resolve_free(mech, s.hold, None) if s.hold else np.zeros_like(mask)
+            held = resolve_free(mech, s.hold, None) if s.hold else None
         except UserError as exc:       # the names are the gauge block's, not parameters.free's
             raise run.locate(exc._copy(key=None), "gauge.hold") from None
-        if not (mask & ~held).any():
+        if held is not None and not (mask & ~held).any():
             raise run.locate(UserError("holds every free parameter: none is left to calibrate"), "gauge.hold")
         try:
             check_sigma(mech, s.sigma)
