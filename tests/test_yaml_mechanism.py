@@ -348,8 +348,9 @@ print(json.dumps({"sympy": "sympy" in sys.modules, "V": V.tolist()}))
 
 
 def test_warm_start_does_not_import_sympy(yaml_trijoint, mechcal_cache_dir):
+    # The fixture's entry is there (other tests of the session may have made others of this name).
     before = sorted(p.name for p in mechcal_cache_dir.glob("trijoint_yaml_*.py"))
-    assert len(before) == 1
+    assert before
     env = {**os.environ, "MECHCAL_CACHE_DIR": str(mechcal_cache_dir)}
     out = subprocess.run([sys.executable, "-c", PROBE, str(EXAMPLE)], env=env, capture_output=True,
                          text=True, check=True)

@@ -89,7 +89,8 @@ class PipelineBase(Model):
     """A calibration pipeline: the keys every pipeline has (the stages add theirs)."""
 
     mechanism: MechanismSpec
-    data: Data
+    #: Required unless the data are given in memory (``run_pipeline(..., data=...)``).
+    data: Data | None = None
     parameters: Parameters = Field(default_factory=Parameters)
     weights: Weights | None = None
     solver: Solver = Field(default_factory=Solver)

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import copy
 import json
-import tempfile
 import time
 import warnings
 from collections import OrderedDict
@@ -25,14 +24,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from .._version import __version__
 from ..core.identifiability import identifiable_subset
 from ..core.observability import candidates_from_targets
 from ..core.parameters import resolve_free
 from ..errors import DomainError, GrossError, UserError
-from ..io.measurements import measurements_csv
 from ..pipeline.run import prepare, run_stages
 from ..pipeline.schema import parse_pipeline
 from ..plugins import load_mechanism, registry
@@ -188,24 +185,21 @@ def _setup(task: dict) -> _Setup:
     return _Setup(tuple(task["metrics"]), pipe, spec, mech, design_map, sets, noise, common)
 
 
-def _prepared(task: dict, s: _Setup, tmp: Path, data: dict):
-    """The case's pipeline prepared (as ``mechcal run`` prepares it) on ``data`` ({"calibration": ...})."""
+def _prepared(task: dict, s: _Setup, data: dict):
+    """The case's pipeline prepared (as ``mechcal run`` prepares it) on ``data`` ({"calibration": ...}),
+    in memory: no file is written (the data are recorded as ``<memory: ROLE>`` with the SHA-256 of the
+    CSV bytes they would be written as)."""
     raw = copy.deepcopy(task["pipeline"])
     raw.pop("output", None)
+    raw.pop("data", None)
     mspec = raw["mechanism"]
     pipeline_base = Path(task["pipeline_base"])
     for key in ("symbolic", "design"):
         if mspec.get(key):
             mspec[key] = str(pipeline_base / mspec[key])
     if s.design_map is not None:
-        (tmp / "design.yaml").write_text(yaml.safe_dump(s.design_map, sort_keys=False))
-        mspec["design"] = str(tmp / "design.yaml")
-    raw["data"] = {}
-    for name, measurements in data.items():
-        text = measurements_csv(s.mech, measurements, "simulated by mechcal study")
-        (tmp / f"{name}.csv").write_bytes(text)
-        raw["data"][name] = str(tmp / f"{name}.csv")
-    return prepare(raw, quiet=True)
+        mspec.pop("design", None)
+    return prepare(raw, quiet=True, data=data, design=s.design_map)
 
 
 #: The most poses of a data set that :func:`check_task` takes (the checks are of the settings).
@@ -234,16 +228,15 @@ def check_task(task: dict) -> None:
                 data[name] = candidates_from_targets(s.mech, targets[keep], source=f"<{key} targets>")
             except UserError:
                 return      # targets the nominal machine cannot reach: the cases say so, each its own
-    with tempfile.TemporaryDirectory(prefix="mechcal-check-") as tmp:
-        try:
-            _prepared(task, s, Path(tmp), data)
-        except (DomainError, GrossError):
-            pass
-        except UserError as exc:       # about the simulated data: named as the study's, not a temporary
-            if exc.where and exc.where.startswith(tmp):
-                name = Path(exc.where.split(":")[0]).stem
-                raise exc._copy(where=f"the {name} data the study simulates") from None
-            raise
+    try:
+        _prepared(task, s, data)
+    except (DomainError, GrossError):
+        pass
+    except UserError as exc:           # about the simulated data: named as the study's
+        if exc.where and exc.where.startswith("<memory: "):
+            name = exc.where[len("<memory: "):].split(">")[0]
+            raise exc._copy(where=f"the {name} data the study simulates") from None
+        raise
 
 
 def evaluate(task: dict) -> dict:
@@ -273,8 +266,7 @@ def evaluate(task: dict) -> dict:
         sel_targets, sel_lines = s.sets["simulate.selection"]
         data["selection"] = simulate(mech, sel_targets, noise=s.noise["simulate.selection"],
                                      seed=spec.selection.seed, line=sel_lines, **s.common).data
-    with tempfile.TemporaryDirectory(prefix="mechcal-case-") as tmp:
-        result, _ = run_stages(_prepared(task, s, Path(tmp), data))
+    result, _ = run_stages(_prepared(task, s, data))
     scalars, vectors = M.fit_metrics(mech, names, result, cal.d_true, truth)
     out["metrics"].update(scalars)
     out["vectors"] = vectors
