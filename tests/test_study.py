@@ -382,3 +382,75 @@ def test_random_targets_of_a_mechanism_with_its_own_workspace(tmp_path, mechcal_
     assert T.shape == (5, 3) and np.array_equal(T, target_set(mech, spec, tmp_path, "simulate")[0])
     with pytest.raises(UserError, match="draws random targets from its design's workspace"):
         target_set(mech, SimpleNamespace(**{**vars(spec), "x": [0.0, 1.0]}), tmp_path, "simulate")
+
+
+def test_a_study_writes_no_temporary_file(tmp_path, monkeypatch, trijoint):
+    """The cases are prepared in memory: while a case is checked or evaluated, not one file is opened
+    for writing and no temporary file or folder is made (the study's own records and study.nc aside)."""
+    import builtins
+    import tempfile
+
+    from mechcal.study import case
+
+    inside = {"now": False, "cases": 0}
+    real_open = builtins.open
+
+    def guarded_open(file, mode="r", *args, **kwargs):
+        if inside["now"] and any(c in mode for c in "wax+"):
+            raise AssertionError(f"a case opened {file!r} for writing")
+        return real_open(file, mode, *args, **kwargs)
+
+    def refuse(*args, **kwargs):
+        if inside["now"]:
+            raise AssertionError("a case made a temporary file or folder")
+        raise RuntimeError("not in a case")
+
+    def during(fn):
+        def wrapped(*args, **kwargs):
+            inside["now"], inside["cases"] = True, inside["cases"] + 1
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                inside["now"] = False
+        return wrapped
+
+    monkeypatch.setattr(builtins, "open", guarded_open)
+    for name in ("mkdtemp", "mkstemp", "NamedTemporaryFile", "TemporaryDirectory"):
+        real = getattr(tempfile, name)
+        monkeypatch.setattr(tempfile, name,
+                            lambda *a, _real=real, **k: refuse() if inside["now"] else _real(*a, **k))
+    from mechcal.study import plan
+
+    monkeypatch.setattr(case, "evaluate", during(case.evaluate))
+    monkeypatch.setattr(plan, "check_task", during(case.check_task))
+    run = run_study(write_study(tmp_path, SMALL), tmp_path / "study.nc", in_process=True, progress=False)
+    assert run.errors == 0 and run.computed == 4 and inside["cases"] >= 4
+    assert np.isfinite(run.dataset["validation_rms"].values).all()
+
+
+def test_run_pipeline_with_data_in_memory_as_from_files(tmp_path, trijoint):
+    """run_pipeline(spec, data=...) gives the results of the files' run, the data named as in memory."""
+    import hashlib
+
+    from mechcal.io.measurements import measurements_csv
+    from mechcal.pipeline.run import run_pipeline
+    from mechcal.simulation import pin_plate
+
+    sim = mechcal.simulate(trijoint, pin_plate(trijoint), noise=0.002, machine_seed=3, seed=4)
+    csv = measurements_csv(trijoint, sim.data)
+    (tmp_path / "cal.csv").write_bytes(csv)
+    spec = {"mechanism": {"name": "trijoint_900h"}, "weights": {"sigma": {"xV": 0.002, "yV": 0.002}}}
+    from_file = run_pipeline({**spec, "data": {"calibration": str(tmp_path / "cal.csv")}},
+                             output=tmp_path / "a", report=False)
+    in_memory = run_pipeline(spec, output=tmp_path / "b", report=False, data={"calibration": sim.data})
+    np.testing.assert_allclose(in_memory.d, from_file.d, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(in_memory.std_error, from_file.std_error, rtol=1e-12, atol=0)
+    assert in_memory.provenance["data_source"] == "<memory: calibration>"
+    assert in_memory.provenance["data_sha256"] == hashlib.sha256(csv).hexdigest()
+    assert in_memory.provenance["data_sha256"] == from_file.provenance["data_sha256"]
+    with xr.open_dataset(tmp_path / "b" / "results.nc") as ds:
+        assert ds.attrs["data_source"] == "<memory: calibration>"
+    with pytest.raises(UserError, match="required key 'calibration' missing"):
+        run_pipeline(spec, output=tmp_path / "c", report=False)
+    with pytest.raises(UserError, match="unknown data set 'training'"):
+        run_pipeline(spec, output=tmp_path / "c", report=False, data={"training": sim.data})
