@@ -62,14 +62,15 @@ import re
 import sys
 from typing import Annotated, Literal
 
-import numpy as np
 from pydantic import BeforeValidator, model_validator
 
 from ...core.frames import FramePoint, Frames
-from ...errors import DomainError, UserError, describe_rows
+from ...errors import UserError
 from ...hookspecs import hookimpl
 from ...io.designs import options_of, packaged_design
 from ...io.models import Model, show
+from ..chain_code import _HELPERS, _SERIES_U, ChainKinematics, _rotation_vector
+from ..chain_code.tape import rotation_vector_expressions
 from ..symbolic import SymbolicMechanism
 from .chain import (
     BASE_NAMES,
@@ -79,10 +80,8 @@ from .chain import (
     _inline,
     _orientation_error,
     _rodrigues,
-    _sympy_functions,
 )
 from .codegen import generate_serial_source
-from .helpers import _HELPERS, _SERIES_U, _rotation_vector
 
 __all__ = ["SerialMDH", "SerialOptions", "parameter_names", "parameter_kinds", "parse_joints",
            "_HELPERS", "_SERIES_U", "_rotation_vector"]
@@ -147,7 +146,7 @@ class SerialOptions(Model):
         return self
 
 
-class SerialMDH(SymbolicMechanism):
+class SerialMDH(ChainKinematics, SymbolicMechanism):
     """An n-joint serial arm in modified DH parameters, base pose and tool point."""
 
     name = "serial_mdh"
@@ -191,9 +190,10 @@ class SerialMDH(SymbolicMechanism):
         return generate_serial_source(self)
 
     def source_text(self) -> str:
-        # The generated code depends on every module of this package.
-        modules = [sys.modules[__name__]] + [sys.modules[f"{__name__}.{m}"]
-                                             for m in ("chain", "codegen", "helpers")]
+        # The generated code depends on every module of this package and of the shared chain code.
+        shared = "mechcal.mechanisms.chain_code"
+        modules = [sys.modules[__name__]] + [sys.modules[f"{__name__}.{m}"] for m in ("chain", "codegen")] \
+            + [sys.modules[f"{shared}.{m}"] for m in ("tape", "derive", "helpers")]
         return "\n".join(inspect.getsource(m) for m in modules)
 
     def cache_token(self) -> str:
@@ -218,43 +218,8 @@ class SerialMDH(SymbolicMechanism):
         kin = _chain(self, d, s, _inline)
         out = list(kin["p"])
         if self.measure == "pose":
-            RotVec = _sympy_functions()["RotVec"]
-            flat = [kin["R"][i][j] for i in range(3) for j in range(3)]
-            out += [RotVec(k, *flat) for k in range(3)]
+            out += rotation_vector_expressions(kin["R"])
         return out
-
-    # --------------------------------------------------------------- kinematics
-    def initial_inputs(self, d, V):
-        """All joints at zero: Newton's method finds the solution nearest to it (a local one)."""
-        return np.zeros((len(V), self.n_joints))
-
-    def inverse(self, d, V, S0=None, *, tol=1e-11, max_iter=50) -> np.ndarray:
-        """Joint values ``S`` that bring the tool to ``V`` (local; see the module docstring).
-
-        Square systems use the engine's Newton (from ``S0`` or zeros); redundant
-        ones (more joints than measured coordinates) take minimum-norm
-        least-squares Newton steps from ``S0`` or zeros.
-        """
-        m, r = self.shape["m"], self.shape["r"]
-        if m == r:
-            return super().inverse(d, V, S0)
-        d, _, V = self._check(d, None, V)
-        S = np.zeros((len(V), r)) if S0 is None else np.array(S0, dtype=float, copy=True)
-        if S.shape != (len(V), r):
-            raise ValueError(f"S0: expected shape ({len(V)}, {r}), got {S.shape}")
-        for _ in range(max_iter):
-            f, Js = self._code.f_ds(d, S, V)
-            step = -np.einsum("nij,nj->ni", np.linalg.pinv(Js), f)
-            S += step
-            if (np.abs(step) <= tol * (1.0 + np.abs(S))).all():
-                break
-        f = self._code.f(d, S, V)
-        bad = ~(np.abs(f).max(axis=1) <= 1e-8 * (1.0 + np.abs(V).max(axis=1)))
-        if bad.any():
-            rows = np.flatnonzero(bad)
-            raise DomainError(f"inverse kinematics of {self.name}: no solution near the start at "
-                              f"rows {describe_rows(rows)}", rows)
-        return S
 
 
 @hookimpl

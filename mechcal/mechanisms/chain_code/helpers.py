@@ -1,4 +1,4 @@
-"""Numeric helpers of the serial arm's generated code (copied verbatim into the generated module).
+"""Numeric helpers of the serial chains' generated code (copied verbatim into the generated module).
 
 The generated module imports numpy as ``np``; these functions use nothing else.
 """
