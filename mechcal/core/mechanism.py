@@ -60,14 +60,14 @@ import numpy as np
 
 from ..errors import DomainError, UserError, describe_rows
 from . import units as _units
-from .declared import _Declared
+from .declared import ArgumentChecks, _Declared
 from .design import Design
 from .frames import Frames
 from .kinematics import solve_per_pose
 from .names import GROUPS, declaration_problems
 
 
-class Mechanism(ABC):
+class Mechanism(ArgumentChecks, ABC):
     """Abstract mechanism (see the module docstring for the contract).
 
     Class attributes
@@ -157,6 +157,21 @@ class Mechanism(ABC):
     def default_design(cls) -> Design:
         """The design used when the user names none."""
         raise UserError(f"mechanism {cls.name!r} has no default design: give one")
+
+    @classmethod
+    def read_design(cls, path, options: Mapping[str, Any]) -> Design | None:
+        """A design file in the mechanism's own format, or None: read it as a YAML design file (default).
+
+        A mechanism whose design lives in another format (``urdf``: the robot's
+        description) overrides this; every route that reads a design file (a
+        pipeline's ``mechanism.design``, ``mechcal.load_mechanism(name,
+        design=FILE)``, ``simulate --design``, ``plugins --check NAME --design``)
+        asks it first, with the ``options`` as given (not yet checked: the
+        returned design's options are merged with them and checked by
+        ``options_model``).  Errors are :class:`~mechcal.errors.UserError` naming
+        the file (and key or line).
+        """
+        return None
 
     @classmethod
     def from_design(cls, design: Design | None = None) -> "Mechanism":
@@ -266,29 +281,6 @@ class Mechanism(ABC):
         return tuple(None if p[0] is None else np.stack(p) for p in zip(*parts))
 
     # ------------------------------------------------------------------ checks
-    def _check(self, d, S=None, V=None):
-        p, r, q = len(self.parameter_names), len(self.input_names), len(self.output_names)
-        d = np.asarray(d, dtype=float)
-        if d.shape != (p,):
-            raise ValueError(f"d: expected shape ({p},), got {d.shape}")
-        n = None
-        if S is not None:
-            S = np.asarray(S, dtype=float)
-            if S.ndim != 2 or S.shape[1] != r:
-                raise ValueError(f"S: expected shape (n, {r}), got {S.shape}")
-            n = S.shape[0]
-        if V is not None:
-            V = np.asarray(V, dtype=float)
-            if V.ndim != 2 or V.shape[1] != q or (n is not None and V.shape[0] != n):
-                raise ValueError(f"V: expected shape ({n if n is not None else 'n'}, {q}), got {V.shape}")
-        return d, S, V
-
-    def _check_batch(self, D):
-        D = np.asarray(D, dtype=float)
-        if D.ndim != 2 or D.shape[1] != len(self.parameter_names):
-            raise ValueError(f"D: expected shape (P, {len(self.parameter_names)}), got {D.shape}")
-        return D
-
     def raise_domain(self, bad) -> None:
         """Raise :class:`DomainError` naming the rows of ``bad`` (a pose mask), if any."""
         if bad is not None and np.any(bad):

@@ -153,8 +153,11 @@ def design_model(cls):
     return create_model(f"{cls.__name__}Design", __base__=DesignFile, **fields)
 
 
-def load_design(source, cls=None) -> Design:
+def load_design(source, cls=None, options=None) -> Design:
     """A :class:`Design` from a YAML file, a mapping or a Design, checked for mechanism ``cls``.
+
+    A mechanism with its own design format (``cls.read_design``, e.g. a URDF)
+    reads a file itself.
 
     Parameters
     ----------
@@ -162,6 +165,9 @@ def load_design(source, cls=None) -> Design:
         The design file, or its content already parsed.
     cls : Mechanism class, optional
         Whose options the design may (and, with defaults, does) carry.
+    options : mapping, optional
+        The options given beside the file (what ``cls.read_design`` may need
+        to read it); merged and checked afterwards by :func:`check_options`.
 
     Raises
     ------
@@ -175,6 +181,10 @@ def load_design(source, cls=None) -> Design:
     if isinstance(source, Mapping):
         raw, where, doc = dict(source), "<design>", None
     else:
+        reader = getattr(cls, "read_design", None)
+        own = reader(Path(source), dict(options or {})) if reader is not None else None
+        if own is not None:
+            return own
         doc = yamlfile.load_file(Path(source), "design file")
         raw, where = doc.data, str(source)
     if not isinstance(raw, Mapping):

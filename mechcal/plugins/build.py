@@ -24,7 +24,7 @@ def build_mechanism(name: str, design=None, options=None):
     options = dict(options or {})
     mech = reg.take_default_instance(name) if design is None and not options else None
     if mech is None:
-        base = cls.default_design() if design is None else load_design(design, cls)
+        base = cls.default_design() if design is None else load_design(design, cls, options)
         base = check_options(cls, base, options)
         try:
             mech = cls(base)
