@@ -22,6 +22,12 @@ from .registry import KINDS, registry
 
 FD_TOLERANCE = 1e-6
 FD_STEP = 1e-4
+#: Columns smaller than this fraction of the largest are judged against it.  A derivative that is
+#: zero in exact arithmetic (a measured point on a joint's axis) comes out as rounding: the central
+#: differences' eps |f| / FD_STEP, up to ~1e-11 of the largest column with Richardson's weights, which
+#: FD_TOLERANCE of a smaller floor would call an error.  A column computed as zero that should not be
+#: is still caught down to FD_TOLERANCE * FD_FLOOR of the largest.
+FD_FLOOR = 1e-5
 
 
 @dataclass
@@ -196,7 +202,7 @@ def _fd_error(g, x0, names, J, per_pose):
     call = g if per_pose else (lambda x: g(x[0]))
     numeric = np.stack([richardson(call, x0, j, FD_STEP * max(1.0, float(np.abs(x0[:, j]).max())))
                         for j in range(k)], axis=-1)
-    rel = column_errors(J, numeric, floor=1e-12)
+    rel = column_errors(J, numeric, floor=FD_FLOOR)
     worst = int(np.argmax(rel))
     return float(rel[worst]), names[worst]
 
