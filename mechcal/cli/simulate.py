@@ -151,7 +151,7 @@ def _simulate(args) -> int:
     if args.options:
         truth["options"] = {k: mech.design.options[k] for k in parse_options(args.options)}
     kinds = {k for n, k in zip(mech.output_names, mech.output_kinds) if n not in unmeasured}
-    out_noise = ", ".join([f"{noise} {L}"] * ("length" in kinds)
+    out_noise = ", ".join([f"{noise:g} {L}"] * ("length" in kinds)
                           + [f"{angle_noise:g} {mech.angle_unit}"] * ("angle" in kinds))
     header = (f"mechcal simulated measurements: {mech.name}, machine seed {args.machine_seed}, "
               f"noise seed {args.seed}, output noise {out_noise or 'none (unmeasured)'}, "

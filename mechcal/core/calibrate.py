@@ -15,7 +15,7 @@ import numpy as np
 from ..errors import RankDeficiencyWarning, UserError
 from .accuracy import predicted_accuracy
 from .common import column_norms
-from .data import Measurements, check_gross_errors, extent, report_factors
+from .data import Measurements, check_gross_errors, extent, missing_outputs, report_factors
 from .gauge import gauge_motions, invariants
 from .identifiability import analyse_linearization
 from .model_selection import candidate_order, cross_validate, frames_only
@@ -232,7 +232,7 @@ def validation_result(mechanism, d, d_before, validation, sigma=None) -> Validat
     fac = report_factors(mechanism.constraint_kinds, mechanism,
                          validation.length_unit, validation.angle_unit)
     try:
-        if validation.self_calibration:
+        if validation.self_calibration or missing_outputs(mechanism, validation) is not None:
             held_out = CalibrationProblem(mechanism, validation, np.ones(len(d), bool), sigma)
             r_after, r_before = held_out.residuals(d), held_out.residuals(d_before)
         else:

@@ -39,6 +39,10 @@ class Measurements:
     blocks : tuple of Block
         The poses of each source file, with what each measures (empty: one
         block, the whole data set; see :attr:`parts`).
+    orientation : str
+        The form the source gave the orientation outputs in (``rotation_vector``,
+        ``rpy``, ``quaternion``; :mod:`mechcal.io.orientation`), ``""`` if none;
+        combined data: the forms of the files, joined with ``+``.
     """
 
     S: np.ndarray
@@ -51,6 +55,7 @@ class Measurements:
     line: np.ndarray | None = field(default=None)
     unmeasured: tuple = ()
     blocks: tuple = ()
+    orientation: str = ""
 
     @property
     def n(self) -> int:
@@ -149,9 +154,10 @@ def combine(datasets) -> Measurements:
          for d in datasets])
     unmeasured = tuple(dict.fromkeys(n for d in datasets for n in d.unmeasured))
     sha = hashlib.sha256("".join(b.sha256 for b in blocks).encode()).hexdigest()
+    forms = "+".join(dict.fromkeys(d.orientation for d in datasets if d.orientation))
     return Measurements(np.vstack([d.S for d in datasets]), np.vstack([d.V for d in datasets]), pose,
                         first.length_unit, first.angle_unit, " + ".join(b.source for b in blocks), sha,
-                        line, unmeasured, tuple(blocks))
+                        line, unmeasured, tuple(blocks), forms)
 
 
 def from_arrays(mechanism, S, V, *, units=None, pose=None, source="<array>") -> Measurements:
@@ -251,3 +257,86 @@ def check_gross_errors(residual, data: Measurements, factor: float, unit: str) -
             f"({typical:.4g} {unit}) at the start values, up to {per_pose[worst]:.4g} {unit} at "
             f"pose {data.pose[worst]}: poses {describe_rows(data.pose[bad])} (a wrong row? a robust "
             f"loss (solver.loss) fits around them; solver.outlier_factor: 0 accepts them)", data.source)
+
+
+def marker_groups(mechanism, unmeasured=()) -> tuple:
+    """Output indices ``(i, j, k)`` of each measured point's position (the mechanism's frames' points),
+    less those with an unmeasured output; () for a mechanism that declares no frames.
+
+    Only these outputs may be NaN in data that measure them: a marker motion
+    capture lost in a pose (:func:`missing_outputs`).
+    """
+    frames = getattr(mechanism, "frames", None)
+    if frames is None:
+        return ()
+    names = list(mechanism.output_names)
+    return tuple(tuple(names.index(n) for n in p.outputs) for p in frames.points
+                 if not set(p.outputs) & set(unmeasured))
+
+
+def drop_lost_markers(mechanism, V, unmeasured=()):
+    """``V`` with every marker that lacks a coordinate in a pose lacking all three; the mask ``(n, K)``."""
+    groups = marker_groups(mechanism, unmeasured)
+    lost = np.zeros((len(V), len(groups)), bool)
+    if not groups or not np.isnan(V).any():
+        return V, lost
+    V = V.copy()
+    for k, cols in enumerate(groups):
+        lost[:, k] = np.isnan(V[:, list(cols)]).any(axis=1)
+        V[np.ix_(lost[:, k], list(cols))] = np.nan
+    return V, lost
+
+
+def missing_outputs(mechanism, data: Measurements):
+    """The measured outputs a pose lacks, ``(n, q)`` bool, or None if none: lost markers.
+
+    NaN in a column the pose's block measures; allowed only in the position
+    columns of a mechanism's measured points (:func:`marker_groups`), of an
+    explicit mechanism (each constraint is its output's measured minus
+    computed value: the pose's rows of a lost marker are dropped).
+    """
+    V = data.V
+    if not np.isnan(V).any():
+        return None
+    names = list(mechanism.output_names)
+    miss = np.zeros(V.shape, bool)
+    for b in data.parts:
+        cols = [j for j, n in enumerate(names) if n not in b.unmeasured]
+        miss[b.slice, cols] = np.isnan(V[b.slice][:, cols])
+        if b.unmeasured and miss[b.slice].any():
+            raise UserError("lost marker readings (empty cells) in self-calibration data (unmeasured "
+                            "outputs) are not supported", b.source)
+    if not miss.any():
+        return None
+    allowed = np.zeros(len(names), bool)
+    for cols in marker_groups(mechanism):
+        allowed[list(cols)] = True
+    bad = miss & ~allowed
+    if bad.any():
+        rows, cols = np.nonzero(bad)
+        poses = describe_rows(data.pose[np.unique(rows)])
+        raise UserError(f"output {names[cols[0]]!r} is NaN at poses {poses}: only the position of a measured "
+                        f"point (a marker) may be missing", data.source)
+    if not mechanism.explicit or tuple(mechanism.constraint_names) != tuple(names):
+        raise UserError(f"{mechanism.name}: missing marker readings need a mechanism whose constraints are "
+                        f"its outputs (measured minus computed)", data.source)
+    every = miss[:, allowed].all(axis=1)
+    if every.any():
+        raise UserError(f"every marker is missing at poses {describe_rows(data.pose[every])}: such a pose "
+                        f"measures nothing", data.source)
+    return miss
+
+
+def fill_lost_markers(mechanism, d, data: Measurements) -> Measurements:
+    """``data`` with each lost marker's coordinates set to the model's at ``d``: zero residual there.
+
+    For the checks at the start values (domain, gross errors) that evaluate
+    the constraints pose by pose; the calibration itself drops the rows
+    (:func:`missing_outputs`).
+    """
+    miss = missing_outputs(mechanism, data)
+    if miss is None:
+        return data
+    V = np.where(miss, 0.0, data.V)
+    V = np.where(miss, V - mechanism.f(d, data.S, V), V)       # explicit: f = v - g(d, s)
+    return replace(data, V=V)

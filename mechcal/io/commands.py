@@ -24,6 +24,7 @@ from ..errors import UserError
 from . import csvfile
 from .csvwrite import csv_bytes
 from .measurements import check_header, column_kinds, column_matrix, read_file_bytes, units_from_comments
+from .orientation import orientation_step
 
 __all__ = ["Targets", "read_targets", "commands_csv", "csv_bytes"]
 
@@ -89,13 +90,14 @@ def read_targets(path, mechanism) -> Targets:
     outputs, inputs = list(mechanism.output_names), list(mechanism.input_names)
     derived = set(mechanism.derived_outputs)
     known = outputs + inputs + ["pose", "line"]
-    header_line = 0
+    header_line, step = 0, None
 
     def kinds_of(header, line):
-        nonlocal header_line
+        nonlocal header_line, step
         header_line = line
         at = f"{where}: line {line}"
-        seen = check_header(header, known, at, f"expected the outputs of {mechanism.name} "
+        step = orientation_step(header, mechanism, at)      # roll, pitch, yaw -> rx, ry, rz, ...
+        seen = check_header(step.channels(header), known, at, f"expected the outputs of {mechanism.name} "
                             f"({', '.join(outputs)}), optionally pose and the inputs as start values "
                             f"({', '.join(inputs)})")
         missing = [n for n in outputs if n not in seen and n not in derived]
@@ -114,15 +116,21 @@ def read_targets(path, mechanism) -> Targets:
     if table.n == 0:
         raise UserError("no data rows after the header", where)
     declared = units_from_comments(table.comments, where)
-    present = set(table.columns) | set(table.chunks)
+    present = set(table.columns) | set(table.chunks) | (set(step.targets) if step.form else set())
     kinds_read = {k for n, k in zip(outputs + inputs, mechanism.output_kinds + mechanism.input_kinds)
-                  if n in present}
+                  if n in present and n not in step.unit_free}
     for kind in ("length", "angle"):
         if kind in kinds_read and kind not in declared:
             raise UserError(f"{kind} unit not declared: add '# units: length=mm, angle=rad' to the file "
                             f"(the units of the targets)", where)
     units = {"length": declared.get("length", mechanism.length_unit),
              "angle": declared.get("angle", mechanism.angle_unit)}
+
+    def locate(i):
+        return f"{where}: line {csvfile.row_line(raw, header_line, i)}"
+
+    table.columns.update(step.rotation_vectors(lambda c: column_matrix(table, [c], [1.0])[:, 0],
+                                               units["angle"], locate))
     V = column_matrix(table, outputs, channel_factors(mechanism.output_kinds, mechanism, units["length"],
                                                  units["angle"]))
     start = None

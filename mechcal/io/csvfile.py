@@ -17,44 +17,27 @@ from __future__ import annotations
 
 import codecs
 import itertools
-import math
 import re
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..errors import UserError
+from .csvcells import FLOAT, LABEL, MAYBE, TEXT, cell_problem, one_line, show, split_cells
 
-__all__ = ["FLOAT", "LABEL", "TEXT", "Table", "read_table", "show", "one_line", "split_cells", "cell_problem",
-           "values"]
+__all__ = ["FLOAT", "LABEL", "TEXT", "MAYBE", "Table", "read_table", "show", "one_line", "split_cells",
+           "cell_problem", "values", "float_values", "row_line"]
 
-#: Column kinds: finite float64; unique int64 label; text (stripped of spaces).
-FLOAT, LABEL, TEXT = "float", "label", "text"
 _HEX = "hex"        # a LABEL column read as text, to find "0x10" (which pyarrow takes for 16)
 
 _MiB = 1 << 20
 _BLANK = b" \t"
 # The line break before a comment line or a line of spaces (the body starts at the header's break).
 _CUT = re.compile(rb"[\r\n](?:[ \t]*#[^\r\n]*|[ \t]+(?=[\r\n]|\Z))")
-_FLOAT = re.compile(r"[+-]?(?:(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:e[+-]?[0-9]+)?|inf(?:inity)?"
-                    r"|nan(?:\([0-9a-z_]*\))?)", re.IGNORECASE)   # pyarrow's grammar, after trimming
-_INT = re.compile(r"-?[0-9]+")
 _EOL = re.compile(rb"[\r\n]")
-_CELL = re.compile(r'"((?:[^"]|"")*)"([^,]*)|([^,"][^,]*)?')
-_INT64 = 2 ** 63
 _GOOD = {FLOAT: rb"[ \t]*[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]{1,2})?[ \t]*",
          LABEL: rb"[ \t]*-?[0-9]{1,18}[ \t]*", TEXT: rb'[^,"\r\n]*'}
-
-
-def show(value: str, limit: int = 40) -> str:
-    """``repr`` of a cell for a one-line message, shortened."""
-    return repr(value if len(value) <= limit else value[:limit - 3] + "...")
-
-
-def one_line(text, limit: int = 200) -> str:
-    """``text`` on one line, shortened."""
-    text = " ".join(str(text).split())
-    return text if len(text) <= limit else text[:limit - 3] + "..."
+_GOOD[MAYBE] = rb"(?:" + _GOOD[FLOAT] + rb"|[ \t]*)"
 
 
 # --------------------------------------------------------------------------- the text
@@ -98,28 +81,13 @@ def _is_row(raw, a: int, b: int) -> bool:
     return a < b and (raw[a] not in b" \t#" or raw[a:b].lstrip(_BLANK)[:1] not in (b"", b"#"))
 
 
-def split_cells(text: str) -> list[str]:
-    """The cells of one CSV line (quotes, doubled quotes); raise ValueError for an open quote."""
-    if '"' not in text:
-        return text.split(",")
-    cells, i = [], 0
-    while True:
-        m = _CELL.match(text, i)
-        if m.end() < len(text) and text[m.end()] != ",":
-            raise ValueError("a quoted cell is not closed on its line")
-        quoted, rest, plain = m.groups()
-        cells.append(plain or "" if quoted is None else quoted.replace('""', '"') + rest)
-        if m.end() >= len(text):
-            return cells
-        i = m.end() + 1
-
-
 # --------------------------------------------------------------------------- the table
 @dataclass
 class Table:
     """Columns (numpy arrays) and comments ``(line number, text)`` of a file.
 
-    A CSV file's FLOAT columns are pyarrow ``chunks`` (numpy views: :func:`values`).
+    A CSV file's FLOAT and MAYBE columns are pyarrow ``chunks`` (numpy views: :func:`values`;
+    :func:`float_values` with NaN for a MAYBE column's empty cells).
     """
 
     columns: dict
@@ -174,27 +142,6 @@ class _Source:
         lineno, text = self.row(i)
         self.check_row(lineno, text)
         self.fail(failure, lineno)
-
-
-def cell_problem(name: str, kind: str, cell: str) -> str | None:
-    """What is wrong with one cell of column ``name`` (None: nothing)."""
-    if kind == TEXT:
-        return None
-    s = cell.strip(" \t")
-    what = "a number" if kind == FLOAT else "an integer label"
-    if not s:
-        return f"empty cell in column {name!r}: '' is not {what}"
-    if kind == FLOAT:
-        if not _FLOAT.fullmatch(s):
-            return f"column {name!r}: {show(s)} is not a number"
-        if s.lstrip("+-")[:1] in "nNiI" or not math.isfinite(float(s)):
-            return f"column {name!r}: {show(s)} is not a finite number"
-        return None
-    if not _INT.fullmatch(s):
-        return f"column {name!r}: {show(s)} is not an integer label"
-    if len(s.lstrip("-").lstrip("0")) > 19 or not -_INT64 <= int(s) < _INT64:
-        return f"column {name!r}: {show(s)} is out of range (labels are 64-bit integers)"
-    return None
 
 
 def _preamble(raw, start: int, where: str):
@@ -253,7 +200,7 @@ def read_table(raw: bytes, where: str, kinds_of) -> Table:
     """Check and read the bytes ``raw`` of the CSV file ``where``.
 
     ``kinds_of(header, header_line)`` checks the header (raising a UserError naming its
-    line) and returns ``{name: FLOAT | LABEL | TEXT}`` for each of its cells.
+    line) and returns ``{name: FLOAT | MAYBE | LABEL | TEXT}`` for each of its cells.
     """
     import pyarrow as pa
 
@@ -285,7 +232,8 @@ def read_table(raw: bytes, where: str, kinds_of) -> Table:
             src.explain(texts)
         _check_chunks(texts, labels, dict.fromkeys(labels, _HEX), src)
     n = sum(len(c) for c in chunks[header[0]])
-    columns = {name: _concat(chunks.pop(name), kinds[name]) for name in header if kinds[name] != FLOAT}
+    columns = {name: _concat(chunks.pop(name), kinds[name]) for name in header
+               if kinds[name] not in (FLOAT, MAYBE)}
     for name in header:
         if kinds[name] == LABEL:
             _check_unique(name, columns[name], src)
@@ -299,7 +247,8 @@ def _arrow_read(body, header, kinds, quoted: bool):
 
     if len(body) == 0:
         return {name: [] for name in kinds}
-    types = {FLOAT: pa.float64(), LABEL: pa.int64(), TEXT: pa.string(), _HEX: pa.string()}
+    types = {FLOAT: pa.float64(), MAYBE: pa.float64(), LABEL: pa.int64(), TEXT: pa.string(),
+             _HEX: pa.string()}
     convert = pacsv.ConvertOptions(column_types={h: types[k] for h, k in kinds.items()}, null_values=[""],
                                    include_columns=list(kinds), strings_can_be_null=False,
                                    quoted_strings_can_be_null=False, check_utf8=False)
@@ -326,15 +275,31 @@ def values(chunk, dtype=np.float64):
     return np.frombuffer(chunk.buffers()[1], dtype=dtype, count=len(chunk), offset=chunk.offset * size)
 
 
+def float_values(chunk) -> np.ndarray:
+    """The values of a float64 chunk as numpy, NaN where a cell is empty (a MAYBE column)."""
+    if not chunk.null_count:
+        return values(chunk)
+    return chunk.to_numpy(zero_copy_only=False)
+
+
+def row_line(raw: bytes, header_line: int, i: int) -> int:
+    """The line number (1-based) of data row ``i`` (0-based) of the CSV bytes ``raw`` (an error's line)."""
+    start = 3 if raw.startswith(codecs.BOM_UTF8) else 0
+    rows = (n for n, a, b in _lines(raw, start, 0) if n > header_line and _is_row(raw, a, b))
+    return next(itertools.islice(rows, i, None), header_line)
+
+
 def _first_bad(chunk, kind):
     """``(index, what)`` of the first bad value of a chunk, or None."""
     found = []
+    valid = None
     if chunk.null_count:
         valid = np.unpackbits(np.frombuffer(chunk.buffers()[0], np.uint8), bitorder="little")
-        i = int(np.argmin(valid[chunk.offset:chunk.offset + len(chunk)]))
-        found.append((i, "an empty cell"))
-    if kind == FLOAT:
-        finite = np.isfinite(values(chunk))
+        valid = valid[chunk.offset:chunk.offset + len(chunk)].astype(bool)
+        if kind != MAYBE:
+            found.append((int(np.argmin(valid)), "an empty cell"))
+    if kind in (FLOAT, MAYBE):
+        finite = np.isfinite(values(chunk)) | (False if valid is None else ~valid)
         if not finite.all():
             found.append((int(np.argmin(finite)), "a value that is not a finite number"))
     elif kind in (TEXT, _HEX):     # a line break in a text; an "x" in a label (pyarrow reads 0x10)

@@ -15,10 +15,8 @@ hold NaN.
 
 from __future__ import annotations
 
-import difflib
 import hashlib
 import io
-import re
 from pathlib import Path
 
 import numpy as np
@@ -28,11 +26,20 @@ from ..core.data import Measurements, channel_factors
 from ..errors import UserError
 from . import csvfile
 from .atomic import atomic_write
+from .columns import (
+    OPTIONAL_COLUMNS,
+    _absent,
+    _unmeasured_spec,
+    check_header,
+    column_kinds,
+    resolve_units,
+    units_from_comments,
+)
 from .csvwrite import csv_bytes
+from .markers import check_lost_markers, marker_columns
+from .orientation import orientation_step
 from .userfiles import read_bytes
 
-_UNITS_COMMENT = re.compile(r"^#\s*units\s*:\s*(.*)$", re.IGNORECASE)
-OPTIONAL_COLUMNS = ("pose", "line")
 NETCDF_SUFFIXES = (".nc", ".nc4", ".netcdf")
 _MiB = 1 << 20
 
@@ -66,20 +73,31 @@ def read_measurements(path, mechanism, units=None, unmeasured=None) -> Measureme
     where = str(path)
     if path.suffix.lower() in NETCDF_SUFFIXES:
         raw, sha = read_file_bytes(path, where)
-        table, file_units, absent = _read_netcdf(raw, where, mechanism, spec)
+        table, file_units, absent, step = _read_netcdf(raw, where, mechanism, spec)
+
+        def locate(i):
+            return f"{where}: pose index {i}"
     else:
-        table, file_units, absent, sha = _read_csv(path, where, mechanism, spec)
+        table, file_units, absent, sha, step = _read_csv(path, where, mechanism, spec)
+
+        def locate(i):         # an error's line: the file is read again only then
+            return f"{where}: line {csvfile.row_line(read_file_bytes(path, where)[0], table.header_line, i)}"
     kinds = dict(zip(mechanism.input_names + mechanism.output_names,
                      mechanism.input_kinds + mechanism.output_kinds))
-    needed = {kinds[n] for n in mechanism.input_names + mechanism.output_names if n not in absent}
+    needed = {kinds[n] for n in mechanism.input_names + mechanism.output_names
+              if n not in absent and n not in step.unit_free}
     length, angle = resolve_units(file_units, units, where, mechanism, needed)
+    table.columns.update(step.rotation_vectors(lambda c: column_matrix(table, [c], [1.0])[:, 0], angle,
+                                               locate))
     S = column_matrix(table, mechanism.input_names,
                 channel_factors(mechanism.input_kinds, mechanism, length, angle))
     V = column_matrix(table, mechanism.output_names,
                 channel_factors(mechanism.output_kinds, mechanism, length, angle))
+    V = check_lost_markers(mechanism, V, absent, where, locate)
     pose = table.columns.get("pose")
     pose = np.arange(table.n) if pose is None else pose
-    return Measurements(S, V, pose, length, angle, where, sha, table.columns.get("line"), unmeasured=absent)
+    return Measurements(S, V, pose, length, angle, where, sha, table.columns.get("line"), unmeasured=absent,
+                        orientation=step.form)
 
 
 def column_matrix(table, names, factors) -> np.ndarray:
@@ -90,7 +108,7 @@ def column_matrix(table, names, factors) -> np.ndarray:
             out[:, j] = np.nan
             continue
         parts = [table.columns[name]] if name in table.columns else \
-            [csvfile.values(c) for c in table.chunks[name]]
+            [csvfile.float_values(c) for c in table.chunks[name]]
         pos = 0
         for part in parts:        # straight from pyarrow's chunks into the matrix
             np.multiply(part, factors[j], out=out[pos:pos + len(part), j])
@@ -108,130 +126,19 @@ def read_file_bytes(path, where: str) -> tuple[bytes, str]:
     return raw, digest.hexdigest()
 
 
-def _unmeasured_spec(unmeasured, mechanism):
-    """None, ``"outputs"`` or the tuple of declared unmeasured outputs (in the output order)."""
-    if unmeasured is None or (isinstance(unmeasured, str) and unmeasured == "outputs"):
-        return unmeasured
-    if isinstance(unmeasured, str) or not isinstance(unmeasured, (list, tuple, set, frozenset)):
-        raise UserError(f"expected None, 'outputs' or a list of output names, got {unmeasured!r}",
-                        key="unmeasured")
-    outputs = mechanism.output_names
-    for name in unmeasured:
-        if name in mechanism.input_names:
-            raise UserError(f"{name!r} is an input: inputs are always measured", key="unmeasured")
-        if not isinstance(name, str) or name not in outputs:
-            hint = _did_you_mean(str(name), outputs)
-            raise UserError(f"unknown output {name!r}{hint}; the outputs are {', '.join(outputs)}",
-                            key="unmeasured")
-    declared = set(unmeasured)
-    return tuple(o for o in outputs if o in declared)
-
-
-def _did_you_mean(name: str, known) -> str:
-    lower = {k.lower(): k for k in known}   # 'yv' -> 'yV' too
-    close = difflib.get_close_matches(name.lower(), sorted(lower), n=1)
-    return f" (did you mean {lower[close[0]]!r}?)" if close else ""
-
-
-def _absent(spec, present, mechanism, where, at=None, noun="column") -> tuple:
-    """The unmeasured outputs, given the columns ``present``; raise for a missing or a surplus one.
-
-    ``at``: where the columns are named (the header's line).
-    """
-    if spec == "outputs":
-        absent = tuple(o for o in mechanism.output_names if o not in present)
-    elif spec is None:
-        absent = ()
-    else:
-        for name in spec:
-            if name in present:
-                raise UserError(f"{noun} {name!r} is declared unmeasured but the file has it", at or where)
-        absent = spec
-    missing = [n for n in mechanism.input_names + mechanism.output_names
-               if n not in present and n not in absent]
-    if missing:
-        raise UserError(f"missing {noun}(s) {', '.join(repr(n) for n in missing)}", where)
-    return absent
-
-
-def resolve_units(file_units, units, where, mechanism, kinds_needed=None):
-    given = dict(units or {})
-    for kind in given:
-        if kind not in _units.KINDS:
-            raise UserError(f"unknown unit kind {kind!r} (use length, angle)", where)
-    out = {}
-    if kinds_needed is None:
-        kinds_needed = set(mechanism.input_kinds + mechanism.output_kinds)
-    for kind in ("length", "angle"):
-        f_u, g_u = file_units.get(kind), given.get(kind)
-        if f_u and g_u and f_u != g_u:
-            raise UserError(f"the file declares {kind} unit {f_u!r} but the pipeline says {g_u!r}", where)
-        u = f_u or g_u
-        if u is None and kind in kinds_needed:
-            raise UserError(f"{kind} unit not declared: add '# units: length=mm, angle=rad' to the "
-                            f"file or give units in the pipeline", where)
-        out[kind] = _units.check_unit(u, kind, where) if u else (
-            mechanism.length_unit if kind == "length" else mechanism.angle_unit)
-    return out["length"], out["angle"]
-
-
-def units_from_comments(comments, where) -> dict:
-    """``{kind: unit}`` of the ``# units:`` comments; two that disagree are an error."""
-    found, first = {}, {}
-    for lineno, text in comments:
-        m = _UNITS_COMMENT.match(text.strip())
-        if not m:
-            continue
-        at = f"{where}: line {lineno}"
-        for item in re.split(r"[,\s]+", m.group(1).strip()):
-            if not item:
-                continue
-            kind, _, unit = item.partition("=")
-            if kind not in _units.KINDS or not unit:
-                raise UserError(f"units comment: expected kind=unit, got {csvfile.show(item)}", at)
-            unit = _units.check_unit(unit, kind, at)
-            if found.setdefault(kind, unit) != unit:
-                raise UserError(f"units comment: {kind}={unit} disagrees with {kind}={found[kind]} "
-                                f"on line {first[kind]}", at)
-            first.setdefault(kind, lineno)
-    return found
-
-
-def check_header(header, known, at: str, expected: str, suggest: bool = False) -> set:
-    """The names of a CSV header, each one ``known`` and none twice (else one line at ``at``).
-
-    ``expected`` ends the message of an unknown column; ``suggest`` adds the
-    nearest known name ("did you mean").
-    """
-    for h in header:
-        if h not in known:
-            hint = _did_you_mean(h, known) if suggest else ""
-            raise UserError(f"unknown column {csvfile.show(h)}{hint}; {expected}", at)
-    seen = set()
-    for h in header:
-        if h in seen:
-            raise UserError(f"column {h!r} appears twice in the header", at)
-        seen.add(h)
-    return seen
-
-
-def column_kinds(header) -> dict:
-    """How the reader takes each column: pose labels, line labels as text, numbers."""
-    return {h: csvfile.LABEL if h == "pose" else csvfile.TEXT if h == "line" else csvfile.FLOAT
-            for h in header}
-
-
 def _read_csv(path, where: str, mechanism, spec):
     channels = mechanism.input_names + mechanism.output_names
     known = channels + OPTIONAL_COLUMNS
-    absent = ()
+    absent, step = (), None
 
     def kinds_of(header, header_line):
-        nonlocal absent
+        nonlocal absent, step
         at = f"{where}: line {header_line}"
-        seen = check_header(header, known, at, f"expected {', '.join(channels)}", suggest=True)
+        step = orientation_step(header, mechanism, at)      # roll, pitch, yaw -> rx, ry, rz, ...
+        seen = check_header(step.channels(header), known, at, f"expected {', '.join(channels)}", suggest=True)
         absent = _absent(spec, seen, mechanism, where, at)
-        return column_kinds(header)
+        lost = marker_columns(mechanism, absent)            # empty cells: a lost marker
+        return {h: csvfile.MAYBE if h in lost else k for h, k in column_kinds(header).items()}
 
     raw, sha = read_file_bytes(path, where)
     table = csvfile.read_table(raw, where, kinds_of)
@@ -239,7 +146,7 @@ def _read_csv(path, where: str, mechanism, spec):
     file_units = units_from_comments(table.comments, where)
     if table.n == 0:
         raise UserError("no data rows after the header", where)
-    return table, file_units, absent, sha
+    return table, file_units, absent, sha, step
 
 
 def _read_netcdf(raw: bytes, where: str, mechanism, spec):
@@ -261,10 +168,15 @@ def _read_netcdf(raw: bytes, where: str, mechanism, spec):
 
 
 def _netcdf_columns(ds, where, mechanism, spec):
-    absent = _absent(spec, set(ds.variables), mechanism, where, noun="variable")
+    step = orientation_step(list(ds.variables), mechanism, where)
+    absent = _absent(spec, set(step.channels(list(ds.variables))), mechanism, where, noun="variable")
+    lost = marker_columns(mechanism, absent)
     names = [n for n in mechanism.input_names + mechanism.output_names if n not in absent]
     kinds = dict(zip(mechanism.input_names + mechanism.output_names,
                      mechanism.input_kinds + mechanism.output_kinds))
+    kinds.update({c: kinds[step.targets[0]] for c in step.columns if step.form != "rotation_vector"})
+    names = [n for n in names if n not in step.targets or step.form in ("", "rotation_vector")]
+    names += [c for c in step.columns if step.form not in ("", "rotation_vector")]
     file_units, columns = {}, {}
     for n in names:
         var = ds[n]
@@ -273,12 +185,14 @@ def _netcdf_columns(ds, where, mechanism, spec):
         if var.dtype.kind not in "iuf":
             raise UserError(f"variable {n!r} holds {var.dtype} values, not numbers", where)
         u = var.attrs.get("units")
+        if step.form == "quaternion" and n in step.columns:
+            u = None                     # a quaternion has no unit
         if u is not None:
             u = _units.check_unit(str(u), kinds[n], f"{where}: {n}.units")
             if file_units.setdefault(kinds[n], u) != u:
                 raise UserError(f"variables of kind {kinds[n]} use different units", where)
         values = np.asarray(var.values, dtype=float)
-        bad = ~np.isfinite(values)
+        bad = ~np.isfinite(values) & ~(np.isnan(values) if n in lost else False)
         if bad.any():
             first = int(np.flatnonzero(bad)[0])
             raise UserError(f"variable {n!r} is not finite at pose index {first}", where)
@@ -291,7 +205,7 @@ def _netcdf_columns(ds, where, mechanism, spec):
     n = len(columns[names[0]]) if names else ds.sizes.get("pose", 0)
     if "pose" in columns and len(columns["pose"]) != n:
         raise UserError(f"coordinate 'pose' has {len(columns['pose'])} labels for {n} poses", where)
-    return csvfile.Table(columns, n), file_units, absent
+    return csvfile.Table(columns, n), file_units, absent, step
 
 
 def _netcdf_pose(var, where) -> np.ndarray:

@@ -8,7 +8,8 @@ column (labels of straight lines), and the other channels of a measurement
 file, which are ignored (a measurement file serves as either).  Outputs a
 mechanism lists in ``derived_outputs`` (readings the machine is not sent to)
 may be missing: they are NaN.  The units comment ``# units: length=mm,
-angle=rad`` is required for the kinds of the columns read; values are
+angle=rad`` is required for the kinds of the columns read (an orientation may be given as a
+rotation vector, roll-pitch-yaw or a quaternion: :mod:`mechcal.io.orientation`); values are
 returned in the mechanism's units.  The layout and its errors are those of
 :mod:`mechcal.io.csvfile` (the line of every bad cell is named).
 """
@@ -25,6 +26,7 @@ from ..core.data import channel_factors
 from ..errors import UserError
 from . import csvfile
 from .measurements import OPTIONAL_COLUMNS, check_header, column_kinds, read_file_bytes, units_from_comments
+from .orientation import OrientationStep, orientation_step
 
 __all__ = ["Columns", "read_columns"]
 
@@ -70,11 +72,14 @@ def read_columns(path, mechanism, which: str = "outputs") -> Columns:
     optional = set(mechanism.derived_outputs) if which == "outputs" else set()
     ignored = set(mechanism.input_names if which == "outputs" else mechanism.output_names) - set(names)
     known = names + list(OPTIONAL_COLUMNS) + sorted(ignored)
+    step = None
 
     def kinds_of(header, header_line):
+        nonlocal step
         at = f"{where}: line {header_line}"
+        step = orientation_step(header, mechanism, at)      # roll, pitch, yaw -> rx, ry, rz, ...
         expected = f"expected the {which} of {mechanism.name} ({', '.join(names)})"
-        seen = check_header(header, known, at, expected)
+        seen = check_header(step.channels(header), known, at, expected)
         missing = [n for n in names if n not in seen and n not in optional]
         if missing:
             raise UserError(f"missing column(s) {', '.join(map(repr, missing))} (the {which} of "
@@ -86,7 +91,10 @@ def read_columns(path, mechanism, which: str = "outputs") -> Columns:
     if table.n == 0:
         raise UserError("no data rows after the header", where)
     declared = units_from_comments(table.comments, where)
-    present = [k for n, k in zip(names, kinds) if n in table.columns or n in table.chunks]
+    if which == "inputs":
+        step = OrientationStep()         # the outputs' columns are ignored
+    given = set(table.columns) | set(table.chunks) | (set(step.targets) if step.form else set())
+    present = [k for n, k in zip(names, kinds) if n in given and n not in step.unit_free]
     unit_of = {}
     for kind in ("length", "angle"):
         if kind in present and kind not in declared:
@@ -96,6 +104,12 @@ def read_columns(path, mechanism, which: str = "outputs") -> Columns:
                                               else mechanism.angle_unit)
     factors = channel_factors(kinds, mechanism, _units.check_unit(unit_of["length"], "length"),
                                _units.check_unit(unit_of["angle"], "angle"))
+
+    def locate(i):
+        return f"{where}: line {csvfile.row_line(raw, table.header_line, i)}"
+
+    table.columns.update(step.rotation_vectors(
+        lambda c: np.concatenate([csvfile.values(ch) for ch in table.chunks[c]]), unit_of["angle"], locate))
     out = np.full((table.n, len(names)), np.nan)
     for j, name in enumerate(names):
         if name in table.chunks:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..core import units as _units
+from ..core.data import marker_groups
 from ..errors import UserError
 
 #: The stored residuals must be reproduced to this, relative to the size of the outputs.
@@ -96,9 +97,11 @@ def check_model(stored, mechanism, d, where) -> None:
                         zip(mechanism.constraint_kinds, mechanism.units_of(mechanism.constraint_kinds))])
     except UserError as exc:
         raise UserError(f"records units that are not mechcal's ({exc.bare_message})", where) from None
+    lost = _lost_markers(mechanism, V, residual)
     with np.errstate(all="ignore"):
-        f, _ = mechanism.evaluate_f(d, S, V)
+        f, _ = mechanism.evaluate_f(d, S, np.where(lost, 0.0, V))
     diff = np.abs(np.asarray(f) * fac - residual)
+    diff[lost] = 0.0
     scale = 1.0 + float(np.nanmax(np.abs(V), initial=0.0))
     worst = float(np.max(diff, initial=0.0)) if np.isfinite(diff).all() else float("inf")
     if worst > MODEL_TOLERANCE * scale:
@@ -106,3 +109,13 @@ def check_model(stored, mechanism, d, where) -> None:
                         f"residuals (off by up to {worst:.3g} {data_unit['length']}): its model changed "
                         f"since mechcal {attrs.get('mechcal_version', '?')} wrote these results, or the "
                         f"file was edited", where)
+
+
+def _lost_markers(mechanism, V, residual) -> np.ndarray:
+    """Cells of lost markers: NaN in a marker's columns of an explicit mechanism, their residual stored 0."""
+    lost = np.zeros(V.shape, bool)
+    if V.shape != residual.shape or tuple(mechanism.constraint_names) != tuple(mechanism.output_names):
+        return lost
+    for cols in marker_groups(mechanism):
+        lost[:, list(cols)] = np.isnan(V[:, list(cols)]) & (residual[:, list(cols)] == 0)
+    return lost

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...core.calibrate import solve
-from ...core.data import Measurements, check_gross_errors
+from ...core.data import Measurements, check_gross_errors, fill_lost_markers
 from ...core.parameters import resolve_free, sigma_in_mechanism_units
 from ...core.priors import prior_sigmas
 from ...core.problem import make_problem
@@ -107,6 +107,7 @@ def check_data(mechanism, data_sets, start: Start, options: SolverOptions) -> No
                                            if not b.unmeasured] or [np.zeros(0, int)]))
         if data.n == 0:
             continue
+        data = fill_lost_markers(mechanism, d, data)       # lost markers: no residual
         try:
             residual = check_domain(mechanism, d, data, start.initial)
         except DomainError as exc:
