@@ -340,3 +340,13 @@ def fill_lost_markers(mechanism, d, data: Measurements) -> Measurements:
     V = np.where(miss, 0.0, data.V)
     V = np.where(miss, V - mechanism.f(d, data.S, V), V)       # explicit: f = v - g(d, s)
     return replace(data, V=V)
+
+
+def blank_lost(miss, f, *jacobians):
+    """``f`` and the Jacobians with the rows of lost markers zero (``miss (n, m)`` or None: none).
+
+    For an explicit mechanism (:func:`missing_outputs`): constraint row ``j`` is output ``j``.
+    """
+    if miss is None:
+        return (f, *jacobians)
+    return (np.where(miss, 0.0, f), *(np.where(miss[..., None], 0.0, J) for J in jacobians))

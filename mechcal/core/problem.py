@@ -19,7 +19,7 @@ import numpy as np
 
 from ..errors import DomainError, UserError, describe_rows
 from .common import lapack, upper_mask
-from .data import Measurements, report_factors
+from .data import Measurements, blank_lost, missing_outputs, report_factors
 from .linearization import Linearization, restrict
 from .parameters import sigma_in_mechanism_units, sigma_vectors
 from .pose_estimates import PoseEstimates
@@ -88,6 +88,10 @@ class CalibrationProblem(PoseEstimates):
             self._unknown.append(np.array(unknown, dtype=int))
             self.data_equations += (m - len(unknown)) * (b.stop - b.start)
         self.self_calibration = any(len(u) for u in self._unknown)
+        # Lost markers (NaN outputs a pose's block measures): zero residual, zero Jacobian, not counted.
+        self._missing = missing_outputs(mech, self.data)
+        self.n_missing = 0 if self._missing is None else int(self._missing.sum())
+        self.data_equations -= self.n_missing
 
     @property
     def n_equations(self) -> int:
@@ -174,11 +178,13 @@ class CalibrationProblem(PoseEstimates):
             mech.raise_domain(mech._outside(f, mech.outside_domain(d, S, V)))
             r, J, _ = project(f, Jd, Js, Jv, unknown, *self._sigma(), what=mech.name)
             return f, r, J
-        S, V = self.data.S[sl], self.data.V[sl]
+        S, V, miss = self.data.S[sl], self.data.V[sl], self._lost(sl)
+        V = V if miss is None else np.where(miss, 0.0, V)     # (a lost marker's rows are blanked)
         if self._sigma_v is None:
             # Shapes were checked when the mechanism was built: call the implementation.
             f, Jd, outside = mech.evaluate_f_dd(d, S, V)
             mech.raise_domain(mech._outside(f, outside))
+            f, Jd = blank_lost(miss, f, Jd)
             if self._diag_weight is not None:
                 w = self._diag_weight
                 return f, f * w, Jd * w[None, :, None]
@@ -186,8 +192,12 @@ class CalibrationProblem(PoseEstimates):
         # Implicit constraints: cov(f_j) = Jv Σv Jvᵀ + Js Σs Jsᵀ, whitened per pose.
         f, Jd, Js, Jv = mech.evaluate(d, S, V)
         mech.raise_domain(mech._outside(f, mech.outside_domain(d, S, V)))
+        f, Jd, Js, Jv = blank_lost(miss, f, Jd, Js, Jv)
         cov = ((Jv * self._sigma_v**2) @ Jv.transpose(0, 2, 1)
                + (Js * self._sigma_s**2) @ Js.transpose(0, 2, 1))
+        if miss is not None:       # a lost row: unit variance, uncorrelated (its f and J are zero)
+            pose, row = np.nonzero(miss)
+            cov[pose, row, :], cov[pose, :, row], cov[pose, row, row] = 0.0, 0.0, 1.0
         try:
             L = np.linalg.cholesky(cov)
         except np.linalg.LinAlgError:
@@ -196,6 +206,11 @@ class CalibrationProblem(PoseEstimates):
         fw = np.linalg.solve(L, f[..., None])[..., 0]
         Jw = np.linalg.solve(L, Jd)
         return f, fw, Jw
+
+    def _lost(self, sl):
+        """The lost rows ``(n, m)`` of the poses ``sl`` (None: every output measured)."""
+        miss = None if self._missing is None else self._missing[sl]
+        return miss if miss is not None and miss.any() else None
 
     def whiten_batch(self, f, J, D):
         """Whiten ``f (P, n, m)`` and ``df/dd (P, n, m, p)`` of a population as :meth:`linearize` does."""
@@ -250,8 +265,11 @@ class CalibrationProblem(PoseEstimates):
         out = np.empty((self.data.n, self.mechanism.shape["m"]))
         for sl, unknown in self._chunks():
             def f(d, sl, unknown=unknown):
-                V = self.estimate_outputs(d, sl, unknown, state) if len(unknown) else self.data.V[sl]
-                return self.mechanism.f(d, self.data.S[sl], V)
+                if len(unknown):
+                    return self.mechanism.f(d, self.data.S[sl], self.estimate_outputs(d, sl, unknown, state))
+                miss = self._lost(sl)
+                V = self.data.V[sl] if miss is None else np.where(miss, 0.0, self.data.V[sl])
+                return blank_lost(miss, self.mechanism.f(d, self.data.S[sl], V))[0]
             out[sl] = self._in_chunk(f, d, sl)
         return out * self._report
 
@@ -292,6 +310,8 @@ class CalibrationProblem(PoseEstimates):
         state = self.new_state() if state is None else state
         for sl, f, fw, Jw in self.whitened_rows(d, state):
             white_all[sl, :fw.shape[1]] = fw
+            if self._missing is not None:          # a lost marker's rows: no residual (NaN, as unused rows)
+                white_all[sl][self._missing[sl]] = np.nan
             pose_cost, w = self.loss.pose_terms(fw)
             cost += float(pose_cost.sum())
             if not self.loss.linear:       # IRLS: each pose's rows scaled by the root of its weight
@@ -323,7 +343,8 @@ class CalibrationProblem(PoseEstimates):
         state.residuals = (key, raw_all)
         state.white = (key, white_all, weights)
         return Linearization(R[:pf, :pf], R[:pf, pf].copy(), rss,
-                             float(np.sqrt(sq / raw_all.size)) if raw_all.size else 0.0, mx,
+                             float(np.sqrt(sq / max(raw_all.size - self.n_missing, 1))) if raw_all.size
+                             else 0.0, mx,
                              rss if self.loss.linear else cost)
 
     def sensitivity_normal(self, R) -> np.ndarray | None:
