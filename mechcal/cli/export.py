@@ -13,7 +13,9 @@ def add(sub) -> None:
                                    "design=FILE) builds the calibrated model); table: the correction a "
                                    "controller with the nominal model adds to its target, on a regular "
                                    "grid over the positional outputs; urdf: a serial arm's calibrated "
-                                   "kinematics as URDF (metres, radians).")
+                                   "kinematics as URDF (metres, radians); of a urdf calibration, the "
+                                   "robot's own URDF with its joints' origins calibrated, and "
+                                   "FILE.frames.yaml (base frame, measured points).")
     p.add_argument("results", help="results directory of 'mechcal run'")
     p.add_argument("--format", "-f", required=True, choices=FORMATS)
     p.add_argument("--output", "-o", required=True, help="the file to write")
@@ -34,7 +36,7 @@ def add(sub) -> None:
 def _export(args) -> int:
     from .._version import __version__
     from ..errors import UserError, checkpoint
-    from ..io.atomic import atomic_write, writable_target
+    from ..io.atomic import atomic_files, atomic_write, writable_target
     from ..results.loaded import load_results
 
     out = Path(args.output)
@@ -51,6 +53,10 @@ def _export(args) -> int:
               f"{loaded.stored.path} (sha256 {loaded.stored.sha256[:16]})")
     data = _FORMATS[args.format](loaded, args, source)
     checkpoint("writing")
+    if isinstance(data, list):               # several files, written as one: all or none
+        atomic_files(data)
+        print("Wrote " + " and ".join(str(path) for path, _ in data))
+        return 0
     atomic_write(out, data)
     print(f"Wrote {args.output}")
     return 0
@@ -133,9 +139,14 @@ def _grid_line(axes, grid, spacing, unit) -> str:
     return text
 
 
-def _urdf(loaded, args, source) -> bytes:
+def _urdf(loaded, args, source):
     from ..io.exports import urdf_xml
     from ..results.export import urdf_joints
+
+    if loaded.mechanism.name == "urdf":      # the robot's own URDF, its origins calibrated
+        from ..results.urdf_export import urdf_export
+
+        return urdf_export(loaded, args.output, source)
 
     return urdf_xml(loaded.mechanism.name, urdf_joints(loaded), [
         source, "calibrated modified DH parameters: lengths in m, angles in rad; "

@@ -17,7 +17,7 @@ import numpy as np
 
 __all__ = ["rpy_to_quaternion", "quaternion_to_rotvec", "rpy_to_rotvec", "rotvec_to_quaternion",
            "quaternion_to_matrix", "rotvec_to_matrix", "rpy_to_matrix", "quaternion_norm_error",
-           "QUATERNION_TOLERANCE"]
+           "matrix_to_rpy", "axis_angle_matrix", "QUATERNION_TOLERANCE"]
 
 #: A quaternion whose norm is within this of 1 is normalised; further off it is an error (not a rotation).
 QUATERNION_TOLERANCE = 1e-6
@@ -96,3 +96,24 @@ def rpy_to_matrix(roll, pitch, yaw) -> np.ndarray:
         return np.stack([np.stack(r, axis=-1) for r in m], axis=-2)
 
     return axis(2, yaw) @ axis(1, pitch) @ axis(0, roll)
+
+
+def matrix_to_rpy(R) -> tuple:
+    """``(roll, pitch, yaw)`` with ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (URDF's convention) of one matrix.
+
+    Yaw and pitch come from the first column; roll from what remains, so that
+    the three reproduce ``R`` to rounding also next to the gimbal lock.
+    """
+    R = np.asarray(R, float)
+    yaw = float(np.arctan2(R[1, 0], R[0, 0]))
+    pitch = float(np.arctan2(-R[2, 0], np.hypot(R[0, 0], R[1, 0])))
+    M = rpy_to_matrix(0.0, -pitch, 0.0) @ rpy_to_matrix(0.0, 0.0, -yaw) @ R
+    return float(np.arctan2(M[2, 1], M[1, 1])), pitch, yaw
+
+
+def axis_angle_matrix(axis, angle) -> np.ndarray:
+    """The rotation by ``angle`` about the unit ``axis`` (Rodrigues): ``c I + s [a]x + (1 - c) a aᵀ``."""
+    a = np.asarray(axis, float)
+    c, s = np.cos(angle), np.sin(angle)
+    K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+    return c * np.eye(3) + s * K + (1 - c) * np.outer(a, a)

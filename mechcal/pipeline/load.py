@@ -20,7 +20,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from .._version import __version__
-from ..core.data import Measurements, combine
+from ..core.data import Measurements, combine, marker_groups, missing_outputs
 from ..errors import UserError, checkpoint
 from ..io import yamlfile
 from ..io.measurements import measurements_csv, read_file_bytes, read_measurements
@@ -184,7 +184,20 @@ def load_inputs(spec: Spec, data: dict | None = None, design=None) -> Inputs:
     for key in ("selection", "validation"):
         if key in sets:
             provenance[f"{key}_source"], provenance[f"{key}_sha256"] = sets[key].source, sets[key].sha256
+    provenance.update(data_form(mech, sets.get("calibration")))
     return Inputs(mech, sets, provenance)
+
+
+def data_form(mech, data) -> dict:
+    """The calibration data's orientation form and lost marker readings (results.nc attributes)."""
+    if data is None:
+        return {}
+    out = {"orientation_form": data.orientation} if data.orientation else {}
+    miss = missing_outputs(mech, data)
+    if miss is not None:
+        out["lost_marker_readings"] = sum(int(miss[:, list(g)].any(axis=1).sum())
+                                          for g in marker_groups(mech))
+    return out
 
 
 __all__ = ["Spec", "Inputs", "load_spec", "load_inputs", "in_memory", "DATA_SETS"]

@@ -17,6 +17,7 @@ import math
 import numpy as np
 
 from ..core import units as _units
+from ..core.rotations import matrix_to_rpy
 from ..errors import DomainError, UserError, describe_rows
 from ..io.exports import UrdfJoint
 from ..stages.calibration.rebuild import plain
@@ -190,15 +191,8 @@ def compensation_table(loaded, *, spacing=None, nodes=None, box=None, compensate
 
 # --------------------------------------------------------------------------- URDF
 def _rpy(R) -> tuple:
-    """``(roll, pitch, yaw)`` with ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (URDF's convention).
-
-    Yaw and pitch come from the first column; roll from what remains, so that
-    the three reproduce ``R`` to rounding also next to the gimbal lock.
-    """
-    yaw = math.atan2(R[1, 0], R[0, 0])
-    pitch = math.atan2(-R[2, 0], math.hypot(R[0, 0], R[1, 0]))
-    M = _rot("y", -pitch) @ _rot("z", -yaw) @ R
-    return math.atan2(M[2, 1], M[1, 1]), pitch, yaw
+    """``(roll, pitch, yaw)`` with ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (URDF's convention)."""
+    return matrix_to_rpy(R)
 
 
 def _rot(axis, angle) -> np.ndarray:
@@ -222,7 +216,8 @@ def urdf_joints(loaded) -> list:
     """
     mech = loaded.mechanism
     if mech.name != "serial_mdh":
-        raise UserError(f"URDF is exported for serial arms (serial_mdh); these results are of {mech.name}")
+        raise UserError(f"URDF is exported for serial arms (serial_mdh, urdf); these results are of "
+                        f"{mech.name}")
     p = dict(zip(mech.parameter_names, loaded.d))
     to_m = _units.factor(mech.length_unit, "m")
     to_rad = _units.factor(mech.angle_unit, "rad")

@@ -29,6 +29,7 @@ import functools
 import inspect
 import sys
 from dataclasses import replace
+from pathlib import Path
 from typing import Annotated, Literal
 
 import numpy as np
@@ -161,7 +162,8 @@ class UrdfMechanism(ChainKinematics, SymbolicMechanism):
         nominal = dict.fromkeys(_parameters(chain, points, opts.measure), 0.0)
         for names, xyz in zip(points, values):
             nominal.update(zip(names, map(float, xyz)))
-        extras = {"urdf": {"text": doc.text, "sha256": doc.sha256, "source": where},
+        extras = {"urdf": {"text": doc.text, "sha256": doc.sha256, "source": where,
+                           "path": str(Path(path).resolve())},
                   "manufacturing_errors": dict(opts.simulation_errors or DEFAULT_ERRORS),
                   "description": f"URDF {where}: robot {doc.root.get('name')!r}, {chain.base} to {chain.tip}"}
         return Design(nominal=nominal, units={"length": "m", "angle": "rad"}, options=opts.model_dump(),
