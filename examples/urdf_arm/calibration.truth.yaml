@@ -1,0 +1,149 @@
+mechanism: urdf
+mechcal_version: 0.1.0
+units:
+  length: m
+  angle: rad
+machine_seed: 5
+noise_seed: 1
+noise:
+  outputs: 9.999999999999999e-06
+  inputs: 0.0
+d_true:
+  joint_1_x: -0.0004025014618726901
+  joint_1_y: 0.000257662780521071
+  joint_1_z: 0.0001429006900440708
+  joint_1_rx: -0.00038336888078551823
+  joint_1_ry: -0.0004084732054199987
+  joint_1_rz: -4.875771072716806e-05
+  joint_1_offset: -0.0009991761150650715
+  joint_2_x: 0.00011725510083491198
+  joint_2_y: -0.00021747377611257103
+  joint_2_z: 0.0004488388040542744
+  joint_2_rx: -0.000844231037608741
+  joint_2_ry: -0.0004930230187317426
+  joint_2_rz: 0.0006766893518310661
+  joint_2_offset: -0.0005555961169207234
+  joint_3_x: -0.00013572580226505076
+  joint_3_y: 3.2107218656095504e-05
+  joint_3_z: -0.0003395907665106825
+  joint_3_rx: 0.00022731852516090812
+  joint_3_ry: 0.000895448239414126
+  joint_3_rz: 1.851721767021075e-05
+  joint_3_offset: 0.0007074955673371774
+  joint_4_x: -0.00025168198277683226
+  joint_4_y: 0.00021833352608782635
+  joint_4_z: -0.00016247132228780302
+  joint_4_rx: -0.0008062153310270436
+  joint_4_ry: -0.0001490385835335558
+  joint_4_rz: 0.0006985119903183108
+  joint_4_offset: -0.000798939490963134
+  joint_5_x: -0.00011775822865308572
+  joint_5_y: -0.0003999397630274767
+  joint_5_z: -0.00025353406946169565
+  joint_5_rx: 0.00023619412839586353
+  joint_5_ry: -1.453628036381327e-05
+  joint_5_rz: 8.582579108682998e-05
+  joint_5_offset: -0.00084492680147361
+  joint_6_x: -0.00047551149059789973
+  joint_6_y: -0.00019971263078940322
+  joint_6_z: 0.00027807988776694853
+  joint_6_rx: -0.00024013532830277585
+  joint_6_ry: 0.0006743897148867628
+  joint_6_rz: 0.0006842052123845983
+  joint_6_offset: -0.00022188855916445473
+  base_x: 0.00032047007074065547
+  base_y: -0.00034611113732241496
+  base_z: 0.0003176933999453554
+  base_rz: -0.0007985233458061055
+  base_ry: -0.00019402547600704456
+  base_rx: -0.000797933886097021
+  marker1_x: 0.059809762314678334
+  marker1_y: 0.0003062589020826559
+  marker1_z: 0.0304705004876213
+  marker2_x: -0.029638161872674602
+  marker2_y: 0.049595578095482665
+  marker2_z: 0.029643554868716716
+  marker3_x: -0.02957618780987273
+  marker3_y: -0.05027662501989677
+  marker3_z: 0.050239743875880434
+d_nominal:
+  joint_1_x: 0.0
+  joint_1_y: 0.0
+  joint_1_z: 0.0
+  joint_1_rx: 0.0
+  joint_1_ry: 0.0
+  joint_1_rz: 0.0
+  joint_1_offset: 0.0
+  joint_2_x: 0.0
+  joint_2_y: 0.0
+  joint_2_z: 0.0
+  joint_2_rx: 0.0
+  joint_2_ry: 0.0
+  joint_2_rz: 0.0
+  joint_2_offset: 0.0
+  joint_3_x: 0.0
+  joint_3_y: 0.0
+  joint_3_z: 0.0
+  joint_3_rx: 0.0
+  joint_3_ry: 0.0
+  joint_3_rz: 0.0
+  joint_3_offset: 0.0
+  joint_4_x: 0.0
+  joint_4_y: 0.0
+  joint_4_z: 0.0
+  joint_4_rx: 0.0
+  joint_4_ry: 0.0
+  joint_4_rz: 0.0
+  joint_4_offset: 0.0
+  joint_5_x: 0.0
+  joint_5_y: 0.0
+  joint_5_z: 0.0
+  joint_5_rx: 0.0
+  joint_5_ry: 0.0
+  joint_5_rz: 0.0
+  joint_5_offset: 0.0
+  joint_6_x: 0.0
+  joint_6_y: 0.0
+  joint_6_z: 0.0
+  joint_6_rx: 0.0
+  joint_6_ry: 0.0
+  joint_6_rz: 0.0
+  joint_6_offset: 0.0
+  base_x: 0.0
+  base_y: 0.0
+  base_z: 0.0
+  base_rz: 0.0
+  base_ry: 0.0
+  base_rx: 0.0
+  marker1_x: 0.06
+  marker1_y: 0.0
+  marker1_z: 0.03
+  marker2_x: -0.03
+  marker2_y: 0.05
+  marker2_z: 0.03
+  marker3_x: -0.03
+  marker3_y: -0.05
+  marker3_z: 0.05
+n_poses: 60
+targets:
+  kind: random inputs
+  n: 60
+  sampler: UrdfMechanism.random_inputs
+  ranges:
+    joint_1:
+    - -2.9
+    - 2.9
+    joint_2:
+    - -1.9
+    - 1.4
+    joint_3:
+    - -2.4
+    - 2.4
+    joint_4:
+    - -3.0
+    - 3.0
+    joint_5:
+    - -2.8
+    - 2.8
+data_file: calibration.csv
+design: arm6.urdf
