@@ -163,6 +163,6 @@ def check_names(chain: Chain, owners: dict, where: str) -> None:
         for n in own:
             if n in taken:
                 what = "its name" if n == name else f"its parameter {n!r}"
-                raise UserError(f"joint {name!r}: {what} collides with {taken[n]} (reserved): rename the "
-                                f"joint in the URDF", where)
-            taken[n] = f"joint {name!r}"
+                raise UserError(f"joint {name!r}: {what} collides with {taken[n]}: rename the joint in the "
+                                f"URDF", where)
+            taken[n] = f"joint {name!r}" if n == name else f"a parameter of joint {name!r}"
