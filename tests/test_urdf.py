@@ -217,3 +217,48 @@ def test_plugins_check_through_the_command_line(cli, tmp_path):
     assert out.rstrip().endswith("urdf: OK")
     res = cli("plugins", "--check", "urdf", cwd=tmp_path)       # no design: says what to give
     assert res.returncode == 2 and "give the robot's URDF" in res.stdout + res.stderr
+
+
+def test_simulated_robot_end_to_end(tmp_path, cli):
+    """simulate a URDF robot (random joint values within its limits), then calibrate it with a pipeline:
+    the calibrated model predicts the simulated true machine (its truth file) at new poses to the noise."""
+    import shutil
+
+    import yaml
+
+    shutil.copyfile(ARM, tmp_path / "arm6.urdf")
+    options = ["--option", "base=base_link", "--option", "tip=tool0", "--option", "measure=pose"]
+    res = cli("simulate", "-m", "urdf", "--design", "arm6.urdf", *options, "--targets", "random", "--n", "40",
+              "--noise", "10um", "--angle-noise", "20urad", "--machine-seed", "4", "--seed", "1",
+              "-o", "cal.csv", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    truth = yaml.safe_load((tmp_path / "cal.truth.yaml").read_text())
+    assert truth["targets"]["kind"] == "random inputs" and truth["design"] == "arm6.urdf"
+    (tmp_path / "pipeline.yaml").write_text(
+        "mechanism: {name: urdf, design: arm6.urdf, options: {base: base_link, tip: tool0, measure: pose}}\n"
+        "data: {calibration: cal.csv}\nparameters: {free: identifiable}\n"
+        "weights: {sigma: {x: 1.0e-5, y: 1.0e-5, z: 1.0e-5, rx: 2.0e-5, ry: 2.0e-5, rz: 2.0e-5}}\n"
+        "output: {directory: results}\n", encoding="utf-8")
+    res = cli("run", "pipeline.yaml", "--no-report", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.startswith("Verdict: the fit explains the data")
+    import mechcal
+
+    loaded = mechcal.load_results(tmp_path / "results")
+    mech = loaded.mechanism
+    d_true = np.array([truth["d_true"][n] for n in mech.parameter_names])
+    S = mech.random_inputs(300, np.random.default_rng(11))
+    err = np.abs(mech.forward(loaded.d, S)[:, :3] - mech.forward(d_true, S)[:, :3]).max()
+    before = np.abs(mech.forward(loaded.d_nominal, S)[:, :3] - mech.forward(d_true, S)[:, :3]).max()
+    assert err < 5e-5 < before, (err, before)
+
+
+def test_option_flags_are_checked(tmp_path, cli):
+    for args, words in ((["--option", "base"], "expected KEY=VALUE"),
+                        (["--option", "base=a", "--option", "base=b"], "option 'base' given twice"),
+                        (["--option", "1x=3"], "expected KEY=VALUE")):
+        res = cli("plugins", "--check", "urdf", "--design", ARM, *args, cwd=tmp_path)
+        assert res.returncode == 2 and res.stdout == "", res.stdout
+        assert res.stderr.startswith("mechcal: error: --option") and words in res.stderr, res.stderr
+    res = cli("plugins", "--design", ARM, cwd=tmp_path)
+    assert res.returncode == 2 and "--design and --option go with --check NAME" in res.stderr
