@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -277,3 +278,35 @@ def test_the_form_is_recorded_in_the_results(tmp_path, cli):
         warnings.simplefilter("ignore")
         loaded = mechcal.load_results(tmp_path / "results")
     assert loaded.attrs["orientation_form"] == "rpy"
+
+
+def test_design_candidates_take_the_forms(tmp_path, cli):
+    """mechcal design observability: the same targets as rx ry rz and as roll pitch yaw say the same."""
+    import shutil
+
+    import mechcal
+
+    arm = Path(__file__).resolve().parents[1] / "examples" / "urdf_arm" / "arm6.urdf"
+    shutil.copyfile(arm, tmp_path / "arm6.urdf")
+    mech = mechcal.load_mechanism("urdf", arm, base="base_link", tip="tool0", measure="pose")
+    rng = np.random.default_rng(3)
+    S = mech.random_inputs(30, rng)
+    V = mech.forward(mech.nominal + rng.normal(0, 1e-4, mech.nominal.size), S)
+    write_csv(tmp_path / "cal.csv", [*mech.input_names, "x", "y", "z", "rx", "ry", "rz"],
+              np.column_stack([S, V]), units="# units: length=m, angle=rad")
+    (tmp_path / "pipeline.yaml").write_text(
+        "mechanism: {name: urdf, design: arm6.urdf, options: {base: base_link, tip: tool0, measure: pose}}\n"
+        "data: {calibration: cal.csv}\nparameters: {free: identifiable}\noutput: {directory: results}\n",
+        encoding="utf-8")
+    T = mech.forward(mech.nominal, rng.uniform(-0.2, 0.2, (12, 6)))   # inverse kinematics from zeros
+    rpy, _ = forms(T)
+    write_csv(tmp_path / "rv.csv", ["x", "y", "z", "rx", "ry", "rz"],
+              np.column_stack([T[:, :3], np.degrees(T[:, 3:])]), units="# units: length=m, angle=deg")
+    write_csv(tmp_path / "rpy.csv", ["x", "y", "z", "roll", "pitch", "yaw"], np.column_stack([T[:, :3], rpy]),
+              units="# units: length=m, angle=deg")
+    out = {}
+    for name in ("rv.csv", "rpy.csv"):
+        res = cli("design", "observability", "pipeline.yaml", "--candidates", name, cwd=tmp_path)
+        assert res.returncode == 0, res.stderr
+        out[name] = [line for line in res.stdout.splitlines() if line.startswith(("O1", "O2", "O3", "O4"))]
+    assert out["rv.csv"] and out["rv.csv"] == out["rpy.csv"]

@@ -167,3 +167,16 @@ def test_a_pipeline_calibrates_through_lost_markers(tmp_path, cli, arm3):
     S_new = arm3.random_inputs(200, np.random.default_rng(9))
     err = np.abs(loaded.mechanism.forward(loaded.d, S_new) - arm3.forward(d_true, S_new)).max()
     assert err < 6e-5, err
+
+
+def test_arrays_with_lost_markers(arm3):
+    """from_arrays takes NaN in a marker's coordinates (the whole marker then), nowhere else."""
+    from mechcal.core.data import from_arrays
+
+    _, S, V = simulated(arm3, n=4)
+    V[1, 4] = np.nan
+    data = from_arrays(arm3, S, V)
+    assert np.isnan(data.V[1, 3:6]).all() and np.isfinite(np.delete(data.V, 1, axis=0)).all()
+    S[2, 0] = np.nan
+    with pytest.raises(UserError, match="row 2: column 'joint_1' is"):
+        from_arrays(arm3, S, V)

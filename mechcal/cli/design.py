@@ -84,15 +84,19 @@ def _read_poses(mech, path, flag, units, unmeasured, like):
         resolve_units,
         units_from_comments,
     )
+    from ..io.orientation import orientation_step
 
     path = Path(path)
     where = str(path)
     if not path.exists():
         raise UserError(f"file not found: {path}", flag)
     known = mech.input_names + mech.output_names + ("pose",)
+    step = None
 
     def kinds_of(header, header_line):
-        for h in header:
+        nonlocal step
+        step = orientation_step(header, mech, f"{where}: line {header_line}")   # roll pitch yaw, ...
+        for h in step.channels(header):
             if h not in known:
                 raise UserError(f"unknown column {csvfile.show(h)}; expected {', '.join(known)}",
                                 f"{where}: line {header_line}")
@@ -104,7 +108,7 @@ def _read_poses(mech, path, flag, units, unmeasured, like):
         raise UserError("no data rows after the header", where)
     if table.n > MAX_CANDIDATES:
         raise UserError(f"{table.n} poses; at most {MAX_CANDIDATES}", where)
-    present = set(table.columns) | set(table.chunks)
+    present = set(table.columns) | set(table.chunks) | (set(step.targets) if step.form else set())
     inputs = [n for n in mech.input_names if n in present]
     if inputs and len(inputs) < len(mech.input_names):
         missing = [n for n in mech.input_names if n not in present]
@@ -118,9 +122,13 @@ def _read_poses(mech, path, flag, units, unmeasured, like):
         missing = [n for n in mech.output_names if n not in present and n not in derived]
         if missing:
             raise UserError(f"a target file needs the outputs {', '.join(missing)}", where)
-        kinds = {mech.output_kinds[j] for j, n in enumerate(mech.output_names) if n in present}
+        kinds = {mech.output_kinds[j] for j, n in enumerate(mech.output_names)
+                 if n in present and n not in step.unit_free}
         length, angle = resolve_units(units_from_comments(table.comments, where), units, where, mech,
                                        kinds)
+        table.columns.update(step.rotation_vectors(
+            lambda c: column_matrix(table, [c], [1.0])[:, 0], angle,
+            lambda i: f"{where}: line {csvfile.row_line(raw, table.header_line, i)}"))
         T = column_matrix(table, mech.output_names, channel_factors(mech.output_kinds, mech, length, angle))
         data = candidates_from_targets(mech, T, pose=table.columns.get("pose"), source=where)
         data = replace(data, sha256=sha)

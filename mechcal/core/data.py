@@ -170,6 +170,9 @@ def from_arrays(mechanism, S, V, *, units=None, pose=None, source="<array>") -> 
     V : array_like, shape (n, q)
     units : dict, optional
         ``{"length": ..., "angle": ...}`` of the arrays.
+
+    NaN is allowed in the position of a measured point (a lost marker:
+    :func:`missing_outputs`), nowhere else.
     """
     units = dict(units or {})
     length = units.get("length", mechanism.length_unit)
@@ -182,7 +185,12 @@ def from_arrays(mechanism, S, V, *, units=None, pose=None, source="<array>") -> 
                         f"got {S.shape} and {V.shape}", source)
     S = S * channel_factors(mechanism.input_kinds, mechanism, length, angle)
     V = V * channel_factors(mechanism.output_kinds, mechanism, length, angle)
-    check_finite(np.hstack([S, V]), mechanism.input_names + mechanism.output_names, source)
+    lost = np.zeros(V.shape, bool)           # a marker's coordinates may be NaN (a lost marker)
+    for cols in marker_groups(mechanism):
+        lost[:, list(cols)] = np.isnan(V[:, list(cols)])
+    check_finite(np.hstack([S, np.where(lost, 0.0, V)]), mechanism.input_names + mechanism.output_names,
+                 source)
+    V = drop_lost_markers(mechanism, V)[0]
     pose = np.arange(S.shape[0]) if pose is None else np.asarray(pose)
     h = hashlib.sha256(S.tobytes() + V.tobytes()).hexdigest()
     return Measurements(S, V, pose, length, angle, source, h)
@@ -205,7 +213,7 @@ def check_finite(values, names, source, first_row=0):
     bad = ~np.isfinite(values)
     if bad.any():
         rows, cols = np.nonzero(bad)
-        raise UserError(f"column {names[cols[0]]!r} is {values[rows[0], cols[0]]!r}; "
+        raise UserError(f"column {names[cols[0]]!r} is {float(values[rows[0], cols[0]])!r}; "
                         f"non-finite values in rows {describe_rows(np.unique(rows) + first_row)}",
                         f"{source}: row {rows[0] + first_row}")
 
