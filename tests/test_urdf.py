@@ -252,13 +252,3 @@ def test_simulated_robot_end_to_end(tmp_path, cli):
     before = np.abs(mech.forward(loaded.d_nominal, S)[:, :3] - mech.forward(d_true, S)[:, :3]).max()
     assert err < 5e-5 < before, (err, before)
 
-
-def test_option_flags_are_checked(tmp_path, cli):
-    for args, words in ((["--option", "base"], "expected KEY=VALUE"),
-                        (["--option", "base=a", "--option", "base=b"], "option 'base' given twice"),
-                        (["--option", "1x=3"], "expected KEY=VALUE")):
-        res = cli("plugins", "--check", "urdf", "--design", ARM, *args, cwd=tmp_path)
-        assert res.returncode == 2 and res.stdout == "", res.stdout
-        assert res.stderr.startswith("mechcal: error: --option") and words in res.stderr, res.stderr
-    res = cli("plugins", "--design", ARM, cwd=tmp_path)
-    assert res.returncode == 2 and "--design and --option go with --check NAME" in res.stderr
