@@ -22,7 +22,7 @@ from pathlib import Path
 
 from ..errors import UserError
 from .csvfile import one_line
-from .measurements import read_file_bytes
+from .userfiles import read_bytes
 
 __all__ = ["MAX_BYTES", "UrdfDocument", "read_urdf", "parse_urdf", "strict_tree"]
 
@@ -59,21 +59,12 @@ class UrdfDocument:
 def read_urdf(path) -> UrdfDocument:
     """Read and parse the URDF file ``path`` strictly (see the module docstring)."""
     where = str(path)
-    path = Path(path)
-    try:
-        size = path.stat().st_size
-    except OSError:
-        size = 0          # read_file_bytes names what is wrong
-    if size > MAX_BYTES:
-        raise UserError(f"URDF file of {size} bytes: at most {MAX_BYTES // 2**20} MiB", where)
-    raw, sha = read_file_bytes(path, where)
-    if len(raw) > MAX_BYTES:
-        raise UserError(f"URDF file of {len(raw)} bytes: at most {MAX_BYTES // 2**20} MiB", where)
+    raw = read_bytes(Path(path), where, what="URDF", limit=MAX_BYTES)
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise UserError(f"not UTF-8 text (byte {exc.start}): a URDF is read as UTF-8", where) from None
-    return parse_urdf(text, where, sha)
+    return parse_urdf(text, where, hashlib.sha256(raw).hexdigest())
 
 
 def parse_urdf(text: str, where: str, sha256: str | None = None) -> UrdfDocument:
