@@ -70,7 +70,7 @@ def choose_start(mechanism, problem, state, initial: str = "auto", d0=None, cost
         d = np.asarray(d0, float).copy()
         return Start(d, "given", _cost(d), design_cost)
     note = ""
-    if initial == "auto" and mechanism.frames is not None and mechanism.explicit:
+    if initial == "auto" and mechanism.frames is not None:
         estimate = _estimate(mechanism, problem, nominal)
         if isinstance(estimate, str):
             note = f"no closed-form start: {estimate}"
