@@ -133,7 +133,7 @@ def check_model(model, mech, d, S, V, *, label=None, rtol=1e-10, rounds=9, out=p
     err_f, err_jd = _rel(f, f_ref), _rel_columns(J, J_ref)
     err_jv = float("nan")
     if not getattr(model, "explicit", True):
-        err_jv = _rel_columns(model.jacobians(d, S, V)[2], mech.jacobians(d, S, V)[2])
+        err_jv = _rel_columns(model.jacobians(d, S, V)[2], mech.derivatives(d, S, V).df_dv)
     err_fd = _rel_columns(J, _central_differences(model, d, S, V))
     ok = max(err_f, err_jd, 0.0 if np.isnan(err_jv) else err_jv) <= rtol and err_fd <= 1e-6
     fns = {"model": lambda: model.f_and_df_dd(d, S, V), "mechcal": lambda: mech.f_and_df_dd(d, S, V)}

@@ -104,7 +104,8 @@ class _MechanismEvaluator:
         return self.mech.f(d, S, V)
 
     def jacobians(self, d, S, V):
-        return self.mech.jacobians(d, S, V)
+        out = self.mech.derivatives(d, S, V)
+        return out.f, out.df_dd, out.df_dv, out.df_ds
 
 
 class Residuals:

@@ -224,7 +224,7 @@ def pose_sensitivity(mech, d, Vc):
     ``v_c + Jv⁻¹ Jd δ`` (legs 1-6: df/ds = -1); orientation as a rotation vector.
     """
     S = mech.inverse(d, Vc)
-    _, Jd, Jv, _ = mech.jacobians(d, S, Vc)
+    _, Jd, _, Jv = mech.derivatives(d, S, Vc)
     G = np.linalg.solve(Jv[:, :6, :], Jd[:, :6, :])
     G[:, 3:] = angular_velocity_map(Vc[:, 3:]) @ G[:, 3:]
     return G

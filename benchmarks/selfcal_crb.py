@@ -121,7 +121,7 @@ def main(argv=None):
 
     # ------------------------------------------------------------------ (a) CRB
     t0 = time.perf_counter()
-    _, Jd, Jv, _ = mech.jacobians(d_true, sim0.S_true, targets)
+    _, Jd, _, Jv = mech.derivatives(d_true, sim0.S_true, targets)
     Jd, Jv = Jd / LEG_SIGMA, Jv / LEG_SIGMA
     names, truth, grad = invariant_gradients(mech, d_true)
     C_schur, w_schur, U_schur = crb_schur(Jd, Jv)
@@ -175,8 +175,8 @@ def main(argv=None):
         t0 = time.perf_counter()
         r = quiet(mechcal.calibrate, mech, data, sigma=SIGMA)
         t_cal.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()                   # the same run's baseline: one jacobians sweep
-        mech.jacobians(r.d, data.S, r.outputs.value)
+        t0 = time.perf_counter()                   # the same run's baseline: one derivatives sweep
+        mech.derivatives(r.d, data.S, r.outputs.value)
         t_jac.append(time.perf_counter() - t0)
         vals[k] = r.invariants.values
         ses[k] = r.invariants.std_error
@@ -201,7 +201,7 @@ def main(argv=None):
             print(f"  {code} at noise seed {seed}: " + "; ".join(str(x) for x in why)[:400])
     q1, q3 = np.percentile(t_cal, [25, 75])
     print(f"  wall time per calibration: median {np.median(t_cal):.3f} s (quartiles {q1:.3f}-{q3:.3f}); "
-          f"per calibration / one jacobians sweep of the {n} poses: median "
+          f"per calibration / one derivatives sweep of the {n} poses: median "
           f"{np.median(np.array(t_cal) / np.array(t_jac)):.0f}x (paired)")
 
     # ------------------------------------------------------------------ table

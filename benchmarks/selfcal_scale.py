@@ -94,7 +94,7 @@ class Stacked:
 
     def jac(self, x):
         d, V = self.unpack(x)
-        _, Jd, Jv, _ = self.mech.jacobians(d, self.S, V)
+        _, Jd, _, Jv = self.mech.derivatives(d, self.S, V)
         vals = np.concatenate([Jd[:, :, self.idx], Jv], axis=2).ravel() / LEG_SIGMA
         return self.sp.csr_matrix((vals, self.indices, self.indptr), shape=self.shape)
 

@@ -67,7 +67,7 @@ def unmodelled_errors(texts: dict, length_unit: str, prefix: str = "") -> "Unmod
 def check_unmodelled(mechanism, unmodelled) -> None:
     """The mechanism models every active unmodelled error (its ``unmodelled_supported``)."""
     active = unmodelled.active if unmodelled is not None else ()
-    supported = tuple(getattr(mechanism, "unmodelled_supported", ()))
+    supported = tuple(mechanism.unmodelled_supported)
     missing = [a for a in active if a not in supported]
     if missing:
         raise UserError(f"mechanism {mechanism.name} does not support the unmodelled error "

@@ -92,7 +92,7 @@ def column_errors(analytic, numeric, floor=0.0):
 
 def jacobian_errors(mech, d, S, V, steps=None) -> dict:
     """``{'df/dd': e, 'df/dv': e, 'df/ds': e}``: the worst :func:`column_errors` of each Jacobian."""
-    _, Jd, Jv, Js = mech.jacobians(d, S, V)
+    _, Jd, Js, Jv = mech.derivatives(d, S, V)
     Nd, Nv, Ns = numeric_jacobians(mech, d, S, V, steps)
     return {label: float(column_errors(J, N, 1e-12).max(initial=0.0))
             for label, J, N in (("df/dd", Jd, Nd), ("df/dv", Jv, Nv), ("df/ds", Js, Ns))}

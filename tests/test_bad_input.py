@@ -336,7 +336,7 @@ def test_domain_error_during_solve_emits_no_numpy_warning():
     data = read_measurements(EXAMPLE / "calibration.csv", mech)
     S = data.S.copy()
     S[42, 0] = 5000.0  # |O23 - O54| > l3 + l4: arccos of more than 1
-    for method in ("f", "f_and_df_dd", "jacobians"):
+    for method in ("f", "f_and_df_dd", "derivatives"):
         with warnings.catch_warnings():
             warnings.simplefilter("error")
             with pytest.raises(mechcal.DomainError) as info:

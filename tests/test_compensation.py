@@ -341,7 +341,7 @@ def test_bad_keywords_and_methods_are_user_errors(trijoint, unmodelled, table):
         with pytest.raises(UserError) as exc:
             mechcal.compensate(trijoint, sim.data, r, **kw)
         assert exc.value.key.startswith(key), (kw, exc.value)
-    plain = type("Plain", (XYTable,), {"error_axes": None})(table.design)
+    plain = type("Plain", (XYTable,), {"error_axes": lambda self: None})(table.design)   # declares none
     S = np.arange(10.0)[:, None] * [1.0, 2.0]
     data = mechcal.core.data.Measurements(S, V_of(table.nominal, S), np.arange(10))
     with pytest.raises(UserError, match="declares no error axes") as exc:

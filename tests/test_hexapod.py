@@ -101,7 +101,7 @@ def test_seven_legs(hexapod, hexapod7):
     d = perturbed_design(m7, seed=3)
     V = m7.random_poses(20, 1)
     S = m7.inverse(d, V)
-    f, Jd, Jv, Js = m7.jacobians(d, S, V)
+    f, Jd, Js, Jv = m7.derivatives(d, S, V)
     assert (f.shape, Jd.shape, Jv.shape, Js.shape) == ((20, 7), (20, 7, 49), (20, 7, 6), (20, 7, 7))
     assert np.abs(f).max() < 1e-9
     # the first six legs are those of the six-leg machine
@@ -204,7 +204,7 @@ def test_jacobians_match_finite_differences(hexapod, hexapod7, which):
     V = mech.random_poses(30, 5)
     # readings near (not exactly at) the pose's: f != 0 exercises the general case
     S = mech.inverse(d, V) + np.random.default_rng(6).normal(0.0, 1.0, (30, mech.shape["r"]))
-    f, Jd, Jv, Js = mech.jacobians(d, S, V)
+    f, Jd, Js, Jv = mech.derivatives(d, S, V)
     Nd, Nv, Ns = numeric_jacobians(mech, d, S, V)
     for label, a, n in (("df/dd", Jd, Nd), ("df/dv", Jv, Nv), ("df/ds", Js, Ns)):
         err = column_errors(a, n)

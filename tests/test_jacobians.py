@@ -57,7 +57,7 @@ def dense_targets(trijoint):
 def test_jacobians_match_finite_differences(trijoint, plate, design):
     S = trijoint.inverse(design, plate)
     V = plate.copy()
-    f, Jd, Jv, Js = trijoint.jacobians(design, S, V)
+    f, Jd, Js, Jv = trijoint.derivatives(design, S, V)
     assert f.shape == (99, 2) and Jd.shape == (99, 2, 10)
     assert Jv.shape == (99, 2, 2) and Js.shape == (99, 2, 2)
     np.testing.assert_allclose(f, 0.0, atol=1e-9)          # the poses are consistent
@@ -76,7 +76,7 @@ def test_jacobians_match_away_from_consistent_poses(trijoint, plate, design):
     rng = np.random.default_rng(3)
     S = trijoint.inverse(design, plate)
     V = plate + rng.normal(0.0, 0.05, plate.shape)
-    _, Jd, Jv, Js = trijoint.jacobians(design, S, V)
+    _, Jd, Js, Jv = trijoint.derivatives(design, S, V)
     nJd, nJv, nJs = numeric_jacobians(trijoint, design, S, V)
     for a, b in ((Jd, nJd), (Jv, nJv), (Js, nJs)):
         assert column_errors(a, b).max() <= REL_TOL
@@ -87,7 +87,7 @@ def test_explicit_structure(trijoint, plate):
     d = trijoint.nominal
     S = trijoint.inverse(d, plate)
     V = plate + 0.01
-    f, Jd, Jv, Js = trijoint.jacobians(d, S, V)
+    f, Jd, Js, Jv = trijoint.derivatives(d, S, V)
     assert trijoint.explicit
     np.testing.assert_array_equal(Jv, np.broadcast_to(np.eye(2), Jv.shape))
     f2, Jd2 = trijoint.f_and_df_dd(d, S, V)
@@ -100,7 +100,7 @@ def test_check_detects_small_derivative_error(trijoint, plate):
     """The criterion is sharp: a 1e-6 relative error in one column must be caught."""
     d = trijoint.nominal
     S = trijoint.inverse(d, plate)
-    _, Jd, _, _ = trijoint.jacobians(d, S, plate)
+    _, Jd, _, _ = trijoint.derivatives(d, S, plate)
     nJd = numeric_jacobians(trijoint, d, S, plate)[0]
     assert column_errors(Jd, nJd).max() < REL_TOL / 100     # margin of the method itself
     wrong = Jd.copy()

@@ -39,7 +39,7 @@ SIGMA_XY = {"xV": 0.002, "yV": 0.002}
 # ----------------------------------------------------------------------------- independent reference
 def whitened_jacobian(mech, d, S, V, sigma, free):
     """``J (n m, p_free)``: each pose's ``df/dd`` times ``cov_j^(-1/2)`` (symmetric root, by eigh)."""
-    _, Jd, Jv, Js = mech.jacobians(d, S, V)
+    _, Jd, Js, Jv = mech.derivatives(d, S, V)
     sv = np.array([sigma.get(n, 1.0) for n in mech.output_names])
     ss = np.array([sigma.get(n, 0.0) for n in mech.input_names])
     cov = np.einsum("nik,k,njk->nij", Jv, sv**2, Jv) + np.einsum("nik,k,njk->nij", Js, ss**2, Js)
@@ -115,7 +115,7 @@ def test_seven_leg_hexapod_self_calibration_against_schur_complement(hexapod7):
     sigma = {f"s{i}": 0.001 for i in range(1, 8)}
     obs = observability(mech, cands, sigma=sigma)
     V = mech.forward(mech.nominal, cands.S, mech.random_poses(60, 5))
-    _, Jd, Jv, Js = mech.jacobians(mech.nominal, cands.S, V)
+    _, Jd, Js, Jv = mech.derivatives(mech.nominal, cands.S, V)
     w = 1.0 / np.sqrt(np.einsum("nik,nik->ni", Js, Js) * 0.001**2)    # leg readings: diagonal covariance
     A, B = Jd * w[:, :, None], Jv * w[:, :, None]
     # (I - B B⁺) A per pose: its Gram matrix is the Schur complement A'A - A'B (B'B)⁻¹ B'A (formed
@@ -154,7 +154,7 @@ def test_trijoint_self_calibration_encoder(trijoint, plate):
     free = ~np.isin(mech.parameter_names, ("x1P5", "y1P5", "beta5", "x4V", "y4V"))  # gauge and unseen
     obs = observability(mech, cands, free=free, sigma=sigma)
     V = mech.forward(mech.nominal, cands.S)
-    _, Jd, _, _ = mech.jacobians(mech.nominal, cands.S, V)
+    _, Jd, _, _ = mech.derivatives(mech.nominal, cands.S, V)
     J = Jd[:, 2, free] / 5e-6
     ref, s = reference_indices(J)
     assert_indices(obs.own, ref, s, 1e-7)

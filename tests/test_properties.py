@@ -198,7 +198,7 @@ def test_random_yaml_mechanism_jacobians_match_finite_differences(tmp_path_facto
     S = rng.uniform(-1.0, 1.0, (6, 1))
     V = rng.uniform(-1.0, 1.0, (6, 2))
     d = mech.nominal + rng.uniform(-0.1, 0.1, 3)
-    _, Jd, Jv, Js = mech.jacobians(d, S, V)
+    _, Jd, Js, Jv = mech.derivatives(d, S, V)
     Nd, Nv, Ns = numeric_jacobians(mech, d, S, V, steps={"length": 1e-3, "angle": 1e-3})
     for analytic, numeric in ((Jd, Nd), (Jv, Nv), (Js, Ns)):
         assert np.isfinite(analytic).all()

@@ -31,7 +31,7 @@ def random_candidates(mech, n, seed):
 
 def scaled_blocks(mech, cands, free, sigma=SIGMA, output_rows=slice(None)):
     """Whitened, column-scaled ``(n, m, p)`` from ``df/dd`` (explicit mechanism: f = v - g)."""
-    _, Jd, _, _ = mech.jacobians(mech.nominal, cands.S, mech.forward(mech.nominal, cands.S))
+    _, Jd, _, _ = mech.derivatives(mech.nominal, cands.S, mech.forward(mech.nominal, cands.S))
     J = Jd[:, output_rows][:, :, free] / sigma
     norms = np.linalg.norm(J.reshape(-1, J.shape[2]), axis=0)
     return J / np.where(norms > 0, norms, 1.0)               # a column of zeros stays zero
@@ -60,11 +60,11 @@ def test_matches_brute_force_on_tiny_problems(trijoint, task, name):
     """3 of 10 candidates, 5 free parameters: the exhaustive optimum of all 120 sets, for 6 sets."""
     mech = trijoint
     free = np.isin(mech.parameter_names, ("x1P2", "y1P2", "beta2", "l3", "l4"))
-    _, Jd, Jv, _ = mech.jacobians(mech.nominal, task.S, task.V)
+    _, Jd, _, Jv = mech.derivatives(mech.nominal, task.S, task.V)
     for seed in range(6):
         cands = random_candidates(mech, 10, seed)
         J = scaled_blocks(mech, cands, free)
-        raw = mech.jacobians(mech.nominal, cands.S, cands.V)[1][:, :, free] / SIGMA
+        raw = mech.derivatives(mech.nominal, cands.S, cands.V).df_dd[:, :, free] / SIGMA
         D = 1.0 / np.linalg.norm(raw.reshape(-1, 5), axis=0)
         G = -Jd[:, :, free] * D                              # dV/dd = -df/dd (explicit), scaled
         A = np.einsum("nkp,nkq->pq", G, G) / task.n
@@ -111,8 +111,8 @@ def test_exchange_never_makes_it_worse(trijoint, task, name):
     J = scaled_blocks(mech, cands, np.ones(10, bool))
     G = None
     if name == "task":
-        _, Jd, _, _ = mech.jacobians(mech.nominal, task.S, task.V)
-        raw = mech.jacobians(mech.nominal, cands.S, cands.V)[1] / SIGMA
+        _, Jd, _, _ = mech.derivatives(mech.nominal, task.S, task.V)
+        raw = mech.derivatives(mech.nominal, cands.S, cands.V).df_dd / SIGMA
         G = -Jd / np.linalg.norm(raw.reshape(-1, 10), axis=0)
         G = np.einsum("nkp,nkq->pq", G, G) / task.n
     assert criterion(J, sel.indices, name, G) >= criterion(J, sel.greedy_indices, name, G)

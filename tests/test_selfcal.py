@@ -57,7 +57,7 @@ def stacked_gauss_newton(mech, S, V0, d0, free, iterations=30):
     idx = np.flatnonzero(free)
     d, V = d0.copy(), V0.copy()
     for _ in range(iterations):
-        f, Jd, Jv, _ = mech.jacobians(d, S, V)
+        f, Jd, _, Jv = mech.derivatives(d, S, V)
         J = np.zeros((n * m, idx.size + n * q))
         J[:, :idx.size] = Jd[:, :, idx].reshape(n * m, -1)
         for j in range(n):

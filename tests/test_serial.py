@@ -105,7 +105,7 @@ def test_jacobians_match_central_differences(joints, measure, tool_orientation):
     d = mech.nominal + rng.normal(0, 0.01, mech.nominal.size)
     S = random_inputs(mech, 12, rng)
     V = measured(mech, d, S, rng)
-    f, Jd, Jv, Js = mech.jacobians(d, S, V)
+    f, Jd, Js, Jv = mech.derivatives(d, S, V)
     f2, Jd2 = mech.f_and_df_dd(d, S, V)
     np.testing.assert_array_equal(f, f2)
     np.testing.assert_array_equal(Jd, Jd2)
@@ -133,6 +133,7 @@ def test_generated_code_matches_generic_sympy_derivation(joints, measure):
     rng = np.random.default_rng(2)
     S = random_inputs(mech, 9, rng)
     V = measured(mech, mech.nominal, S, rng)
+    # Both generated modules: f, df/dd, df/dv, df/ds (the generated code's own order).
     for a, b in zip(generic.jacobians(mech.nominal, S, V), mech._code.jacobians(mech.nominal, S, V)):
         np.testing.assert_allclose(a, b, rtol=1e-11, atol=1e-11 * max(1.0, np.abs(b).max()))
     np.testing.assert_allclose(generic.forward(mech.nominal, S), mech.forward(mech.nominal, S),

@@ -146,7 +146,7 @@ def test_jacobians_match_central_differences(options, mixed):
     S = mech.random_inputs(10, rng)
     V = mech.forward(d, S)
     V[:, :3] += rng.normal(0, 1e-3, (len(S), 3))          # not at the model: f != 0
-    f, Jd, Jv, Js = mech.jacobians(d, S, V)
+    f, Jd, Js, Jv = mech.derivatives(d, S, V)
     nd = central_differences(lambda x: mech.f(x, S, V), d)
     nv = central_differences(lambda x: mech.f(d, S, x), V)
     ns = central_differences(lambda x: mech.f(d, x, V), S)
@@ -176,7 +176,7 @@ def test_generated_code_matches_the_generic_sympy_derivation(tmp_path):
         d = perturbed(mech, 4)
         S = mech.random_inputs(9, rng)
         V = mech.forward(d, S) + rng.normal(0, 1e-3, (9, mech.shape["q"]))
-        f, Jd, Jv, Js = mech.jacobians(d, S, V)
+        f, Jd, Js, Jv = mech.derivatives(d, S, V)
         mine = {"f": f, "dd": Jd, "dv": Jv, "ds": Js}
         for key in ("f", "dd", "dv", "ds"):
             fn = sp.lambdify(args, ex[key], modules=[helpers, "numpy"], cse=False)

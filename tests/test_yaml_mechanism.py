@@ -100,7 +100,7 @@ def test_trijoint_f_and_jacobians_equal_builtin(yaml_trijoint, trijoint, plate, 
     d = trijoint.nominal if which == "nominal" else perturbed_design(trijoint, seed=3)
     S = trijoint.inverse(d, plate)
     V = plate + 0.01          # off the model: f is not zero
-    for a, b in zip(yaml_trijoint.jacobians(d, S, V), trijoint.jacobians(d, S, V)):
+    for a, b in zip(yaml_trijoint.derivatives(d, S, V), trijoint.derivatives(d, S, V)):
         assert a.shape == b.shape
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(b).max())
     f, J = yaml_trijoint.f_and_df_dd(d, S, V)
@@ -171,7 +171,7 @@ def test_jacobians_against_finite_differences(tmp_path):
     S = np.column_stack([rng.uniform(0.0, 1.0, n), rng.uniform(0.0, 20.0, n)])
     V = np.column_stack([rng.uniform(80, 120, n), rng.uniform(10, 40, n), rng.uniform(-0.5, 0.5, n)])
     d = mech.nominal + np.array([0.3, -0.2, 0.1, 1e-3])
-    f, Jd, Jv, Js = mech.jacobians(d, S, V)
+    f, Jd, Js, Jv = mech.derivatives(d, S, V)
     steps = {"length": 1e-2, "angle": 1e-4}
     for analytic, x, kinds, fun in (
             (Jd, d, mech.parameter_kinds, lambda x: mech.f(x, S, V)),

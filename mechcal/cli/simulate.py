@@ -94,17 +94,17 @@ def _simulate(args) -> int:
     xr = args.x or plate.get("x")
     yr = args.y or plate.get("y")
     labels = inputs = None
-    sampler = getattr(mech, "random_poses", None)
+    sampler = mech.supports("random_poses")
     kind = args.targets or "pin_plate"
     if args.inputs is not None or kind not in TARGET_KINDS:
         targets, inputs, labels, spec, poses = _from_file(mech, args)
     elif kind == "pin_plate":
         if not plate:
-            hint = ": use --targets random (its workspace)" if sampler is not None else ""
+            hint = ": use --targets random (its workspace)" if sampler else ""
             raise UserError(f"the design has no 'pin_plate' section{hint}", "--targets pin_plate")
         targets = simmod.pin_plate(mech)
         spec = {"kind": "pin_plate", **{k: plate[k] for k in ("nx", "ny", "x", "y")}}
-    elif kind == "random" and sampler is not None:
+    elif kind == "random" and sampler:
         targets, spec = _random_poses(mech, args)
     elif kind == "random" and len(_commanded(mech)) != 2:
         targets, inputs, spec = None, *_random_inputs(mech, args)
@@ -239,7 +239,7 @@ def _random_poses(mech, args):
         raise UserError("--n must be >= 1")
     targets = np.asarray(mech.random_poses(args.n, np.random.default_rng([args.seed, 1])), float)
     spec = {"kind": "random", "n": args.n, "sampler": f"{type(mech).__name__}.random_poses"}
-    ws = getattr(mech, "workspace", None)
+    ws = mech.workspace
     if ws is not None and np.shape(ws) == (len(mech.output_names), 2):
         spec["workspace"] = {n: [float(lo), float(hi)] for n, (lo, hi) in zip(mech.output_names, ws)}
     return targets, spec

@@ -89,7 +89,7 @@ def tolerance_covariance(mechanism) -> np.ndarray | None:
 
 def output_sensitivities(mechanism, d, S, V, free):
     """``G_j = -(∂f/∂v)⁺ ∂f/∂d`` for the length outputs: ``(n, q_length, p_free)``."""
-    _, Jd, Jv, _ = mechanism.jacobians(d, S, V)
+    _, Jd, _, Jv = mechanism.derivatives(d, S, V)
     G = sensitivities(Jd[:, :, free], Jv)
     lengths = [j for j, k in enumerate(mechanism.output_kinds) if k == "length"]
     return G[:, lengths]

@@ -55,10 +55,7 @@ class Invariants:
 
 def gauge_motions(mechanism, d):
     """``(names, G (p, g))`` of the mechanism's named gauge motions at ``d``, or None."""
-    fn = getattr(mechanism, "gauge_directions", None)
-    if fn is None:
-        return None
-    motions = fn(np.asarray(d, float))
+    motions = mechanism.gauge_directions(np.asarray(d, float))
     if not motions:
         return None
     names = tuple(motions)
@@ -97,11 +94,8 @@ def invariants(mechanism, d, covariance, null_directions, step=1e-6) -> Invarian
 
     ``null_directions (p, k)`` (parameter units): an invariant must not move along them.
     """
-    fn = getattr(mechanism, "invariants", None)
-    if fn is None:
-        return None
     d = np.asarray(d, float)
-    base = fn(d)
+    base = mechanism.invariants(d)
     if not base:
         return None
     names = tuple(base)
@@ -113,7 +107,7 @@ def invariants(mechanism, d, covariance, null_directions, step=1e-6) -> Invarian
         up, down = d.copy(), d.copy()
         up[j] += h
         down[j] -= h
-        fu, fd = fn(up), fn(down)
+        fu, fd = mechanism.invariants(up), mechanism.invariants(down)
         grad[:, j] = [(float(fu[n][0]) - float(fd[n][0])) / (2 * h) for n in names]
     var = np.einsum("ip,pq,iq->i", grad, covariance, grad)
     se = np.sqrt(np.maximum(var, 0.0))

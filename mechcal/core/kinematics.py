@@ -80,7 +80,7 @@ def solve_true_inputs(mechanism, d, targets, machine, play=None, *, tol=1e-10, m
         if not np.isfinite(R[todo]).all():
             break
         # The model's Jacobian (the unmodelled part changes it by ~1e-4 relatively).
-        _, _, Jv, Js = mechanism.jacobians(d, S[todo], V[todo])
+        _, _, Js, Jv = mechanism.derivatives(d, S[todo], V[todo])
         rhs = np.einsum("nij,nj->ni", Jv, R[todo])     # df = Jv dV + Js dS = 0
         if not given.all():
             Js, rhs = Js * given[todo][:, :, None], rhs * given[todo]

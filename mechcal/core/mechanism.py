@@ -41,25 +41,27 @@ better (the symbolic helper overrides all of them):
 ``evaluate_poses``         ``(f, df/dS, df/dV)``: estimating unmeasured outputs
 =========================  =================================================
 
-Self-calibration may also use two optional methods, looked up by name
-(:mod:`mechcal.core.gauge`): ``gauge_directions(d)`` names the parameter
-motions the machine's own sensors cannot see, ``invariants(d)`` the
-quantities they leave unchanged.
+What a mechanism may do beyond its constraints (gauge directions and
+invariants for self-calibration, a workspace sampler, the compensation stage's
+error axes, frames, travel limits, its own design format, ...) is declared on
+the class with a default (:mod:`mechcal.core.capabilities`): overriding one is
+what supports it, ``capabilities()`` lists them, and the engine never looks
+one up by name.
 
-The public methods (:meth:`f`, :meth:`jacobians`, :meth:`forward`, ...) check
-their arguments, call the implementation and name the poses that leave the
-domain.  The engine never imports a concrete mechanism.
+The public methods (:meth:`f`, :meth:`derivatives`, :meth:`forward`, ...)
+check their arguments, call the implementation and name the poses that leave
+the domain (:meth:`poses_outside`).  The engine never imports a concrete mechanism.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import Any, ClassVar, Mapping
+from typing import Any, ClassVar, Mapping, NamedTuple
 
 import numpy as np
 
 from ..errors import DomainError, UserError, describe_rows
-from . import units as _units
+from .capabilities import Capabilities, default_capability
 from .declared import ArgumentChecks, _Declared
 from .design import Design
 from .frames import Frames
@@ -67,7 +69,16 @@ from .kinematics import solve_per_pose
 from .names import GROUPS, declaration_problems
 
 
-class Mechanism(ArgumentChecks, ABC):
+class Derivatives(NamedTuple):
+    """The constraints and their derivatives, named (:meth:`Mechanism.derivatives`)."""
+
+    f: np.ndarray
+    df_dd: np.ndarray
+    df_ds: np.ndarray
+    df_dv: np.ndarray
+
+
+class Mechanism(Capabilities, ArgumentChecks, ABC):
     """Abstract mechanism (see the module docstring for the contract).
 
     Class attributes
@@ -159,6 +170,7 @@ class Mechanism(ArgumentChecks, ABC):
         raise UserError(f"mechanism {cls.name!r} has no default design: give one")
 
     @classmethod
+    @default_capability
     def read_design(cls, path, options: Mapping[str, Any]) -> Design | None:
         """A design file in the mechanism's own format, or None: read it as a YAML design file (default).
 
@@ -197,19 +209,6 @@ class Mechanism(ArgumentChecks, ABC):
         return self.units_of(self.parameter_kinds)
 
     @property
-    def input_ranges(self) -> dict:
-        """Travel limits ``name -> (low, high)`` in the mechanism's units (the design's ``input_ranges``)."""
-        ranges = getattr(self.design, "input_ranges", None) or {}
-        kinds = dict(zip(self.input_names, self.input_kinds))
-        units = getattr(self.design, "input_range_units", None) or getattr(self.design, "units", None) or {}
-        out = {}
-        for name, (lo, hi) in ranges.items():
-            kind = kinds[name]
-            f = _units.factor(units.get(kind, self.units_of((kind,))[0]), self.units_of((kind,))[0])
-            out[name] = (float(lo) * f, float(hi) * f)
-        return out
-
-    @property
     def shape(self) -> dict:
         """Sizes ``p, r, q, m``."""
         return {"p": len(self.parameter_names), "r": len(self.input_names),
@@ -243,10 +242,12 @@ class Mechanism(ArgumentChecks, ABC):
         """Boolean mask ``(..., n)`` of poses outside the model's domain, or None."""
         return None
 
+    @default_capability
     def forward_kinematics(self, d, S):
         """Closed-form outputs ``V (n, q)`` for inputs ``S``, or None (then Newton)."""
         return None
 
+    @default_capability
     def inverse_kinematics(self, d, V):
         """Closed-form inputs ``S (n, r)`` for outputs ``V``, or None (then Newton)."""
         return None
@@ -260,8 +261,9 @@ class Mechanism(ArgumentChecks, ABC):
         return None
 
     # ------------------------------------------------------------------ engine helpers
-    def _outside(self, f, outside):
-        """Pose mask: the mechanism's domain mask or'ed with non-finite constraint values."""
+    def poses_outside(self, f, outside):
+        """Pose mask ``(..., n)`` of the poses outside the model's domain: the mechanism's own mask
+        ``outside`` (or None) or'ed with the poses whose constraint values are not finite."""
         bad = ~np.isfinite(f).all(axis=-1)
         return bad if outside is None else (np.asarray(outside, bool) | bad)
 
@@ -294,44 +296,48 @@ class Mechanism(ArgumentChecks, ABC):
         """Raise :class:`DomainError` naming the poses outside the model's domain."""
         d, S, V = self._check(d, S, V)
         f, outside = self.evaluate_f(d, S, V)
-        self.raise_domain(self._outside(f, outside))
+        self.raise_domain(self.poses_outside(f, outside))
 
     # ------------------------------------------------------------------ public API
     def f(self, d, S, V) -> np.ndarray:
         """Constraint values ``f(d, s_j, v_j)`` for every pose: ``(n, m)``."""
         d, S, V = self._check(d, S, V)
         f, outside = self.evaluate_f(d, S, V)
-        self.raise_domain(self._outside(f, outside))
+        self.raise_domain(self.poses_outside(f, outside))
         return f
 
     def f_and_df_dd(self, d, S, V):
         """``f`` ``(n, m)`` and ``df/dd`` ``(n, m, p)`` in one call (the solver's hot path)."""
         d, S, V = self._check(d, S, V)
         f, J, outside = self.evaluate_f_dd(d, S, V)
-        self.raise_domain(self._outside(f, outside))
+        self.raise_domain(self.poses_outside(f, outside))
         return f, J
 
-    def jacobians(self, d, S, V):
-        """``f, df/dd, df/dv, df/ds`` with shapes ``(n,m), (n,m,p), (n,m,q), (n,m,r)``.
-
-        (Note the order: :meth:`evaluate` returns ``df/dS`` before ``df/dV``.)
-        """
+    def derivatives(self, d, S, V) -> "Derivatives":
+        """``Derivatives(f, df_dd, df_ds, df_dv)``, named, in :meth:`evaluate`'s order: shapes
+        ``(n, m)``, ``(n, m, p)``, ``(n, m, r)``, ``(n, m, q)``; poses outside the domain raise."""
         d, S, V = self._check(d, S, V)
         f, Jd, Js, Jv = self.evaluate(d, S, V)
-        self.raise_domain(self._outside(f, self.outside_domain(d, S, V)))
-        return f, Jd, Jv, Js
+        self.raise_domain(self.poses_outside(f, self.outside_domain(d, S, V)))
+        return Derivatives(f, Jd, Js, Jv)
+
+    def jacobians(self, d, S, V):
+        """Removed: it returned ``df/dv`` before ``df/ds``, unlike :meth:`evaluate` (a plain tuple whose
+        order differs is a swap waiting to happen where both have the same shape)."""
+        raise AttributeError(f"{type(self).__name__}.jacobians() is gone: use derivatives(d, S, V) (a named "
+                             f"tuple: .f, .df_dd, .df_ds, .df_dv) or evaluate(d, S, V), in that order")
 
     def df_dd(self, d, S, V):
         """``df/dd``: ``(n, m, p)``."""
-        return self.jacobians(d, S, V)[1]
+        return self.derivatives(d, S, V).df_dd
 
     def df_dv(self, d, S, V):
         """``df/dv``: ``(n, m, q)``."""
-        return self.jacobians(d, S, V)[2]
+        return self.derivatives(d, S, V).df_dv
 
     def df_ds(self, d, S, V):
         """``df/ds``: ``(n, m, r)``."""
-        return self.jacobians(d, S, V)[3]
+        return self.derivatives(d, S, V).df_ds
 
     def f_batch(self, D, S, V):
         """``f (P, n, m)`` for a population of designs ``D (P, p)`` at once, and a mask
@@ -342,7 +348,7 @@ class Mechanism(ArgumentChecks, ABC):
         """
         D = self._check_batch(D)
         f, outside = self._population(self.evaluate_f, D, np.asarray(S, float), np.asarray(V, float))
-        return f, self._outside(f, outside).any(axis=-1)
+        return f, self.poses_outside(f, outside).any(axis=-1)
 
     def f_and_df_dd_batch(self, D, S, V):
         """``f (P, n, m)``, ``df/dd (P, n, m, p)`` and a mask ``(P,)`` of designs that
@@ -350,7 +356,7 @@ class Mechanism(ArgumentChecks, ABC):
         D = self._check_batch(D)
         f, J, outside = self._population(self.evaluate_f_dd, D, np.asarray(S, float),
                                          np.asarray(V, float))
-        return f, J, self._outside(f, outside).any(axis=-1)
+        return f, J, self.poses_outside(f, outside).any(axis=-1)
 
     def forward(self, d, S, V0=None) -> np.ndarray:
         """Outputs ``V`` ``(n, q)`` reached with inputs ``S`` (forward kinematics).

@@ -175,7 +175,7 @@ class CalibrationProblem(PoseEstimates):
         if len(unknown):
             S, V = self.data.S[sl], self.estimate_outputs(d, sl, unknown, state)
             f, Jd, Js, Jv = mech.evaluate(d, S, V)
-            mech.raise_domain(mech._outside(f, mech.outside_domain(d, S, V)))
+            mech.raise_domain(mech.poses_outside(f, mech.outside_domain(d, S, V)))
             r, J, _ = project(f, Jd, Js, Jv, unknown, *self._sigma(), what=mech.name)
             return f, r, J
         S, V, miss = self.data.S[sl], self.data.V[sl], self._lost(sl)
@@ -183,7 +183,7 @@ class CalibrationProblem(PoseEstimates):
         if self._sigma_v is None:
             # Shapes were checked when the mechanism was built: call the implementation.
             f, Jd, outside = mech.evaluate_f_dd(d, S, V)
-            mech.raise_domain(mech._outside(f, outside))
+            mech.raise_domain(mech.poses_outside(f, outside))
             f, Jd = blank_lost(miss, f, Jd)
             if self._diag_weight is not None:
                 w = self._diag_weight
@@ -191,7 +191,7 @@ class CalibrationProblem(PoseEstimates):
             return f, f, Jd
         # Implicit constraints: cov(f_j) = Jv Σv Jvᵀ + Js Σs Jsᵀ, whitened per pose.
         f, Jd, Js, Jv = mech.evaluate(d, S, V)
-        mech.raise_domain(mech._outside(f, mech.outside_domain(d, S, V)))
+        mech.raise_domain(mech.poses_outside(f, mech.outside_domain(d, S, V)))
         f, Jd, Js, Jv = blank_lost(miss, f, Jd, Js, Jv)
         cov = ((Jv * self._sigma_v**2) @ Jv.transpose(0, 2, 1)
                + (Js * self._sigma_s**2) @ Js.transpose(0, 2, 1))

@@ -135,14 +135,14 @@ COMMON_KEYS = tuple(DesignFile.model_fields)
 
 def option_names(cls) -> tuple[str, ...]:
     """The design options a mechanism class declares (the fields of its ``options_model``)."""
-    model = getattr(cls, "options_model", None)
+    model = cls.options_model
     return tuple(model.model_fields) if model is not None else ()
 
 
 @functools.cache
 def design_model(cls):
     """The model of a design file for mechanism class ``cls``: common keys plus its options."""
-    model = getattr(cls, "options_model", None)
+    model = cls.options_model
     if model is None:
         return DesignFile
     clash = set(model.model_fields) & set(COMMON_KEYS)
@@ -300,7 +300,7 @@ def options_of(cls, design: Design):
     What a mechanism's ``__init__`` reads its options from: a design built by
     hand in Python is checked here like one read from a file.
     """
-    model = getattr(cls, "options_model", None)
+    model = cls.options_model
     if model is None:
         return None
     return validate(model, dict(design.options), design.source)

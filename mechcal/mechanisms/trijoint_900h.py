@@ -248,6 +248,13 @@ class Trijoint900H(SymbolicMechanism):
     # keyed by the input name of its carriage: s12 = guide 2 (O23), s15 = guide 5 (O54).
     unmodelled_supported = ("guide_bow", "guide_wave", "drive_error", "joint_play")
 
+    def error_axes(self):
+        """The extended model's axes: both guides' straightness (lateral carriage coordinates) and both
+        drives (:mod:`mechcal.mechanisms.trijoint_lateral`)."""
+        from .trijoint_lateral import error_axes
+
+        return error_axes(self)
+
     def guide_travel(self):
         """Travel range ``{s12: [lo, hi], s15: [lo, hi]}`` of the carriages over the
         design's pin plate, at the nominal dimensions (fixed for a design)."""

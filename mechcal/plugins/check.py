@@ -64,7 +64,7 @@ def check_plugin(name: str, n_poses: int = 5, *, design=None, options=None) -> l
     against Richardson-extrapolated central differences (relative steps
     ``FD_STEP``; the max error per column relative to the column's size must
     stay below ``FD_TOLERANCE``), and the agreement of ``f``, ``f_and_df_dd``,
-    ``jacobians`` and the population functions.  ``design`` (a file, mapping
+    ``derivatives`` and the population functions.  ``design`` (a file, mapping
     or Design) and ``options`` (``{name: value}``) check the mechanism as built
     from them instead of its default design.
 
@@ -121,6 +121,9 @@ def _check_mechanism(reg, info, report, n_poses, design=None, options=None):
                         f"m={s['m']} constraints")
     report.add("shapes", "f, df/dd, df/dv, df/ds on a sample pose", True)
     report.add("frames", _frames_text(mech.frames))
+    caps = mech.capabilities()
+    report.add("capabilities", "supported: " + (", ".join(n for n, (ok, _) in caps.items() if ok) or "none")
+               + "; not: " + (", ".join(n for n, (ok, _) in caps.items() if not ok) or "none"))
     S, V, how, real = sample_poses(mech, n_poses)
     report.add("sample poses", f"{len(S)}, {how}")
     d = mech.nominal
@@ -208,7 +211,7 @@ def _fd_error(g, x0, names, J, per_pose):
 
 
 def _consistency(mech, S, V, f, Jd):
-    """``evaluate``, ``evaluate_f``, ``evaluate_f_dd``, ``jacobians`` and the population agree."""
+    """``evaluate``, ``evaluate_f``, ``evaluate_f_dd``, ``derivatives`` and the population agree."""
     d = mech.nominal
     try:
         f1 = np.asarray(mech.evaluate_f(d, S, V)[0])
@@ -218,18 +221,18 @@ def _consistency(mech, S, V, f, Jd):
         fb, outside = mech.f_batch(D, S, V)
         fb2, Jb2, _ = mech.f_and_df_dd_batch(D, S, V)
         f_other, Jd_other = (np.asarray(a, float) for a in mech.evaluate(D[1], S, V)[:2])
-        fj, Jj = (np.asarray(a, float) for a in mech.jacobians(d, S, V)[:2])
+        fj, Jj = (np.asarray(a, float) for a in mech.derivatives(d, S, V)[:2])
         diffs = [np.abs(f1 - f), np.abs(f2 - f), np.abs(J2 - Jd), np.abs(fb[0] - f),
                  np.abs(fb[1] - f_other), np.abs(fb2[0] - f), np.abs(Jb2[1] - Jd_other),
                  np.abs(fj - f), np.abs(Jj - Jd)]
         if np.shape(outside) != (2,):
             raise TypeError(f"the population's domain mask has shape {np.shape(outside)}, expected (2,)")
     except Exception as exc:
-        return ("consistency", f"evaluate, evaluate_f, evaluate_f_dd, jacobians and a population of "
+        return ("consistency", f"evaluate, evaluate_f, evaluate_f_dd, derivatives and a population of "
                                f"designs: {describe(exc)}", False)
     scale = 1.0 + max(float(np.abs(f).max(initial=0.0)), float(np.abs(Jd).max(initial=0.0)))
     err = max(float(x.max(initial=0.0)) for x in diffs) / scale
-    return ("consistency", f"evaluate, evaluate_f, evaluate_f_dd, jacobians and a population agree "
+    return ("consistency", f"evaluate, evaluate_f, evaluate_f_dd, derivatives and a population agree "
                            f"to {err:.1e}", err <= 1e-9)
 
 
@@ -280,7 +283,7 @@ def sample_poses(mech, n=5):
         except Exception as exc:
             why.append(f"pin plate: inverse kinematics failed: {describe(exc)}")
     rng = np.random.default_rng(0)
-    if not callable(getattr(mech, "random_poses", None)):
+    if not mech.supports("random_poses"):
         why.append("random poses: the mechanism has no random_poses(n, rng) method")
     else:
         # A redundant mechanism's arbitrary readings are no pose: its own workspace gives real ones.

@@ -71,12 +71,13 @@ class Truth:
         """The same rows for the gauge-invariant quantities not named like a parameter (empty where
         the result has none, or the mechanism or a true value is missing)."""
         inv = result.invariants
-        fn = getattr(mechanism, "invariants", None)
-        if inv is None or fn is None or not np.isfinite(self.d_true).all():
+        if inv is None or not np.isfinite(self.d_true).all():
             return []
         try:
-            true = fn(np.asarray(self.d_true, float))
+            true = mechanism.invariants(np.asarray(self.d_true, float))
         except Exception:  # noqa: BLE001 - a truth the mechanism cannot evaluate is just not compared
+            return []
+        if not true:
             return []
         out = []
         for name, value, se, unit in zip(inv.names, inv.values, inv.std_error, inv.units):

@@ -29,7 +29,7 @@ def target_set(mechanism, spec, base: Path, key: str):
         if not plate:
             raise UserError("the design has no 'pin_plate' section", key=f"{key}.targets")
         targets = sim.pin_plate(mechanism)
-    elif kind == "random" and getattr(mechanism, "random_poses", None) is not None:
+    elif kind == "random" and mechanism.supports("random_poses"):
         # The mechanism's own sampler over its design's workspace (as `mechcal simulate` draws).
         if spec.x is not None or spec.y is not None:
             raise UserError(f"{mechanism.name} draws random targets from its design's workspace; x and y "

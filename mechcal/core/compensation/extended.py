@@ -257,6 +257,13 @@ class ExtendedMechanism(Mechanism):
         return self.base.outside_domain(db, Sb, Vb)
 
     # ------------------------------------------------------------ kinematics
+    def capabilities(self) -> dict:
+        # Closed-form forward kinematics exactly where the base has them and is explicit.
+        out = super().capabilities()
+        out["forward_kinematics"] = (self.base.explicit and self.base.supports("forward_kinematics"),
+                                     out["forward_kinematics"][1])
+        return out
+
     def forward_kinematics(self, d, S):
         """Explicit base: its forward kinematics at the modified inputs, plus the output terms."""
         if not self.base.explicit:

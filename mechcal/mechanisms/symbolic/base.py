@@ -142,3 +142,9 @@ class SymbolicMechanism(Mechanism):
     def forward_kinematics(self, d, S):
         fwd = getattr(self._code, "forward", None)
         return None if fwd is None else fwd(d, S)
+
+    def capabilities(self) -> dict:
+        # Closed-form forward kinematics only where the expressions are explicit (generated ``forward``).
+        out = super().capabilities()
+        out["forward_kinematics"] = (hasattr(self._code, "forward"), out["forward_kinematics"][1])
+        return out

@@ -42,7 +42,7 @@ def _rms(mech, d, S, V) -> float:
             f, outside = mech.evaluate_f(d, S, V)
     except (UserError, ValueError, FloatingPointError, np.linalg.LinAlgError):
         return float("inf")
-    ok = ~mech._outside(f, outside)
+    ok = ~mech.poses_outside(f, outside)
     if ok.sum() < 0.5 * len(ok):
         return float("inf")
     f = f[ok]
@@ -146,7 +146,7 @@ def _values(mechanism, d) -> str:
 def _option_variants(mechanism):
     """``(option, value, mechanism)`` for the other values of options with a few choices."""
     cls = type(mechanism)
-    model = getattr(cls, "options_model", None)
+    model = cls.options_model
     for name in option_names(cls):
         choices = typing.get_args(model.model_fields[name].annotation)
         if not choices or len(choices) > 8 or not all(isinstance(c, (int, str)) for c in choices):

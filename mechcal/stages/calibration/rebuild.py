@@ -52,10 +52,10 @@ def design_record(design) -> dict:
     record = {"nominal": {k: float(v) for k, v in design.nominal.items()}, "units": plain(dict(design.units)),
               "options": plain(dict(design.options)), "extras": plain(dict(design.extras)),
               "source": str(design.source)}
-    ranges = getattr(design, "input_ranges", None)
+    ranges = design.input_ranges
     if ranges:
         record["input_ranges"] = {str(k): [float(lo), float(hi)] for k, (lo, hi) in ranges.items()}
-        if getattr(design, "input_range_units", None):
+        if design.input_range_units:
             record["input_range_units"] = plain(dict(design.input_range_units))
     return record
 

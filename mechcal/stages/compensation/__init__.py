@@ -3,7 +3,7 @@
 * :mod:`.settings`: the ``compensation:`` block of a pipeline;
 * :mod:`.methods`, :mod:`.choose`: the plain model, the residual map and the
   extended model, each cross-validated on the calibration data, and the choice;
-* :mod:`.axes`, :mod:`.trijoint_axes`: which error functions a mechanism has;
+* :mod:`.axes`: which error functions a mechanism declares (``Mechanism.error_axes``);
 * :mod:`.command`: the inputs for targets on the compensated machine, and the
   compensation read back from results.nc;
 * :mod:`.report`, :mod:`.stage`: its part of results.nc and of the report, the stage.

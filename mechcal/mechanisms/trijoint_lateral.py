@@ -1,4 +1,4 @@
-"""The Trijoint 900H's error axes: what its plugin would declare for the extended model.
+"""The Trijoint 900H's error axes for the compensation stage's extended model (its ``error_axes()``).
 
 The carriages run on two linear guides.  A guide that is not straight moves
 its carriage point (``O23`` on guide 2, ``O54`` on guide 5) perpendicularly
@@ -15,26 +15,23 @@ s15     auxiliary input ``t15``    yes, added to ``s15``
 ======  =========================  ==============================
 
 and the base model is the Trijoint with the two lateral carriage coordinates
-as extra inputs (:class:`TrijointLateral`: ``O23 = P2 + s12 e2 + t12 n2``,
-``O54 = P5 + s15 e5 + t15 n5``; with ``t = 0`` exactly the plain model).  The
-plugin itself would declare the same by a method::
-
-    def error_axes(self):
-        return ErrorAxes(lambda: TrijointLateral(self.design), (
-            ErrorAxis("s12", straightness="t12"), ErrorAxis("s15", straightness="t15")))
-
-which the compensation stage looks up first (:func:`mechcal.stages.compensation.axes.error_axes`);
-until then this module provides it for ``trijoint_900h``.
+as extra inputs (:func:`lateral_class`: ``O23 = P2 + s12 e2 + t12 n2``,
+``O54 = P5 + s15 e5 + t15 n5``; with ``t = 0`` exactly the plain model).
+:meth:`Trijoint900H.error_axes` declares them (the capability every mechanism
+may declare: :mod:`mechcal.core.capabilities`).
 """
 
 from __future__ import annotations
 
-from ...core.compensation.extended import ErrorAxes, ErrorAxis
-from ...mechanisms.trijoint_900h import Trijoint900H
+from functools import lru_cache
+
+from ..core.compensation.extended import ErrorAxes, ErrorAxis
+from ..core.mechanism import Mechanism
 
 
-class TrijointLateral(Trijoint900H):
-    """The Trijoint 900H with the carriages' lateral deviations ``t12``, ``t15`` as inputs."""
+class _Lateral:
+    """The Trijoint 900H with the carriages' lateral deviations ``t12``, ``t15`` as inputs (mixed into the
+    Trijoint's class by :func:`lateral_class`, so that this module does not import the Trijoint's)."""
 
     name = "trijoint_900h_lateral"
     description = "Trijoint 900H with lateral carriage coordinates t12, t15 (extended model's base)"
@@ -54,15 +51,20 @@ class TrijointLateral(Trijoint900H):
         cos_gamma = (d["l4"] ** 2 + r**2 - d["l3"] ** 2) / (2 * d["l4"] * r)
         return o54, Dx, Dy, r, cos_gamma
 
-    def inverse_kinematics(self, d, V):
-        return None             # four inputs for two outputs: the extended model solves for s12, s15
+    # Four inputs for two outputs: no inverse kinematics (the extended model solves for s12, s15).
+    inverse_kinematics = Mechanism.inverse_kinematics
+    initial_inputs = Mechanism.initial_inputs
 
-    def initial_inputs(self, d, V):
-        return None
+
+@lru_cache(maxsize=None)
+def lateral_class(trijoint: type) -> type:
+    """The Trijoint class ``trijoint`` with the lateral carriage coordinates as inputs."""
+    namespace = {"__module__": __name__, "__doc__": _Lateral.__doc__}
+    return type("TrijointLateral", (_Lateral, trijoint), namespace)
 
 
 def error_axes(mechanism) -> ErrorAxes:
     """The Trijoint 900H's axes: straightness of both guides (lateral carriage coordinates), both drives."""
     # Built when first needed (its code is generated once, then cached in memory and on disk).
-    return ErrorAxes(lambda: TrijointLateral(mechanism.design),
+    return ErrorAxes(lambda: lateral_class(type(mechanism))(mechanism.design),
                      (ErrorAxis("s12", straightness="t12"), ErrorAxis("s15", straightness="t15")))
