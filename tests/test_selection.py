@@ -197,6 +197,18 @@ def test_cli_select_and_observability(cli, tmp_path, trijoint):
     assert "validation poses" in proc.stdout and "µm" in proc.stdout
 
 
+def test_cli_select_from_random_targets(cli, tmp_path):
+    """``--random N`` draws candidates where the design says it can (a regression: a mechanism without
+    ``random_poses`` used to take the capability's default, None, for targets)."""
+    d = copy_example(tmp_path / "ex")
+    proc = cli("design", "select", "pipeline.yaml", "--random", "300", "--seed", "1", "--count", "12",
+               "-o", "chosen.csv", cwd=d)
+    assert proc.returncode == 0, proc.stderr
+    # the Trijoint has no workspace sampler: the design's pin plate
+    assert "random targets over the pin plate's rectangle" in proc.stdout, proc.stdout
+    assert "Wrote chosen.csv (12 poses)" in proc.stdout, proc.stdout
+
+
 @pytest.mark.parametrize("args, needles", [
     (("--criterion", "e_optimal", "--count", "10"), ["--criterion", "unknown criterion 'e_optimal'",
                                                     "d_optimal, o3, o4, condition, task"]),

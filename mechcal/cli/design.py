@@ -247,7 +247,7 @@ def _candidates(args, prep, mech, unmeasured):
         return prep.calibration
     rng = np.random.default_rng(args.seed)
     plate = mech.design.extras.get("pin_plate")
-    if hasattr(mech, "random_poses"):
+    if mech.supports("random_poses"):
         targets, how = mech.random_poses(args.random, rng), "the design's workspace"
     elif isinstance(plate, dict) and len(mech.output_names) - len(mech.derived_outputs) == 2:
         targets = random_targets(mech, args.random, plate["x"], plate["y"], rng)
