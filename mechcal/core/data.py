@@ -274,7 +274,7 @@ def marker_groups(mechanism, unmeasured=()) -> tuple:
     Only these outputs may be NaN in data that measure them: a marker motion
     capture lost in a pose (:func:`missing_outputs`).
     """
-    frames = getattr(mechanism, "frames", None)
+    frames = mechanism.frames
     if frames is None:
         return ()
     names = list(mechanism.output_names)

@@ -181,8 +181,7 @@ def load_design(source, cls=None, options=None) -> Design:
     if isinstance(source, Mapping):
         raw, where, doc = dict(source), "<design>", None
     else:
-        reader = getattr(cls, "read_design", None)
-        own = reader(Path(source), dict(options or {})) if reader is not None else None
+        own = cls.read_design(Path(source), dict(options or {})) if cls is not None else None
         if own is not None:
             return own
         doc = yamlfile.load_file(Path(source), "design file")
@@ -250,7 +249,7 @@ def check_input_ranges(mechanism) -> None:
     options (a hexapod's seventh leg, an arm's joints).
     """
     design = mechanism.design
-    ranges = getattr(design, "input_ranges", None) or {}
+    ranges = design.input_ranges or {}
     names = list(mechanism.input_names)
     for name in ranges:
         if name not in names:

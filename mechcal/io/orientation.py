@@ -39,8 +39,7 @@ ROTATION_VECTOR = "rotation_vector"
 
 def rotation_outputs(mechanism) -> tuple:
     """The mechanism's orientation outputs (a rotation vector), from its frames; () if none."""
-    frames = getattr(mechanism, "frames", None)
-    for point in getattr(frames, "points", ()) or ():
+    for point in mechanism.frames.points if mechanism.frames is not None else ():
         if point.rotation_outputs is not None:
             return tuple(point.rotation_outputs)
     return ()

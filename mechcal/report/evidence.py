@@ -95,7 +95,7 @@ class Evidence:
 def _outputs_of(result, mechanism):
     """``(explicit, output names, output kinds)`` of the result's mechanism (class attributes without it)."""
     if mechanism is not None:
-        return bool(getattr(mechanism, "explicit", False)), tuple(mechanism.output_names), \
+        return bool(mechanism.explicit), tuple(mechanism.output_names), \
             tuple(mechanism.output_kinds)
     info = registry().mechanisms.get(result.mechanism)
     cls = getattr(info, "cls", None)

@@ -204,7 +204,8 @@ def _measured_outputs(run) -> str | None:
 
 
 def _explicit_weights(run) -> str | None:
-    sigma = getattr(getattr(run.pipeline, "weights", None), "sigma", None) or {}
+    weights = run.pipeline.weights          # the calibration's block, declared by the pipeline model
+    sigma = (weights.sigma if weights is not None else None) or {}
     mech = run.mechanism
     if not mech.explicit:
         return (f"an explicit mechanism (f = measured - computed outputs); {mech.name}'s constraints "
@@ -226,7 +227,7 @@ def check_declarations(stages, run) -> None:
     """
     from ..errors import UserError
 
-    loss = getattr(getattr(run.pipeline, "solver", None), "loss", "linear")
+    loss = run.pipeline.solver.loss
     names = [type(s).name for s in stages]
     for stage in stages:
         cls = type(stage)
