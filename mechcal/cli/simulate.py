@@ -228,15 +228,19 @@ def _unmeasured(mech, text):
     return tuple(n for n in mech.output_names if n in names)
 
 
+def _check_not_planar(mech, args, draws):
+    """``--targets random`` that is not a planar rectangle: no --x/--y, and --n >= 1."""
+    if args.x is not None or args.y is not None:
+        raise UserError(f"{mech.name} draws {draws}; --x and --y are for planar ranges", "--targets random")
+    if args.n < 1:
+        raise UserError("--n must be >= 1")
+
+
 def _random_poses(mech, args):
     """``--targets random`` from the mechanism's own sampler over its design's workspace."""
     import numpy as np
 
-    if args.x is not None or args.y is not None:
-        raise UserError(f"{mech.name} draws random targets from its design's workspace; --x and --y "
-                        f"are for planar ranges", "--targets random")
-    if args.n < 1:
-        raise UserError("--n must be >= 1")
+    _check_not_planar(mech, args, "random targets from its design's workspace")
     targets = np.asarray(mech.random_poses(args.n, np.random.default_rng([args.seed, 1])), float)
     spec = {"kind": "random", "n": args.n, "sampler": f"{type(mech).__name__}.random_poses"}
     ws = mech.workspace
@@ -261,11 +265,7 @@ def _random_inputs(mech, args):
 
     from ..core import units as _units
 
-    if args.x is not None or args.y is not None:
-        raise UserError(f"{mech.name} draws random poses from its inputs' ranges; --x and --y are for "
-                        f"planar ranges", "--targets random")
-    if args.n < 1:
-        raise UserError("--n must be >= 1")
+    _check_not_planar(mech, args, "random poses from its inputs' ranges")
     limits, ranges, lacking = mech.input_ranges, {}, []
     to_angle = _units.factor("rad", mech.angle_unit)
     for name, kind in zip(mech.input_names, mech.input_kinds):

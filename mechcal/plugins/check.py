@@ -301,23 +301,29 @@ def sample_poses(mech, n=5):
     else:
         lo, hi = (np.array([limits[name][k] for name in mech.input_names]) for k in (0, 1))
         S = lo + rng.uniform(0.25, 0.75, (n, r)) * (hi - lo)
-        try:
-            V = np.asarray(mech.forward(d, S), float)
-            if V.shape == (n, q) and np.isfinite(V).all():
-                return S, V, taken("inputs inside the design's input_ranges, by forward kinematics"), True
-            why.append("input ranges: forward kinematics gave non-finite values")
-        except Exception as exc:
-            why.append(f"input ranges: forward kinematics failed: {describe(exc)}")
+        V = _forward_or_why(mech, d, S, "input ranges", why)
+        if V is not None:
+            return S, V, taken("inputs inside the design's input_ranges, by forward kinematics"), True
     S = rng.uniform(-1.0, 1.0, (n, r)) * _unit_sizes(mech, mech.input_kinds)
-    try:
-        V = np.asarray(mech.forward(d, S), float)
-        if V.shape == (n, q) and np.isfinite(V).all():
-            return S, V, taken("inputs near zero (1 mm, 0.01 rad), by forward kinematics"), True
-        why.append("inputs near zero: forward kinematics gave non-finite values")
-    except Exception as exc:
-        why.append(f"inputs near zero: forward kinematics failed: {describe(exc)}")
+    V = _forward_or_why(mech, d, S, "inputs near zero", why)
+    if V is not None:
+        return S, V, taken("inputs near zero (1 mm, 0.01 rad), by forward kinematics"), True
     V = rng.uniform(-1.0, 1.0, (n, q)) * _unit_sizes(mech, mech.output_kinds)
     return S, V, taken("arbitrary points near zero: no real pose found"), False
+
+
+def _forward_or_why(mech, d, S, what, why):
+    """The outputs of a plugin's forward kinematics at ``S`` if finite and of the right shape, else
+    None with the reason appended to ``why`` (the plugin under check may raise anything)."""
+    try:
+        V = np.asarray(mech.forward(d, S), float)
+    except Exception as exc:
+        why.append(f"{what}: forward kinematics failed: {describe(exc)}")
+        return None
+    if V.shape == (len(S), len(mech.output_names)) and np.isfinite(V).all():
+        return V
+    why.append(f"{what}: forward kinematics gave non-finite values")
+    return None
 
 
 def _unit_sizes(mech, kinds):
