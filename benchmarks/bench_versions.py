@@ -11,7 +11,8 @@ Cases:
 * ``trijoint``: the 99-pin plate of a simulated Trijoint 900H (2 µm probing noise,
   ``machine_seed=1, seed=2``), sigma given, from the design (the verdict included);
 * ``serial``: the 6-axis arm of ``benchmarks/ur10_convert.py``'s folder (50 poses),
-  ``free='identifiable'``, from the design (``--serial FOLDER``; skipped without it).
+  ``free='identifiable'``, from the design (``initial='design'`` where the version has the
+  keyword) (``--serial FOLDER``; skipped without it).
 
 Both versions must reach the same solution (checked: max |d_new - d_old| / SE).
 
@@ -53,7 +54,11 @@ if serial:
     from mechcal.mechanisms.serial_mdh import SerialMDH
     arm = SerialMDH.from_design(Path(serial) / "design.yaml")
     cal = mechcal.read_measurements(Path(serial) / "calibration.csv", arm)
-    cases["serial"] = lambda: mechcal.calibrate(arm, cal, free="identifiable")
+    # The same start in both: the design (a version with the automatic start would otherwise begin
+    # elsewhere, choose its identifiable set there and land on an equivalent but different d).
+    import inspect
+    start = {"initial": "design"} if "initial" in inspect.signature(mechcal.calibrate).parameters else {}
+    cases["serial"] = lambda: mechcal.calibrate(arm, cal, free="identifiable", **start)
 for f in cases.values():
     f(); f()                                   # warm: code caches, imports
 print(json.dumps(sorted(cases)), flush=True)
