@@ -93,18 +93,52 @@ def test_the_closed_form_recovers_moved_frames_exactly(measure):
     np.testing.assert_allclose(estimate_frames(m, m.nominal, S, V).d, truth, atol=1e-8)
 
 
-def test_fixed_frames_are_kept_and_said():
+@pytest.mark.parametrize("held", [("base_z",), ("base_x", "base_rx"), ("base_rz", "tool_y"),
+                                  ("base_x", "base_y", "base_z", "base_rz", "base_ry", "base_rx")])
+def test_fixed_frame_parameters_are_held_and_the_others_recovered(held):
+    """Fixed frame parameters keep their values; the free ones are fitted with them held: exactly the
+    truth where the held values are the truth's (a base turned by up to 0.7 rad about every axis)."""
     m = _arm()
     rng = np.random.default_rng(2)
+    names = list(m.parameter_names)
     truth = _moved(m, rng)
+    fixed = [names.index(n) for n in held]
+    truth[fixed] = m.nominal[fixed]                  # what is held is right: the rest is recoverable
     S = rng.uniform(-np.pi, np.pi, (30, 6))
-    free = np.ones(len(m.parameter_names), bool)
-    free[m.parameter_names.index("base_z")] = False
+    free = np.ones(len(names), bool)
+    free[fixed] = False
     estimate = estimate_frames(m, m.nominal, S, m.forward(truth, S), free)
-    assert "base_x" not in estimate.estimated and "tool_x" in estimate.estimated
-    assert "the base frame" in estimate.note
-    base = [m.parameter_names.index(n) for n in m.frames.base]
-    np.testing.assert_array_equal(estimate.d[base], m.nominal[base])
+    assert not set(held) & set(estimate.estimated) and "tool_x" in estimate.estimated
+    assert all(n in estimate.note for n in held) and "fixed" in estimate.note
+    np.testing.assert_array_equal(estimate.d[fixed], m.nominal[fixed])
+    np.testing.assert_allclose(estimate.d, truth, atol=1e-7)
+
+
+def test_a_wrong_held_value_still_gives_the_best_fit_with_it_held():
+    """A held base coordinate off by 50 mm: the estimate is the least-squares fit with it held (no free
+    value moves and lowers the points' misfit: a local minimum at least, checked by perturbation)."""
+    from mechcal.core.frames import _base_with_held
+
+    rng = np.random.default_rng(5)
+    P = rng.normal(size=(40, 3)) * 300.0
+    R_true = rotation_zyx(0.4, -0.3, 1.1)
+    Y = P @ R_true.T + [100.0, -50.0, 20.0]
+    values = np.array([0.0, 0.0, 70.0, 0.0, 0.0, 0.0])          # base_z held 50 mm off
+    fixed = np.array([False, False, True, False, False, False])
+    R, p = _base_with_held(P, Y, (values, fixed), None)
+    assert p[2] == 70.0
+
+    def cost(x):
+        return float(np.sum((P @ rotation_zyx(*x[3:]).T + x[:3] - Y) ** 2))
+
+    x = np.concatenate([p, angles_zyx(R)])
+    for k in np.flatnonzero(~fixed):
+        for h in (1e-4, -1e-4):
+            y = x.copy()
+            y[k] += h
+            assert cost(y) >= cost(x)
+    Rk, pk = kabsch(P, Y)                                 # the unconstrained fit with z reset: worse
+    assert cost(x) < cost(np.concatenate([[pk[0], pk[1], 70.0], angles_zyx(Rk)]))
 
 
 @pytest.fixture(scope="module")

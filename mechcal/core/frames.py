@@ -196,8 +196,10 @@ def estimate_frames(mechanism, d, S, V, free=None) -> FrameEstimate:
     rotation, so each is a mean), until they settle.  With a measured
     orientation and tool rotation parameters, the tool rotation is the nearest
     rotation to the mean of ``(R_base R_ik)ᵀ R_measured``.  Only parameters in
-    ``free`` change: a fixed base keeps its values (the points are then fitted
-    to it), a point with a fixed coordinate keeps its nominal position.
+    ``free`` change: where some of the base frame's are fixed, the others are
+    fitted with them held (a small least-squares problem over at most six
+    values, from the Kabsch fit with the fixed ones reset); a point's free
+    coordinates are fitted with its fixed ones held (linear least squares).
     Empty cells (NaN) of ``V`` leave their point out at that pose.
     """
     from . import units as _units
@@ -211,13 +213,15 @@ def estimate_frames(mechanism, d, S, V, free=None) -> FrameEstimate:
     base = [at[n] for n in frames.base]
     outs = list(mechanism.output_names)
     pts = [([at[n] for n in p.parameters], [outs.index(n) for n in p.outputs]) for p in frames.points]
-    fit_base = bool(free[base].all())
-    fit_point = [bool(free[pi].all()) for pi, _ in pts]
-    skipped = ([] if fit_base else ["the base frame (some of its parameters are fixed)"]) + \
-        [f"point {', '.join(frames.points[k].parameters)} (fixed)"
-         for k, ok in enumerate(fit_point) if not ok]
+    base_free = free[base]
+    fit_base = bool(base_free.any())
+    point_free = [free[pi] for pi, _ in pts]
+    fit_point = [bool(f.any()) for f in point_free]
+    held = [n for n, f in zip(frames.base, base_free) if not f] + \
+        [n for k, f in enumerate(point_free) for n, fk in zip(frames.points[k].parameters, f) if not fk]
+    skipped = [f"{', '.join(held)} (fixed: the other frame parameters fitted with them held)"] if held else []
     if not fit_base and not any(fit_point):
-        return FrameEstimate(d.copy(), (), "nothing to estimate: " + "; ".join(skipped))
+        return FrameEstimate(d.copy(), (), "nothing to estimate: " + ", ".join(held) + " fixed")
     S = np.asarray(S, float)
     d0 = d.copy()
     d0[base] = 0.0
@@ -240,16 +244,17 @@ def estimate_frames(mechanism, d, S, V, free=None) -> FrameEstimate:
     t = np.stack([d[pi] for pi, _ in pts])                                              # (K, 3)
     Rb = rotation_zyx(*(d[base[3:]] * ang))
     pb = d[base[:3]].copy()
-    for _ in range(FRAME_ITERATIONS):
+    held_base = (np.concatenate([pb, d[base[3:]] * ang]), ~base_free) if not base_free.all() else None
+    for it in range(FRAME_ITERATIONS):
         Q = Og + np.einsum("nkij,kj->nki", R, t)
         if fit_base:
-            Rb, pb = kabsch(Q[ok], Y[ok])
+            Rb, pb = kabsch(Q[ok], Y[ok]) if held_base is None else \
+                _base_with_held(Q[ok], Y[ok], held_base, None if it == 0 else (Rb, pb))
         Z = np.einsum("ji,nkj->nki", Rb, Y - pb) - Og            # R_bᵀ (y - p_b) - o
-        local = np.einsum("nkji,nkj->nki", R, Z)                 # R_ikᵀ (...)
         t_new = t.copy()
         for k, fit in enumerate(fit_point):
             if fit:
-                t_new[k] = local[ok[:, k], k].mean(axis=0)
+                t_new[k] = _point(R[ok[:, k], k], Z[ok[:, k], k], t[k], point_free[k])
         moved = float(np.abs(t_new - t).max())
         t = t_new
         if moved <= 1e-12 * scale:
@@ -257,15 +262,56 @@ def estimate_frames(mechanism, d, S, V, free=None) -> FrameEstimate:
     out = d.copy()
     estimated = []
     if fit_base:
-        out[base[:3]] = pb
-        out[base[3:]] = np.array(angles_zyx(Rb)) / ang
-        estimated += list(frames.base)
+        values = np.concatenate([pb, np.array(angles_zyx(Rb)) / ang])
+        out[base] = np.where(base_free, values, d[base])       # (held ones are unchanged anyway)
+        estimated += [n for n, f in zip(frames.base, base_free) if f]
     for k, (pi, _) in enumerate(pts):
         if fit_point[k]:
             out[pi] = t[k]
-            estimated += list(frames.points[k].parameters)
+            estimated += [n for n, f in zip(frames.points[k].parameters, point_free[k]) if f]
     estimated += _tool_rotation(mechanism, frames, out, S, V, Rb, R, free, at, ang, skipped)
     return FrameEstimate(out, tuple(estimated), "; ".join(f"not estimated: {s}" for s in skipped))
+
+
+def _point(R, Z, t, free):
+    """A point's coordinates ``t`` from ``Z_i ≈ R_i t`` (its free ones; the others held)."""
+    local = np.einsum("nji,nj->ni", R, Z)                      # R_iᵀ Z_i
+    if free.all():                                             # R_i rotations: the normal matrix is n I
+        return local.mean(axis=0)
+    out = t.copy()
+    rhs = Z - np.einsum("nij,j->ni", R[..., ~free], t[~free])
+    A = R[..., free]                                           # (n, 3, f)
+    out[free] = np.linalg.lstsq(A.reshape(-1, int(free.sum())), rhs.reshape(-1), rcond=None)[0]
+    return out
+
+
+def _base_with_held(P, Y, held, previous):
+    """``(R, p)`` of ``T = Trans(x, y, z) Rz Ry Rx`` minimising ``Σ |R P_i + p - Y_i|²`` over its free
+    values, the others held at ``held = (values (6,) in m/rad order x y z rz ry rx, mask of the held)``.
+
+    Started from the Kabsch fit with the held values reset (or ``previous``,
+    the alternation's last base): a local fit over at most six values.
+    """
+    from scipy.optimize import least_squares
+
+    values, fixed = held
+    if previous is None:
+        Rk, pk = kabsch(P, Y)
+        x0 = np.concatenate([pk, angles_zyx(Rk)])
+    else:
+        x0 = np.concatenate([previous[1], angles_zyx(previous[0])])
+    x0 = np.where(fixed, values, x0)
+
+    def residual(x):
+        full = np.where(fixed, values, 0.0)
+        full[~fixed] = x
+        return (P @ rotation_zyx(*full[3:]).T + full[:3] - Y).ravel()
+
+    x = least_squares(residual, x0[~fixed], method="lm" if P.size >= (~fixed).sum() else "trf",
+                      xtol=1e-12, ftol=1e-12).x
+    full = values.copy()
+    full[~fixed] = x
+    return rotation_zyx(*full[3:]), full[:3]
 
 
 def _tool_rotation(mechanism, frames, out, S, V, Rb, R, free, at, ang, skipped) -> list:
