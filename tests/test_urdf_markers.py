@@ -180,3 +180,15 @@ def test_arrays_with_lost_markers(arm3):
     S[2, 0] = np.nan
     with pytest.raises(UserError, match="row 2: column 'joint_1' is"):
         from_arrays(arm3, S, V)
+
+
+def test_the_monte_carlo_refuses_lost_markers_by_their_name(arm3):
+    """Not "the truth puts poses outside the model's domain" (the NaN of a lost marker in every draw)."""
+    import mechcal
+    from mechcal.core.data import from_arrays
+
+    _, S, V = simulated(arm3, n=20)
+    V[3, 0:3] = np.nan
+    sigma = {n: 1e-5 for n in arm3.output_names}
+    with pytest.raises(UserError, match="lost marker readings .* not supported by the Monte Carlo"):
+        mechcal.monte_carlo(arm3, from_arrays(arm3, S, V), draws=5, sigma=sigma)

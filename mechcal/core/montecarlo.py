@@ -24,7 +24,7 @@ import numpy as np
 from ..errors import DomainError, UserError
 from .batch_gauss_newton import FAILED, BatchGaussNewton, BatchSolution
 from .calibrate import solve
-from .data import Measurements
+from .data import Measurements, missing_outputs
 from .parameters import sigma_in_mechanism_units
 from .problem import make_problem
 from .result import Result
@@ -180,6 +180,9 @@ def monte_carlo(mechanism, data: Measurements, draws: int = 1000, *, sigma=None,
     if data.self_calibration:
         raise UserError("self-calibration data (unmeasured outputs) are not supported by the Monte Carlo yet",
                         data.source, key="data")
+    if missing_outputs(mechanism, data) is not None:
+        raise UserError("lost marker readings (empty cells) are not supported by the Monte Carlo yet: give "
+                        "it the poses with every marker measured", data.source, key="data")
     if not sigma:
         raise UserError("the noise level of every measured channel is needed (e.g. {'xV': 0.002, ...}, "
                         "in the data's units)", key="sigma")
