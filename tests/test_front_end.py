@@ -16,6 +16,7 @@ from __future__ import annotations
 import logging
 import re
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -386,6 +387,24 @@ def test_subspace_refuses_a_robust_loss(tmp_path, cli):
         assert proc.returncode == 2 and not (d / "results").exists()
         assert "subspace: the subspace stage supports the losses linear, not solver.loss 'tukey'" \
             in proc.stderr
+
+
+@pytest.mark.parametrize("pipeline, stage", [("pipeline_subspace.yaml", "subspace"),
+                                             ("pipeline_compensation.yaml", "compensation")])
+def test_stages_whose_own_fits_leave_priors_out_refuse_them(tmp_path, cli, pipeline, stage):
+    """parameters.prior with a stage that refits without it: one line naming the stage, before anything
+    runs (its fits would answer another question than the calibration's)."""
+    import shutil
+
+    from _cli_util import EXAMPLE
+
+    d = Path(shutil.copytree(EXAMPLE, tmp_path / "work", ignore=shutil.ignore_patterns("results*")))
+    with open(d / pipeline, "a") as fh:
+        fh.write("\nparameters: {prior: {sigma: {l3: 0.05}}}\n")
+    proc = cli("validate", pipeline, cwd=d)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert f"the {stage} stage needs a calibration without priors" in proc.stderr, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
 
 
 def test_population_evaluation_equals_single_designs(trijoint, plate):

@@ -216,8 +216,16 @@ def _explicit_weights(run) -> str | None:
     return None
 
 
+def _no_priors(run) -> str | None:
+    if run.pipeline.parameters.prior is not None:
+        return ("a calibration without priors (parameters.prior is given: the stage's own fits would "
+                "leave them out)")
+    return None
+
+
 #: What a stage may require: name -> check(run) returning what is missing, in words (None: met).
-REQUIREMENTS = {"measured_outputs": _measured_outputs, "explicit_weights": _explicit_weights}
+REQUIREMENTS = {"measured_outputs": _measured_outputs, "explicit_weights": _explicit_weights,
+                "no_priors": _no_priors}
 
 
 def check_declarations(stages, run) -> None:

@@ -86,9 +86,12 @@ class CalibrationOutcome:
 
 def start_of(mechanism, data: Measurements, settings: CalibrationSettings, d0=None) -> Start:
     """The start the solve will use (the same rule, from the constraints alone): for checks before it."""
-    free = settings.parameters.free
-    mask = resolve_free(mechanism, None if free == "identifiable" else free, settings.parameters.fixed)
-    problem = make_problem(mechanism, data, mask, settings.sigma, settings.options.chunk_size, count=False)
+    params = settings.parameters
+    mask = resolve_free(mechanism, None if params.free == "identifiable" else params.free, params.fixed)
+    # With the priors, as the solve compares the costs of its candidate starts.
+    prior = prior_sigmas(mechanism, params.prior.sigma if params.prior is not None else None)
+    problem = make_problem(mechanism, data, mask, settings.sigma, settings.options.chunk_size, count=False,
+                           prior=prior)
     return choose_start(mechanism, problem, problem.new_state(), settings.options.initial, d0)
 
 

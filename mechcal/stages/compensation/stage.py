@@ -98,6 +98,7 @@ class CompensationStage(Stage):
     order = 20
     #: It compensates the plain calibration, not a subspace variant.
     conflicts = ("subspace",)
+    requires = ("no_priors",)          # its refits (folds, the extended model) leave priors out
 
     def check(self, run) -> None:
         try:

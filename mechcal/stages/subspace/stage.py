@@ -91,7 +91,7 @@ class SubspaceStage(Stage):
     order = 10
     #: Its steps are least-squares Gauss-Newton steps, evaluated over a population of designs.
     losses = ("linear",)
-    requires = ("measured_outputs", "explicit_weights")
+    requires = ("measured_outputs", "explicit_weights", "no_priors")
 
     def check(self, run) -> None:
         try:
