@@ -308,3 +308,14 @@ def test_trijoint_calibrability_matches_design_notes(trijoint, plate):
     assert 1e6 < c["si"] < 4e6
     assert 2e11 < c["own_units"] < 8e11
     assert 1.25e6 < c["scaled"] < 5e6
+
+
+def test_a_restricted_linearisation_keeps_a_robust_cost():
+    """restrict() of a robust linearisation: its cost is the loss's, not the rss put back."""
+    from mechcal.core.linearization import Linearization, restrict
+
+    R = np.triu(np.arange(1.0, 10.0).reshape(3, 3)) + 3 * np.eye(3)
+    lin = Linearization(R, np.array([1.0, 2.0, 3.0]), rss=14.0, rms=0.5, max_abs=1.0, cost=9.5)
+    sub = restrict(lin, [0, 2])
+    assert sub.cost == 9.5 and sub.rss == 14.0
+    assert restrict(Linearization(R, lin.qtf, 14.0, 0.5, 1.0), [1]).cost == 14.0   # least squares

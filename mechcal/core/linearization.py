@@ -59,4 +59,4 @@ def restrict(lin: Linearization, columns) -> Linearization:
     A[lin.R.shape[0]:] = 0.0
     qr = lapack().dgeqrf(A, overwrite_a=True)[0]
     R = qr[:k + 1] * upper_mask(k + 1, k + 1)
-    return Linearization(R[:k, :k].copy(), R[:k, k].copy(), lin.rss, lin.rms, lin.max_abs)
+    return Linearization(R[:k, :k].copy(), R[:k, k].copy(), lin.rss, lin.rms, lin.max_abs, lin.cost)
