@@ -9,7 +9,6 @@ noise level or an error amplitude :func:`parse_level`: at least 0 and at most
 from __future__ import annotations
 
 import math
-import re
 
 import numpy as np
 
@@ -21,19 +20,9 @@ __all__ = ["parse_quantity", "parse_level", "channel_levels", "MAX_LEVEL"]
 #: The largest noise level or unmodelled amplitude (1 sigma): 1 m, 1 rad.  Larger is no measurement.
 MAX_LEVEL = {"length": ("m", 1.0), "angle": ("rad", 1.0)}
 
-_QUANTITY = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([A-Za-z]+)\s*$")
-
-
 def parse_quantity(text, kind: str, to_unit: str, where: str) -> float:
-    """``'2um'`` -> value in ``to_unit``; a unit is required."""
-    if (isinstance(text, (int, float)) and not isinstance(text, bool) and text == 0) or \
-            str(text).strip() in ("0", "0.0"):
-        return 0.0          # zero needs no unit
-    m = _QUANTITY.match(str(text))
-    if not m:
-        raise UserError(f"expected a number with a {kind} unit (e.g. '2um'), got {text!r}", where)
-    unit = _units.check_unit(m.group(2), kind, where)
-    return float(m.group(1)) * _units.factor(unit, to_unit)
+    """``'2um'`` -> value in ``to_unit``; a unit is required (zero needs none)."""
+    return _units.quantity(text, kind, to_unit, where)
 
 
 def parse_level(text, kind: str, to_unit: str, where: str) -> float:
