@@ -12,12 +12,18 @@ from mechcal.core.data import from_arrays
 from mechcal.core.frames import (
     FramePoint,
     Frames,
-    angles_zyx,
     estimate_frames,
     kabsch,
-    rotation_vectors_to_matrices,
-    rotation_zyx,
 )
+from mechcal.core.rotations import matrix_to_rpy, rotvec_to_matrix, rpy_to_matrix
+
+
+def rotation_zyx(rz, ry, rx):
+    return rpy_to_matrix(rx, ry, rz)
+
+
+def angles_zyx(R):
+    return matrix_to_rpy(R)[::-1]
 
 
 def _arm(**options):
@@ -61,14 +67,14 @@ def test_a_frames_declaration_is_checked_against_the_names():
 
 
 @pytest.mark.parametrize("seed", range(4))
-def test_rotation_helpers_are_inverse_and_kabsch_is_exact(seed):
+def test_the_base_frames_rotations_and_kabsch_are_exact(seed):
     rng = np.random.default_rng(seed)
     angles = rng.uniform(-1.5, 1.5, 3)
     R = rotation_zyx(*angles)
     np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-14)
     np.testing.assert_allclose(angles_zyx(R), angles, atol=1e-12)
     r = rng.normal(size=3)
-    Rv = rotation_vectors_to_matrices(r[None])[0]
+    Rv = rotvec_to_matrix(*r)
     from scipy.spatial.transform import Rotation
 
     np.testing.assert_allclose(Rv, Rotation.from_rotvec(r).as_matrix(), atol=1e-13)

@@ -29,6 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .rotations import matrix_to_rpy, rotvec_to_matrix, rpy_to_matrix
+
 #: The only base-frame convention so far: translation, then rotations about z, y and x.
 CONVENTIONS = ("Trans·Rz·Ry·Rx",)
 
@@ -121,20 +123,6 @@ class Frames:
 
 
 # ---------------------------------------------------------------------- the closed-form estimate
-def rotation_zyx(rz, ry, rx) -> np.ndarray:
-    """``Rz(rz) Ry(ry) Rx(rx)`` (radians)."""
-    cz, sz, cy, sy, cx, sx = np.cos(rz), np.sin(rz), np.cos(ry), np.sin(ry), np.cos(rx), np.sin(rx)
-    return np.array([[cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx],
-                     [sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx],
-                     [-sy, cy * sx, cy * cx]])
-
-
-def angles_zyx(R) -> tuple[float, float, float]:
-    """``(rz, ry, rx)`` with ``R = Rz Ry Rx`` (radians; ``ry`` in [-π/2, π/2])."""
-    return (float(np.arctan2(R[1, 0], R[0, 0])), float(np.arctan2(-R[2, 0], np.hypot(R[0, 0], R[1, 0]))),
-            float(np.arctan2(R[2, 1], R[2, 2])))
-
-
 def nearest_rotation(M) -> np.ndarray:
     """The rotation nearest to ``M (3, 3)`` in the Frobenius norm (its polar factor, det +1)."""
     U, _, Vt = np.linalg.svd(M)
@@ -146,19 +134,6 @@ def kabsch(P, Y):
     """``(R, p)`` minimising ``Σ |R P_i + p - Y_i|²`` over rotations (Kabsch; Horn's closed form)."""
     cp, cy = P.mean(axis=0), Y.mean(axis=0)
     return (R := nearest_rotation((Y - cy).T @ (P - cp))), cy - R @ cp
-
-
-def rotation_vectors_to_matrices(r) -> np.ndarray:
-    """``exp([r]x)`` of rotation vectors ``r (n, 3)``: ``(n, 3, 3)``."""
-    r = np.asarray(r, float)
-    t = np.linalg.norm(r, axis=-1)[..., None, None]
-    K = np.zeros(r.shape[:-1] + (3, 3))
-    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -r[..., 2], r[..., 1], -r[..., 0]
-    K = K - np.swapaxes(K, -1, -2)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        A = np.where(t > 1e-8, np.sin(t) / t, 1.0 - t**2 / 6)
-        B = np.where(t > 1e-8, (1.0 - np.cos(t)) / t**2, 0.5 - t**2 / 24)
-    return np.eye(3) + A * K + B * (K @ K)
 
 
 @dataclass(frozen=True)
@@ -242,7 +217,7 @@ def estimate_frames(mechanism, d, S, V, free=None) -> FrameEstimate:
     if ok.sum() < 3:
         return FrameEstimate(d.copy(), (), "too few measured points for a closed-form start")
     t = np.stack([d[pi] for pi, _ in pts])                                              # (K, 3)
-    Rb = rotation_zyx(*(d[base[3:]] * ang))
+    Rb = rpy_to_matrix(*(d[base[3:]] * ang)[::-1])      # (rz, ry, rx): the rpy reversed
     pb = d[base[:3]].copy()
     held_base = (np.concatenate([pb, d[base[3:]] * ang]), ~base_free) if not base_free.all() else None
     for it in range(FRAME_ITERATIONS):
@@ -262,7 +237,7 @@ def estimate_frames(mechanism, d, S, V, free=None) -> FrameEstimate:
     out = d.copy()
     estimated = []
     if fit_base:
-        values = np.concatenate([pb, np.array(angles_zyx(Rb)) / ang])
+        values = np.concatenate([pb, np.array(matrix_to_rpy(Rb)[::-1]) / ang])
         out[base] = np.where(base_free, values, d[base])       # (held ones are unchanged anyway)
         estimated += [n for n, f in zip(frames.base, base_free) if f]
     for k, (pi, _) in enumerate(pts):
@@ -297,21 +272,21 @@ def _base_with_held(P, Y, held, previous):
     values, fixed = held
     if previous is None:
         Rk, pk = kabsch(P, Y)
-        x0 = np.concatenate([pk, angles_zyx(Rk)])
+        x0 = np.concatenate([pk, matrix_to_rpy(Rk)[::-1]])
     else:
-        x0 = np.concatenate([previous[1], angles_zyx(previous[0])])
+        x0 = np.concatenate([previous[1], matrix_to_rpy(previous[0])[::-1]])
     x0 = np.where(fixed, values, x0)
 
     def residual(x):
         full = np.where(fixed, values, 0.0)
         full[~fixed] = x
-        return (P @ rotation_zyx(*full[3:]).T + full[:3] - Y).ravel()
+        return (P @ rpy_to_matrix(*full[3:][::-1]).T + full[:3] - Y).ravel()
 
     x = least_squares(residual, x0[~fixed], method="lm" if P.size >= (~fixed).sum() else "trf",
                       xtol=1e-12, ftol=1e-12).x
     full = values.copy()
     full[~fixed] = x
-    return rotation_zyx(*full[3:]), full[:3]
+    return rpy_to_matrix(*full[3:][::-1]), full[:3]
 
 
 def _tool_rotation(mechanism, frames, out, S, V, Rb, R, free, at, ang, skipped) -> list:
@@ -329,8 +304,8 @@ def _tool_rotation(mechanism, frames, out, S, V, Rb, R, free, at, ang, skipped) 
         good = np.isfinite(r).all(axis=1)
         if not good.any():
             continue
-        Rm = rotation_vectors_to_matrices(r[good])
+        Rm = rotvec_to_matrix(*r[good].T)
         M = np.einsum("nji,njk->ik", R[good, k], np.einsum("ji,njk->nik", Rb, Rm))  # Σ (R_b R_i)ᵀ R_m
-        out[ri] = np.array(angles_zyx(nearest_rotation(M))) / ang
+        out[ri] = np.array(matrix_to_rpy(nearest_rotation(M))[::-1]) / ang
         done += list(p.rotation_parameters)
     return done
