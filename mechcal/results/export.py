@@ -17,7 +17,7 @@ import math
 import numpy as np
 
 from ..core import units as _units
-from ..core.rotations import matrix_to_rpy
+from ..core.rotations import matrix_to_rpy, rpy_to_matrix
 from ..errors import DomainError, UserError, describe_rows
 from ..io.exports import UrdfJoint
 from ..stages.calibration.rebuild import plain
@@ -190,20 +190,6 @@ def compensation_table(loaded, *, spacing=None, nodes=None, box=None, compensate
 
 
 # --------------------------------------------------------------------------- URDF
-def _rpy(R) -> tuple:
-    """``(roll, pitch, yaw)`` with ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (URDF's convention)."""
-    return matrix_to_rpy(R)
-
-
-def _rot(axis, angle) -> np.ndarray:
-    c, s = math.cos(angle), math.sin(angle)
-    if axis == "x":
-        return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
-    if axis == "y":
-        return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-
-
 def urdf_joints(loaded) -> list:
     """The calibrated arm as URDF joints: ``base`` (fixed), ``joint1`` ... ``jointn``, ``tool`` (fixed).
 
@@ -230,7 +216,7 @@ def urdf_joints(loaded) -> list:
         alpha, theta = p[f"alpha{i}"] * to_rad, p[f"theta{i}"] * to_rad
         a, d = p[f"a{i}"] * to_m, p[f"d{i}"] * to_m
         xyz = (a, -d * math.sin(alpha), d * math.cos(alpha))
-        rpy = _rpy(_rot("x", alpha) @ _rot("z", theta))
+        rpy = matrix_to_rpy(rpy_to_matrix(alpha, 0.0, 0.0) @ rpy_to_matrix(0.0, 0.0, theta))   # Rx Rz
         limits = None
         if kind == "P":
             lo, hi = ((-1.0, 1.0) if S is None else (float(S[:, i - 1].min()), float(S[:, i - 1].max())))
