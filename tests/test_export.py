@@ -11,8 +11,9 @@ from _cli_util import assert_user_error, snapshot
 from _results_util import stored_map
 
 import mechcal
+from mechcal.core.rotations import matrix_to_rpy as _rpy
 from mechcal.io.exports import read_table_csv, urdf_xml
-from mechcal.results.export import _rot, _rpy, urdf_joints
+from mechcal.results.export import urdf_joints
 from mechcal.simulation import pin_plate
 
 
@@ -163,6 +164,14 @@ def test_urdf_of_prismatic_joints_tool_frames_and_gimbal_lock(tmp_path):
     from scipy.spatial.transform import Rotation
 
     assert np.allclose(Rotation.from_matrix(H[:, :3, :3]).as_rotvec(), V[:, 3:], atol=1e-12)
+
+
+def _rot(axis, angle) -> np.ndarray:
+    """An axis rotation written out (independent of mechcal's)."""
+    c, s = math.cos(angle), math.sin(angle)
+    return {"x": np.array([[1, 0, 0], [0, c, -s], [0, s, c]]),
+            "y": np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]),
+            "z": np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])}[axis]
 
 
 def test_rpy_reproduces_rotations_also_at_the_gimbal_lock():
