@@ -215,11 +215,6 @@ class Damping:
             return self.value > LM_MAX * np.max(np.where(keep, s, 0.0), axis=-1)
         return self.value < RADIUS_MIN * _norm(gauss_newton_step(s, h, keep))
 
-    @property
-    def used(self) -> np.ndarray:
-        """The damping as recorded per iteration: λ, or the radius (0 / inf: none)."""
-        return self.value.copy()
-
 
 __all__ = ["STEP_CONTROLS", "Damping", "lm_step", "dogleg_step", "gauss_newton_step", "predicted_decrease",
            "accepted", "at_optimum", "stalled", "at_top", "small_step", "step_norm", "ATOP",

@@ -14,7 +14,7 @@ import numpy as np
 
 from ...core.uncertainty import null_space_text
 from ...core.verdict import explains_limit
-from ..table import Column, Table, number, quantity, resolution_of, text_lines, with_error
+from ..table import Column, Table, number, quantity, resolution_of, with_error
 from .report_errors import (  # noqa: F401 - the names other report modules take from here
     WORST,
     Outputs,
@@ -248,12 +248,6 @@ def report_items(result, correlation_threshold: float = 0.9, errors=(), outputs:
     return out
 
 
-def report_lines(result, correlation_threshold: float = 0.9, errors=(), outputs: Outputs | None = None
-                 ) -> list[str]:
-    """:func:`report_items` as lines of text."""
-    return text_lines(report_items(result, correlation_threshold, errors, outputs))
-
-
-__all__ = ["report_items", "report_lines", "header_lines", "verdict_meaning", "accuracy_line",
+__all__ = ["report_items", "header_lines", "verdict_meaning", "accuracy_line",
            "iteration_table", "condition_lines", "calibrability_lines", "parameter_table", "invariant_table",
            "correlation_line", "error_text", "CHANGE_SE"]

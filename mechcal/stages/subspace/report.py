@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..table import Column, Table, is_quantity_unit, number, quantity, text_lines
+from ..table import Column, Table, is_quantity_unit, number, quantity
 
 
 def objective_table(o, unit) -> Table:
@@ -44,8 +44,3 @@ def report_items(o, unit) -> list:
                      f"Tuning fits the calibration set; only errors the model lacks can be compensated, "
                      f"noise cannot.")
     return items
-
-
-def report_lines(o, unit) -> list[str]:
-    """:func:`report_items` as lines of text."""
-    return text_lines(report_items(o, unit))
