@@ -14,7 +14,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..core.calibrate import validation_result
-from ..core.data import report_factors
+from ..core.data import missing_outputs, report_factors
 from ..core.poses import solve_outputs
 from ..core.units import factor
 from ..errors import UserError
@@ -159,12 +159,14 @@ def collect(result, mechanism=None, data=None) -> Evidence:
     outputs = None
     if out_names:
         position = tuple(j for j, k in enumerate(out_kinds) if k == "length")
-        outputs = Outputs(out_names, out_kinds, position if len(position) >= 2 else (), not explicit)
+        outputs = Outputs(out_names, out_kinds, position if len(position) >= 2 else (), not explicit,
+                          _points(mechanism, out_names))
     for role in ROLES:
         ds = data.get(role)
         errors = _errors_of(result, role, mechanism, ds, notes)
         if errors is None:
             continue
+        errors = _blank_lost(result, errors, mechanism, ds)
         if outputs is not None:
             errors = _with_outputs(result, errors, outputs, mechanism, ds, notes)
         pos, pos_names = _positions(mechanism, ds, (out_names, out_kinds),
@@ -178,6 +180,35 @@ def collect(result, mechanism=None, data=None) -> Evidence:
         pair = [names.index(n) for n in sets[0].position_names[:2] if n in names]
         vector = tuple(pair) if len(pair) == 2 else ()
     return Evidence(tuple(sets), columns, vector, tuple(notes), outputs)
+
+
+def _points(mechanism, out_names) -> tuple:
+    """The output columns of each of a mechanism's measured points, where it declares two or more."""
+    frames = getattr(mechanism, "frames", None)
+    points = tuple(p.outputs for p in getattr(frames, "points", ()) or ())
+    if len(points) < 2 or not all(n in out_names for p in points for n in p):
+        return ()
+    return tuple(tuple(out_names.index(n) for n in p) for p in points)
+
+
+def _blank_lost(result, errors: SetErrors, mechanism, ds) -> SetErrors:
+    """``errors`` with the residuals of lost markers' readings NaN: the fit drops those equations
+    (zero residual), and a table or ranking must not count them as errors of zero."""
+    if mechanism is None or ds is None or len(errors.pose) != ds.n:
+        return errors
+    miss = missing_outputs(mechanism, ds)
+    if miss is None:
+        return errors
+    names = list(mechanism.output_names)
+    cols = [(j, names.index(n)) for j, n in enumerate(result.constraint_names) if n in names]
+    blank = np.zeros(errors.after.shape, bool)
+    for j, k in cols:
+        blank[:, j] = miss[:, k]
+
+    def nan(R):
+        return None if R is None else np.where(blank, np.nan, R)
+
+    return replace(errors, after=nan(errors.after), before=nan(errors.before))
 
 
 def _with_outputs(result, errors: SetErrors, outputs: Outputs, mechanism, ds, notes) -> SetErrors:
@@ -223,7 +254,8 @@ def model_output_errors(mechanism, d, data, estimated=None) -> np.ndarray:
     """Measured outputs minus the model's outputs at the measured inputs ``(n, q)``, in the data's
     units; NaN where a pose does not measure an output.
 
-    The model's outputs solve the constraints for every output from the
+    The model's outputs are its closed-form forward kinematics where it has
+    them; else they solve the constraints for every output from the
     inputs alone (least squares where the constraints are redundant: a
     seventh leg), starting from the measured outputs (the estimated ones, or
     the mechanism's start, where not measured).
@@ -241,8 +273,14 @@ def model_output_errors(mechanism, d, data, estimated=None) -> np.ndarray:
         guess = estimated[rows] / fac if estimated is not None else mechanism.initial_outputs(d, S)
         guess = np.zeros_like(start) if guess is None else np.asarray(guess, float)
         start = np.where(measured[rows], start, np.nan_to_num(guess))
-    model = solve_outputs(mechanism, np.asarray(d, float), S, start, np.arange(V.shape[1]),
-                          what="the model's outputs at the measured inputs")
+    if mechanism.supports("forward_kinematics"):
+        # Closed form: a Newton solve of the constraints from the measured outputs fails where they
+        # are far from the model's (a pose-measured arm at the design values, its base frame unknown).
+        with np.errstate(all="ignore"):
+            model = np.asarray(mechanism.forward(np.asarray(d, float), S), float)
+    else:
+        model = solve_outputs(mechanism, np.asarray(d, float), S, start, np.arange(V.shape[1]),
+                              what="the model's outputs at the measured inputs")
     U[rows] = (V[rows] - model) * fac
     return np.where(measured, U, np.nan)
 

@@ -73,12 +73,16 @@ class Outputs:
         True where the errors go through the model (implicit mechanisms: the
         outputs the model gives for the measured inputs); False where they are
         the residuals (explicit mechanisms).
+    points : tuple of tuple of int
+        Several measured points (markers): each one's three outputs, whose
+        3-D distance the tables show per point (empty: one point or none).
     """
 
     names: tuple
     kinds: tuple
     position: tuple = ()
     through_model: bool = False
+    points: tuple = ()
 
 
 def channel_unit(result, j: int) -> str:
@@ -158,14 +162,19 @@ def output_error_table(result, errors, outputs: Outputs | None) -> Table | None:
         if any(np.isfinite(a).any() for _, a in values):
             rows.append((name, unit_of_kind(result, kind), values))
     pos = outputs.position
-    if pos:
-        values = [(None if e.outputs_before is None else distance(e.outputs_before, pos),
-                   distance(e.outputs, pos)) for e in sets]
+    for cols in outputs.points or ((pos,) if pos else ()):
+        values = [(None if e.outputs_before is None else distance(e.outputs_before, cols),
+                   distance(e.outputs, cols)) for e in sets]
         if any(np.isfinite(a).any() for _, a in values):
-            rows.append((f"distance ({distance_label(pos)})", result.length_unit, values))
+            label = (f"distance {', '.join(outputs.names[j] for j in cols)}" if outputs.points
+                     else f"distance ({distance_label(cols)})")
+            rows.append((label, result.length_unit, values))
     how = ("the model's outputs at the measured inputs" if outputs.through_model else "computed")
     what = f"measured - {how}"
-    if pos:
+    if outputs.points:
+        what += (f"; distance: the length of each measured point's 3-D error vector ({len(outputs.points)} "
+                 f"points) in each pose it is measured in")
+    elif pos:
         names = ", ".join(outputs.names[j] for j in pos)
         what += f"; distance: the length of the {distance_label(pos)} error vector ({names}) of each pose"
     notes = []
@@ -174,8 +183,8 @@ def output_error_table(result, errors, outputs: Outputs | None) -> Table | None:
         notes.append(f"The {' and '.join(e.role for e in unmeasured)} data measure no output "
                      f"(self-calibration): their constraint residuals are below.")
     elif any(e.outputs is not None and not np.isfinite(e.outputs).all() for e in sets):
-        notes.append("Outputs a pose does not measure (self-calibration) are left out: the RMS and max "
-                     "are over the poses that measure them.")
+        notes.append("Outputs a pose does not measure (self-calibration, or a lost marker) are left out: "
+                     "the RMS and max are over the poses that measure them.")
     if result.null_space and any(e.role != "calibration" for e in sets):
         notes.append(f"The calibration data do not determine {null_space_text(result.null_space)}: the "
                      f"model keeps the design's values moved by the least change there, so errors "
@@ -233,7 +242,8 @@ def worst_poses(result, e: SetErrors, outputs: Outputs | None, k: int = WORST) -
         r = e.after
         lengths = [j for j, kind in enumerate(result.constraint_kinds) if kind == "length"]
         cols = tuple(lengths or range(r.shape[1]))
-        size = np.abs(r[:, list(cols)]).max(axis=1) if len(r) else np.zeros(0)
+        with np.errstate(all="ignore"):      # a lost marker's readings are NaN: ranked by the others
+            size = np.fmax.reduce(np.abs(r[:, list(cols)]), axis=1) if len(r) else np.zeros(0)
         by = "the largest constraint residual" + (" (lengths)" if 0 < len(lengths) < r.shape[1] else "")
         unit, on = (result.length_unit if lengths else unit_of(result)), "constraints"
     order = np.argsort(-np.nan_to_num(size, nan=-np.inf), kind="stable")[:k]
@@ -303,7 +313,10 @@ def headline(result, errors, outputs: Outputs | None) -> list:
         return []
     (rb, _), (ra, _) = rms_max(cal.before[:, lengths].ravel()), rms_max(cal.after[:, lengths].ravel())
     u = result.length_unit
-    out = [("No output is measured (self-calibration): the constraint residuals are ", False),
+    # Only self-calibration data measure no output; otherwise the outputs' errors were not computed.
+    lead = ("No output is measured (self-calibration): the constraint residuals are "
+            if result.outputs is not None else "The constraint residuals are ")
+    out = [(lead, False),
            (quantity(rb, u), True), (" RMS at the design values, ", False), (quantity(ra, u), True),
            (" after calibration", False)]
     a = result.accuracy

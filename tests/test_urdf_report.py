@@ -1,0 +1,115 @@
+"""The report of a urdf calibration: measured outputs' errors of a pose-measured arm far from its design,
+lost markers never counted as errors of zero, each marker's own 3-D distance."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from _urdf_util import ARM, ARM_OPTIONS, with_values
+
+POINTS = [[0.06, 0.0, 0.03], [-0.03, 0.05, 0.03], [-0.03, -0.05, 0.05]]
+FAR = dict(base_x=1.0, base_y=-0.5, base_z=0.3, base_rz=2.6, base_ry=0.3, base_rx=-0.2)
+
+
+def calibrated(mech, d_true, n, seed, noise, blank=None):
+    import mechcal
+
+    rng = np.random.default_rng(seed)
+    S = mech.random_inputs(n, rng)
+    sim = mechcal.simulate(mech, None, inputs=S, d_true=d_true, noise=noise, seed=seed)
+    data = sim.data
+    if blank is not None:
+        V = data.V.copy()
+        V[blank] = np.nan
+        from mechcal.core.data import from_arrays
+
+        data = from_arrays(mech, S, V)
+    sigma = dict(zip(mech.output_names, noise))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return mechcal.calibrate(mech, data, free="identifiable", sigma=sigma), data
+
+
+@pytest.fixture(scope="module")
+def pose_far():
+    import mechcal
+
+    mech = mechcal.load_mechanism("urdf", ARM, **ARM_OPTIONS, measure="pose")
+    d = with_values(mech, {**FAR, "tool_x": 0.05, "tool_z": 0.1})
+    r, data = calibrated(mech, d, 30, 1, [1e-5] * 3 + [2e-5] * 3)
+    return mech, r, data
+
+
+def test_a_pose_measured_arm_far_from_its_design_reports_its_measured_errors(pose_far):
+    """The base frame 1 m and 2.6 rad from the instrument's origin: the outputs' errors at the design
+    values come from the forward kinematics (a Newton solve from the measured pose fails there), and
+    the headline never calls pose data a self-calibration."""
+    from mechcal.report.text import format_report
+
+    mech, r, data = pose_far
+    text = format_report(r, mechanism=mech, data=data)
+    assert "self-calibration" not in text
+    assert "Calibration data (30 poses), distance RMS: " in text
+    U = mech.forward(r.d_nominal, data.S)[:, :3] - data.V[:, :3]
+    dist = np.sqrt(np.mean(np.sum(U**2, axis=1))) * 1e3
+    assert f"distance RMS: {dist:.4g} mm at the design values" in text
+
+
+def test_the_residuals_headline_says_self_calibration_only_for_self_calibration(pose_far):
+    """Where the outputs' errors are not known, the constraint residuals head the report, as such."""
+    from mechcal.stages.calibration.report_errors import SetErrors, headline, headline_text
+
+    mech, r, data = pose_far
+    errors = [SetErrors("calibration", r.pose, r.residual, r.residual * 10)]
+    text = headline_text(headline(r, errors, None))
+    assert text.startswith("The constraint residuals are ") and "self-calibration" not in text
+
+
+@pytest.fixture(scope="module")
+def markers_lost():
+    import mechcal
+
+    mech = mechcal.load_mechanism("urdf", ARM, **ARM_OPTIONS, markers=3, marker_points=POINTS)
+    rng = np.random.default_rng(5)
+    d = mech.nominal + rng.uniform(-5e-4, 5e-4, mech.nominal.size)
+    blank = np.zeros((30, 9), bool)
+    blank[:12, 3:6] = True                    # marker 2 lost in the first 12 poses
+    r, data = calibrated(mech, d, 30, 2, [1e-5] * 9, blank)
+    return mech, r, data, blank
+
+
+def test_lost_markers_are_no_errors_of_zero(markers_lost):
+    """The fit gives a lost reading a residual of 0; the report's sets hold NaN there, and the
+    RMS of the marker's channels is over the readings measured."""
+    from mechcal.report.evidence import collect
+    from mechcal.stages.calibration.report_errors import rms_max
+
+    mech, r, data, blank = markers_lost
+    assert (r.residual[blank] == 0).all()
+    ev = collect(r, mech, data)
+    e = ev.sets[0].errors
+    assert np.isnan(e.after[blank]).all() and np.isfinite(e.after[~blank]).all()
+    assert np.isnan(e.before[blank]).all()
+    rms, _ = rms_max(e.after[:, 3])
+    assert rms == pytest.approx(np.sqrt(np.mean(r.residual[12:, 3] ** 2)))
+
+
+def test_each_marker_has_its_own_3d_distance(markers_lost):
+    """The errors table gives each marker's 3-D distance, over the poses that measure it."""
+    from mechcal.report.evidence import collect
+    from mechcal.report.text import format_report
+    from mechcal.stages.calibration.report_errors import distance, quantity
+
+    mech, r, data, blank = markers_lost
+    text = format_report(r, mechanism=mech, data=data)
+    assert "9-D" not in text
+    U = collect(r, mech, data).sets[0].errors.outputs
+    for k, cols in enumerate(((0, 1, 2), (3, 4, 5), (6, 7, 8))):
+        dist = distance(U, cols)
+        assert np.isnan(dist).sum() == (12 if k == 1 else 0)
+        rms = np.sqrt(np.nanmean(dist**2))
+        names = ", ".join(f"{c}{k + 1}" for c in "xyz")
+        line = next(t for t in text.splitlines() if t.strip().startswith(f"distance {names}"))
+        assert quantity(rms, "m") in line, line
