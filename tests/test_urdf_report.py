@@ -113,3 +113,24 @@ def test_each_marker_has_its_own_3d_distance(markers_lost):
         names = ", ".join(f"{c}{k + 1}" for c in "xyz")
         line = next(t for t in text.splitlines() if t.strip().startswith(f"distance {names}"))
         assert quantity(rms, "m") in line, line
+
+
+def test_the_parameters_are_grouped_by_joint(markers_lost):
+    """The parameter table (text and HTML) comes joint by joint under the joint's name, then the base
+    frame and each marker."""
+    from mechcal.report.evidence import collect
+    from mechcal.report.html_parts import parameter_section
+    from mechcal.report.text import format_report
+
+    mech, r, data, _ = markers_lost
+    lines = format_report(r, mechanism=mech, data=data).splitlines()
+    at = next(i for i, t in enumerate(lines) if t.startswith("Parameters ("))
+    labels = [t.strip() for t in lines[at:] if t.strip().endswith(":") and not t.startswith("Parameters")]
+    expected = [f"joint_{k} (revolute joint):" for k in range(1, 7)] + \
+        ["base frame (in the instrument's frame):"] + [f"marker {k} (on tool0):" for k in (1, 2, 3)]
+    assert labels[:len(expected)] == expected
+    first = lines.index("  joint_2 (revolute joint):")
+    assert [t.split()[0] for t in lines[first + 1:first + 8]] == \
+        [f"joint_2_{c}" for c in ("x", "y", "z", "rx", "ry", "rz", "offset")]
+    html = parameter_section(r, groups=collect(r, mech, data).groups)
+    assert "joint_3 (revolute joint)" in html and "marker 2 (on tool0)" in html

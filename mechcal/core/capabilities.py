@@ -15,6 +15,7 @@ or empty) as "not supported".
                              (``--targets random``, studies, pose selection)
 ``error_axes()``             the axes of the compensation stage's extended model
                              (guide straightness, drive errors)
+``parameter_groups()``       labels of the parameters, grouping the report's table
 ``frames``                   the base frame and measured points (the closed-form start)
 ``input_ranges``             travel limits of the inputs (commanding refuses beyond them)
 ``read_design(path, opts)``  a design file in the mechanism's own format (a URDF)
@@ -81,12 +82,18 @@ class Capabilities:
         """The :class:`~mechcal.core.compensation.extended.ErrorAxes` of the extended model, or None."""
         return None
 
+    @default_capability
+    def parameter_groups(self) -> dict | None:
+        """``{parameter name: label}``: how reports group the parameters (a robot's by joint), or None."""
+        return None
+
     #: (name, how to tell, what it is for): the list ``capabilities()`` and ``plugins --check`` give.
     CAPABILITIES: ClassVar[tuple] = (
         ("gauge_directions", "method", "the gauge of a self-calibration, by name"),
         ("invariants", "method", "gauge-invariant quantities with standard errors"),
         ("random_poses", "method", "random targets over the design's workspace"),
         ("error_axes", "method", "the compensation stage's extended model"),
+        ("parameter_groups", "method", "the report's parameters grouped (a robot's by joint)"),
         ("frames", "attribute", "the closed-form start (base frame, measured points)"),
         ("input_ranges", "attribute", "travel limits of the inputs"),
         ("read_design", "method", "a design file in its own format"),

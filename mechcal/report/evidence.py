@@ -14,6 +14,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..core.calibrate import validation_result
+from ..core.capabilities import Capabilities
 from ..core.data import missing_outputs, report_factors
 from ..core.poses import solve_outputs
 from ..core.units import factor
@@ -80,6 +81,8 @@ class Evidence:
     outputs : Outputs or None
         The mechanism's outputs, whose errors the sets' ``outputs`` hold
         (None where the mechanism is not known).
+    groups : dict or None
+        The mechanism's ``parameter_groups()`` (the parameter table's groups), or None.
     """
 
     sets: tuple
@@ -87,6 +90,7 @@ class Evidence:
     vector: tuple = ()
     notes: tuple = field(default=())
     outputs: Outputs | None = None
+    groups: dict | None = None
 
     def get(self, role: str):
         return next((s for s in self.sets if s.role == role), None)
@@ -179,13 +183,14 @@ def collect(result, mechanism=None, data=None) -> Evidence:
     if explicit and sets and sets[0].position_names:
         pair = [names.index(n) for n in sets[0].position_names[:2] if n in names]
         vector = tuple(pair) if len(pair) == 2 else ()
-    return Evidence(tuple(sets), columns, vector, tuple(notes), outputs)
+    groups = mechanism.parameter_groups() if isinstance(mechanism, Capabilities) else None
+    return Evidence(tuple(sets), columns, vector, tuple(notes), outputs, groups)
 
 
 def _points(mechanism, out_names) -> tuple:
     """The output columns of each of a mechanism's measured points, where it declares two or more."""
-    frames = getattr(mechanism, "frames", None)
-    points = tuple(p.outputs for p in getattr(frames, "points", ()) or ())
+    frames = mechanism.frames if isinstance(mechanism, Capabilities) else None   # (or a stand-in)
+    points = tuple(p.outputs for p in frames.points) if frames is not None else ()
     if len(points) < 2 or not all(n in out_names for p in points for n in p):
         return ()
     return tuple(tuple(out_names.index(n) for n in p) for p in points)

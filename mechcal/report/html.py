@@ -139,7 +139,7 @@ def report_files(result, mechanism=None, data=None, correlation_threshold: float
     body += [fig("residual_histograms"), fig("distance_histogram")]
     body += ["<h2>Validation and straightness</h2>", summary_table(r, ev)]
     body += ["<h2>Iterations and condition</h2>", fig("singular_spectrum"), condition_section(r)]
-    body += ["<h2>Parameters</h2>", parameter_section(r, truth, correlation_threshold, mech),
+    body += ["<h2>Parameters</h2>", parameter_section(r, truth, correlation_threshold, mech, ev.groups),
              fig("correlation")]
     body.append(fig("cross_validation"))
     if r.outputs is not None or r.invariants is not None:

@@ -77,11 +77,12 @@ def condition_section(result) -> str:
     return "".join(out)
 
 
-def parameter_section(result, truth=None, threshold: float = 0.9, mechanism=None) -> str:
-    """The parameter table, the strong correlations, and the truth where the data are simulated."""
+def parameter_section(result, truth=None, threshold: float = 0.9, mechanism=None, groups=None) -> str:
+    """The parameter table (grouped by ``groups``), the strong correlations, and the truth where the
+    data are simulated."""
     from .truth import truth_table
 
-    out = cal.parameter_table(result).html()
+    out = cal.parameter_table(result, groups).html()
     corr = result.correlation
     names = result.parameter_names
     pairs = sorted(((abs(corr[i, j]), names[i], names[j], corr[i, j]) for i in range(len(names))

@@ -30,7 +30,7 @@ def report_items(result, correlation_threshold: float = 0.9, *, mechanism=None, 
     """The report as lines (str) and tables (:class:`~mechcal.stages.table.Table`), in order."""
     ev = evidence if evidence is not None else collect(result, mechanism, data)
     out = calibration_report.report_items(result, correlation_threshold, [s.errors for s in ev.sets],
-                                          ev.outputs)
+                                          ev.outputs, ev.groups)
     at = next(i for i, x in enumerate(out) if isinstance(x, str) and x.startswith("mechcal "))
     out[at] = f"{out[at]}; report of {now or report_time()}"
     straight = straightness_table(result, ev)

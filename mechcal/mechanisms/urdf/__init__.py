@@ -218,6 +218,20 @@ class UrdfMechanism(ChainKinematics, SymbolicMechanism):
             out += rotation_vector_expressions(kin["R"])
         return out
 
+    def parameter_groups(self) -> dict:
+        """The report's parameter table by joint (``J (revolute joint)``), then the base frame, the points."""
+        out = {}
+        for j in self.chain.joints:
+            out.update(dict.fromkeys((f"{j.name}_{c}" for c in ("x", "y", "z", "rx", "ry", "rz", "offset")),
+                                     f"{j.name} ({'revolute' if j.kind == 'R' else 'prismatic'} joint)"))
+        out.update(dict.fromkeys(BASE_NAMES, "base frame (in the instrument's frame)"))
+        for k, names in enumerate(self.point_parameters, start=1):
+            out.update(dict.fromkeys(names, f"marker {k} (on {self.chain.tip})" if self.markers > 1
+                                     else f"tool point (on {self.chain.tip})"))
+        out.update(dict.fromkeys(TOOL_ROTATION_NAMES if self.measure == "pose" else (),
+                                 f"tool frame (on {self.chain.tip})"))
+        return out
+
     # ------------------------------------------------------------------ poses
     def random_inputs(self, n: int, rng) -> np.ndarray:
         """``n`` joint values drawn uniformly within the URDF's limits (continuous joints: [-pi, pi])."""

@@ -204,8 +204,8 @@ def invariant_table(inv) -> Table:
     return t
 
 
-def report_items(result, correlation_threshold: float = 0.9, errors=(), outputs: Outputs | None = None
-                 ) -> list:
+def report_items(result, correlation_threshold: float = 0.9, errors=(), outputs: Outputs | None = None,
+                 groups: dict | None = None) -> list:
     """The calibration's part of the report: lines (str) and tables (Table), in order.
 
     Parameters
@@ -239,7 +239,7 @@ def report_items(result, correlation_threshold: float = 0.9, errors=(), outputs:
     if r.identifiability is not None:
         out += ["", r.identifiability.text()]
     out += ["", iteration_table(r), ""] + condition_lines(r)
-    out += ["", parameter_table(r)]
+    out += ["", parameter_table(r, groups)]
     corr = correlation_line(r, correlation_threshold)
     if corr:
         out.append(corr)
