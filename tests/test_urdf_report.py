@@ -134,3 +134,18 @@ def test_the_parameters_are_grouped_by_joint(markers_lost):
         [f"joint_2_{c}" for c in ("x", "y", "z", "rx", "ry", "rz", "offset")]
     html = parameter_section(r, groups=collect(r, mech, data).groups)
     assert "joint_3 (revolute joint)" in html and "marker 2 (on tool0)" in html
+
+
+def test_the_headline_is_the_markers_3d_distance(markers_lost):
+    """The headline RMS is over each marker's 3-D distance in each pose that measures it (not the
+    length of the 9-D vector of the three, which leaves out every pose with a lost marker)."""
+    from mechcal.report.evidence import collect
+    from mechcal.report.text import format_report
+    from mechcal.stages.calibration.report_errors import distance, quantity
+
+    mech, r, data, _ = markers_lost
+    U = collect(r, mech, data).sets[0].errors.outputs
+    dist = np.concatenate([distance(U, c) for c in ((0, 1, 2), (3, 4, 5), (6, 7, 8))])
+    rms = np.sqrt(np.nanmean(dist**2))
+    text = format_report(r, mechanism=mech, data=data)
+    assert "3-D distance RMS of the 3 markers: " in text and f"{quantity(rms, 'm')} after calibration" in text

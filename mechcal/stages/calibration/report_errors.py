@@ -292,7 +292,11 @@ def headline(result, errors, outputs: Outputs | None) -> list:
         if view.outputs_before is None:
             return []
         pos = list(outputs.position)
-        if pos and np.isfinite(view.outputs[:, pos]).all(axis=1).any():
+        if outputs.points:                 # each marker's 3-D distance, over the poses measuring it
+            what, unit = f"3-D distance RMS of the {len(outputs.points)} markers", result.length_unit
+            b, a = (np.concatenate([distance(U, cols) for cols in outputs.points])
+                    for U in (view.outputs_before, view.outputs))
+        elif pos and np.isfinite(view.outputs[:, pos]).all(axis=1).any():
             what, unit = "distance RMS", result.length_unit
             b, a = distance(view.outputs_before, pos), distance(view.outputs, pos)
         else:
