@@ -149,3 +149,17 @@ def test_the_headline_is_the_markers_3d_distance(markers_lost):
     rms = np.sqrt(np.nanmean(dist**2))
     text = format_report(r, mechanism=mech, data=data)
     assert "3-D distance RMS of the 3 markers: " in text and f"{quantity(rms, 'm')} after calibration" in text
+
+
+def test_the_worst_poses_are_those_of_the_farthest_marker(markers_lost):
+    """Ranked by each pose's largest marker distance, poses with a lost marker included."""
+    from mechcal.report.evidence import collect
+    from mechcal.stages.calibration.report_errors import distance, worst_poses
+
+    mech, r, data, _ = markers_lost
+    ev = collect(r, mech, data)
+    U = ev.sets[0].errors.outputs
+    far = np.nanmax(np.stack([distance(U, c) for c in ((0, 1, 2), (3, 4, 5), (6, 7, 8))], axis=1), axis=1)
+    rk = worst_poses(r, ev.sets[0].errors, ev.outputs)
+    assert rk.by == "the largest marker's 3-D distance"
+    assert list(rk.rows) == list(np.argsort(-far, kind="stable")[:5])

@@ -228,7 +228,11 @@ def worst_poses(result, e: SetErrors, outputs: Outputs | None, k: int = WORST) -
     before angles)."""
     U = e.outputs
     everywhere = [] if U is None else [j for j in range(U.shape[1]) if np.isfinite(U[:, j]).all()]
-    if outputs is not None and outputs.position and set(outputs.position) <= set(everywhere):
+    if outputs is not None and outputs.points:        # markers, some maybe lost: the farthest off
+        with np.errstate(all="ignore"):
+            size = np.fmax.reduce(np.stack([distance(U, c) for c in outputs.points], axis=1), axis=1)
+        by, unit, on, cols = "the largest marker's 3-D distance", result.length_unit, "distance", ()
+    elif outputs is not None and outputs.position and set(outputs.position) <= set(everywhere):
         size, by, unit, on, cols = (distance(U, outputs.position), "distance", result.length_unit,
                                     "distance", ())
     elif everywhere:
