@@ -25,7 +25,12 @@ case where ``all`` predicts them worse than ``frames`` (by the whitened RMS on
 those validation data, the warning's own yardstick; the truth-based
 comparison is printed beside it).
 
-    python benchmarks/bench_overfitting.py [--cases 30] [--seed 1] [--jobs 2] [--csv PATH]
+With ``--mechanism urdf`` the cases are the URDF robots of ``urdf_robots.py``
+(humanoid9 at one marker, 39 identifiable parameters; arm6 in pose, 30), their
+frames as far off, joint corrections up to 5 mm, 5 mrad and offsets 0.1 rad
+times the case's scale.
+
+    python benchmarks/bench_overfitting.py [--cases 30] [--seed 1] [--jobs 2] [--mechanism urdf] [--csv PATH]
 """
 
 from __future__ import annotations
@@ -57,11 +62,50 @@ def _mechanism(family, measure):
     return mechcal.load_mechanism("serial_mdh", design=design_of(family, measure))
 
 
+URDF_ORDER = ("humanoid9", "arm6")
+URDF_OPTIONS = {"humanoid9": {"marker_points": [[0.05, 0.0, 0.0]]},
+                "arm6": {"marker_points": [[0.05, 0.02, 0.1]]}}
+
+
+def urdf_case(index, seed, measure):
+    """``(family, mechanism, d_true, S, Sv, scale, mm)`` of a URDF robot (``urdf_robots.py``): frames
+    off as for the MDH arms (base up to 0.5 m and 45 degrees, tool point 0.2 m), joint corrections up
+    to 5 mm, 5 mrad and offsets 0.1 rad times the case's scale; arm6 is measured in pose (1 marker in
+    position identifies 27 of its parameters, fewer than the 30 the benchmark asks for)."""
+    import tempfile
+
+    from urdf_robots import frame_names, load, robot_path
+
+    family = URDF_ORDER[index % len(URDF_ORDER)]
+    measure = "pose" if family == "arm6" else measure
+    with tempfile.TemporaryDirectory() as folder:
+        path, options = robot_path(family, folder)
+        mech = load(path, **options, measure=measure, **URDF_OPTIONS[family])
+    rng = np.random.default_rng([int(seed), int(index)])
+    scale = float(np.exp(rng.uniform(np.log(0.003), 0.0)))
+    d = mech.nominal.copy()
+    frames = frame_names(mech)
+    for j, n in enumerate(mech.parameter_names):
+        if n in ("base_x", "base_y", "base_z"):
+            d[j] = rng.uniform(-0.5, 0.5) / np.sqrt(3)
+        elif n.startswith("base_"):
+            d[j] = rng.uniform(-np.pi / 4, np.pi / 4) / np.sqrt(3)
+        elif n in frames:
+            d[j] += rng.uniform(-0.2, 0.2) / np.sqrt(3) if n.startswith("tool_") and n[-2] == "_" else 0.0
+        else:
+            top = 0.1 if n.endswith("_offset") else 5e-3
+            d[j] += scale * rng.uniform(-top, top)
+    n = int(rng.integers(POSES[0], POSES[1] + 1))
+    return family, mech, d, mech.random_inputs(n, rng), mech.random_inputs(HELD_OUT, rng), scale, rng
+
+
 def run_case(args):
-    index, seed, measure = args
+    index, seed, measure, kind = args
     import mechcal
 
     warnings.simplefilter("ignore")
+    if kind == "urdf":
+        return run_urdf_case(index, seed, measure)
     family = FAMILY_ORDER[index % len(FAMILY_ORDER)]
     mech = _mechanism(family, measure)
     rng = np.random.default_rng([int(seed), int(index)])
@@ -79,12 +123,32 @@ def run_case(args):
                            seed=int(rng.integers(2**31))).data
     val = mechcal.simulate(mech, None, inputs=Sv, d_true=d_true, noise=noise,
                            seed=int(rng.integers(2**31))).data
+    out = {"index": index, "family": family, "measure": measure, "poses": n, "joint_error_scale": scale}
+    return three_fits(mech, cal, val, d_true, Sv, sigma_of(measure), 1.0, out)
+
+
+def run_urdf_case(index, seed, measure):
+    import mechcal
+
+    family, mech, d_true, S, Sv, scale, rng = urdf_case(index, seed, measure)
+    noise = {n: 1e-3 if mech.outputs[n] == "angle" else 5e-4 for n in mech.output_names}   # m, rad
+    level = [noise[n] for n in mech.output_names]
+    cal = mechcal.simulate(mech, None, inputs=S, d_true=d_true, noise=level,
+                           seed=int(rng.integers(2**31))).data
+    val = mechcal.simulate(mech, None, inputs=Sv, d_true=d_true, noise=level,
+                           seed=int(rng.integers(2**31))).data
+    out = {"index": index, "family": f"urdf {family}", "measure": mech.measure, "poses": len(S),
+           "joint_error_scale": scale}
+    return three_fits(mech, cal, val, d_true, Sv, noise, 1e3, out)
+
+
+def three_fits(mech, cal, val, d_true, Sv, sigma, to_mm, out):
+    """The three calibrations of one case and their held-out errors (mm) into ``out``."""
+    import mechcal
+
     truth = mech.forward(d_true, Sv)[:, :3]
-    sigma = sigma_of(measure)
     frames = set(mech.frames.parameter_names)
     others = [p for p in mech.parameter_names if p not in frames]
-    out = {"index": index, "family": family, "measure": measure, "poses": n, "joint_error_scale": scale}
-    t = time.perf_counter()
     fits = {
         "all": dict(free="identifiable", validation=val),
         "frames": dict(free="identifiable", fixed=others),
@@ -100,7 +164,7 @@ def run_case(args):
             continue
         out[f"{name}_time"] = time.perf_counter() - t
         pred = mech.forward(r.d, Sv)[:, :3]
-        out[name] = float(np.sqrt(np.mean(np.sum((pred - truth) ** 2, axis=1))))
+        out[name] = float(np.sqrt(np.mean(np.sum((pred - truth) ** 2, axis=1)))) * to_mm
         out[f"{name}_n_free"] = int(r.free.sum())
         if name == "all":
             fo = r.frames_only
@@ -115,13 +179,17 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--measure", choices=("position", "pose"), default="position")
     ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--mechanism", choices=("serial_mdh", "urdf"), default="serial_mdh",
+                    help="the MDH arms of convergence_cases, or the URDF robots of urdf_robots.py "
+                         "(humanoid9 with one marker, arm6 in pose)")
     ap.add_argument("--csv")
     args = ap.parse_args(argv)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    print(f"bench_overfitting: {args.cases} cases ({', '.join(FAMILY_ORDER)}), {POSES[0]}-{POSES[1]} "
-          f"poses of "
+    order = URDF_ORDER if args.mechanism == "urdf" else FAMILY_ORDER
+    print(f"bench_overfitting: {args.cases} {args.mechanism} cases ({', '.join(order)}), "
+          f"{POSES[0]}-{POSES[1]} poses of "
           f"{args.measure} data, seed {args.seed}; mechcal at {git_state(str(ROOT))}")
-    tasks = [(k, args.seed, args.measure) for k in range(args.cases)]
+    tasks = [(k, args.seed, args.measure, args.mechanism) for k in range(args.cases)]
     t0 = time.perf_counter()
     if args.jobs > 1:
         import multiprocessing
