@@ -27,9 +27,14 @@ def _controller():
 
 def blas_threads() -> int:
     """The BLAS threads mechcal's work runs with (``MECHCAL_BLAS_THREADS``, default 1)."""
+    text = os.environ.get(ENV, "1")
     try:
-        return max(1, int(os.environ.get(ENV, "1")))
+        return max(1, int(text))
     except ValueError:
+        import warnings
+
+        warnings.warn(f"{ENV}={text!r} is not a whole number: BLAS runs with 1 thread", UserWarning,
+                      stacklevel=2)
         return 1
 
 

@@ -130,11 +130,12 @@ def calibrate(mechanism, data, *, free=None, fixed=None, sigma=None, d0=None,
     Parameters
     ----------
     mechanism : Mechanism
-        The mechanism, with its nominal design (the start values unless ``d0``).
+        The mechanism, with its nominal design (the reference; the start is chosen by ``initial``
+        unless ``d0``).
     data : Measurements or list of Measurements
         Calibration measurements (see :func:`mechcal.read_measurements`); a
         list is combined (e.g. a few externally measured poses and many
-        self-measured ones: mixed calibration; pose labels unique across them).
+        self-measured ones: mixed calibration; a pose is identified by its file and label).
     free : 'all', 'identifiable' or list of str, optional
         Parameters to calibrate (default all).  ``'identifiable'``: a maximal
         identifiable subset of all parameters (less ``fixed``), chosen by QR

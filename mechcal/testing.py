@@ -53,7 +53,7 @@ def steps_for(kinds, length=H_LENGTH, angle=H_ANGLE):
 
 
 def numeric_jacobians(mech, d, S, V, steps=None):
-    """``df/dd, df/dv, df/ds`` of ``mech`` by :func:`richardson` (the order of ``jacobians``).
+    """``(df/dd, df/dv, df/ds)`` of ``mech`` by :func:`richardson`, in that order (not ``evaluate``'s).
 
     ``steps`` maps a kind to its step (default :data:`H_LENGTH`, :data:`H_ANGLE`);
     or give a callable ``(kind, values) -> step`` for steps relative to the values.

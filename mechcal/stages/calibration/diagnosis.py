@@ -1,9 +1,10 @@
-"""Why a fit fails: cheap hypotheses about the data, each tried at the design values.
+"""Why a fit fails: cheap hypotheses about the data, each tried at the start values.
 
 When a calibration cannot explain its data, the likely causes are few and
-each can be tried without a fit: the residuals at the design values are
-evaluated with the hypothesis applied, and a hypothesis that makes them
-``IMPROVEMENT`` times smaller is named:
+each can be tried without a fit: the residuals at the start values (the
+design, or where the calibration started) are evaluated with the hypothesis
+applied, and a hypothesis that makes them ``IMPROVEMENT`` times smaller is
+named:
 
 * two columns of the same kind swapped (outputs, or inputs);
 * lengths (or angles) in another unit than declared (a factor of 1000, 10⁶,
@@ -28,7 +29,7 @@ from ...core.verdict import FAIL_SCALE
 from ...errors import GrossError, UserError, describe_rows
 from ...io.designs import check_options, option_names
 
-#: A hypothesis is named when it makes the residuals at the design values this many times smaller ...
+#: A hypothesis is named when it makes the residuals at the start values this many times smaller ...
 IMPROVEMENT = 10.0
 #: ... and below this fraction of the extent of the measured lengths.
 EXPLAINED = 0.05
@@ -88,7 +89,7 @@ def likely_causes(mechanism, data, result=None, d=None) -> tuple[str, ...]:
 
 
 def _hypotheses(mechanism, data, d) -> list:
-    """``[(relative rms, text)]`` of the hypotheses that explain the data at the design values.
+    """``[(relative rms, text)]`` of the hypotheses that explain the data at ``d`` (the start values).
 
     Residuals are compared relative to the extent of the measured lengths of
     the data as the hypothesis has them (so that shrinking every length is no
@@ -164,7 +165,7 @@ def _option_variants(mechanism):
                 yield name, value, other
 
 
-#: A median pose residual at the design values above this fraction of the extent of the
+#: A median pose residual at the start values above this fraction of the extent of the
 #: measured lengths makes every pose suspect; a hypothesis that explains it is an error.
 ALL_OFF_FRACTION = 0.2
 
