@@ -158,3 +158,13 @@ def test_grid_targets_say_what_they_need(cli, tmp_path):
                "-o", tmp_path / "out" / "x.csv", cwd=tmp_path)
     assert_user_error(proc, tmp_path, before, ["exactly two commanded outputs", "has 3 (x, y, theta)",
                                                 "--targets FILE"], outdir=tmp_path / "out")
+
+
+def test_blas_threads_from_the_environment(monkeypatch):
+    from mechcal._threads import ENV, blas_threads
+
+    monkeypatch.setenv(ENV, "3")
+    assert blas_threads() == 3
+    monkeypatch.setenv(ENV, "three")
+    with pytest.warns(UserWarning, match="MECHCAL_BLAS_THREADS='three' is not a whole number"):
+        assert blas_threads() == 1
