@@ -19,12 +19,15 @@ import numpy as np
 
 from ...core.names import RESERVED
 from ...errors import UserError
+from ...io.columns import OPTIONAL_COLUMNS
+from ...io.orientation import form_columns
 
 __all__ = ["ChainJoint", "Chain", "extract_chain", "check_names", "FILE_COLUMNS"]
 
 MOVABLE = {"revolute": "R", "continuous": "R", "prismatic": "P"}
-#: Column names a data file may have besides the mechanism's channels (and the orientation's forms).
-FILE_COLUMNS = ("pose", "line", "rx", "ry", "rz", "roll", "pitch", "yaw", "qw", "qx", "qy", "qz")
+#: Column names a data file may have besides the mechanism's channels: the optional columns, a pose
+#: measurement's rotation vector and the other orientation forms (io/columns.py, io/orientation.py).
+FILE_COLUMNS = (*OPTIONAL_COLUMNS, "rx", "ry", "rz", *form_columns())
 _SUFFIXES = ("x", "y", "z", "rx", "ry", "rz", "offset")
 
 
