@@ -152,13 +152,19 @@ def describe_rows(rows, limit: int = 8) -> str:
 INTERRUPT_ENV = "MECHCAL_TEST_INTERRUPT_AT"
 
 
-def checkpoint(name: str) -> None:
+def checkpoint(name: str, signal: bool = False) -> None:
     """A named point where an interrupt is tested: raises KeyboardInterrupt if asked to.
 
     The command line's promise is that Ctrl-C at any moment prints
     ``mechcal: interrupted`` and exits 130 with nothing half-written; the tests
-    set ``MECHCAL_TEST_INTERRUPT_AT`` to ``start-up``, ``reading``, ``solving``
-    or ``writing`` to interrupt there deterministically.
+    set ``MECHCAL_TEST_INTERRUPT_AT`` to ``start-up``, ``reading``, ``solving``,
+    ``writing`` or ``renaming`` to interrupt there deterministically.  ``signal``:
+    by a real SIGINT (where signals are deferred, as between the renames of a pair).
     """
     if os.environ.get(INTERRUPT_ENV) == name:
-        raise KeyboardInterrupt(name)
+        if signal:
+            import signal as _signal
+
+            _signal.raise_signal(_signal.SIGINT)
+        else:
+            raise KeyboardInterrupt(name)

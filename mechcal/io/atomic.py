@@ -31,7 +31,7 @@ import tempfile
 import threading
 from pathlib import Path
 
-from ..errors import INTERRUPT_ENV, UserError, checkpoint
+from ..errors import UserError, checkpoint
 from .userfiles import check_name, check_output, read_text
 
 __all__ = ["atomic_write", "atomic_files", "atomic_with", "replace_directory", "writable_target"]
@@ -120,8 +120,8 @@ def atomic_files(items) -> list[Path]:
                     os.replace(tmp, real)
                 except OSError as exc:
                     raise UserError(f"cannot write: {exc.strerror or exc}", str(shown)) from None
-                if k == 0 and len(targets) > 1 and os.environ.get(INTERRUPT_ENV) == "renaming":
-                    signal.raise_signal(signal.SIGINT)      # test hook: Ctrl-C between two renames
+                if k == 0 and len(targets) > 1:
+                    checkpoint("renaming", signal=True)     # Ctrl-C between two renames
     finally:
         for tmp in temps:
             Path(tmp).unlink(missing_ok=True)
