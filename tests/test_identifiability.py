@@ -12,7 +12,8 @@ from mechcal.core.design import Design
 from mechcal.core.identifiability import identifiable_subset, scaled_rank
 from mechcal.core.mechanism import Mechanism
 
-UR10_FIXED = {"d3", "d4", "base_x", "base_z", "base_rz", "base_rx", "tool_z", "theta6"}
+# The frames win ties (the base frame and the tool point say where the arm stands and what it holds).
+UR10_FIXED = {"d3", "d4", "a1", "d1", "theta1", "alpha1", "d6", "theta6"}
 
 
 @pytest.fixture(scope="module")
@@ -63,20 +64,20 @@ def test_ur10_fixed_parameters_are_the_physical_redundancies(ur10_report):
     acts = {f.name: f.acts_as for f in rep.details}
     # parallel axes 2, 3, 4: shifts along them act alike
     assert acts["d3"] == "d3 ≡ d2" and acts["d4"] == "d4 ≡ d2"
-    # the base frame coincides with joint 1's frame at the nominal
-    assert acts["base_z"] == "base_z ≡ d1"
-    assert acts["base_rz"] == "base_rz ≡ theta1"
-    assert acts["base_x"] == "base_x ≡ a1"
-    assert acts["base_rx"] == "base_rx ≡ alpha1"
+    # the base frame coincides with joint 1's frame at the nominal: the base frame is kept
+    assert acts["d1"] == "d1 ≡ base_z"
+    assert acts["theta1"] == "theta1 ≡ base_rz"
+    assert acts["a1"] == "a1 ≡ base_x"
+    assert acts["alpha1"] == "alpha1 ≡ base_rx"
     # tool point vs link 6: along its axis, and turning it about the axis
-    assert acts["tool_z"] == "tool_z ≡ d6"
+    assert acts["d6"] == "d6 ≡ tool_z"
     assert acts["theta6"] == "theta6 ≡ 20 tool_x + 40 tool_y"   # tool (40, -20): z x t = (20, 40)
     assert rep.detail("d3").null_direction == "d2 - d3"
     assert rep.detail("theta6").null_direction == "0.025 theta6 - 0.5 tool_x - tool_y"
     assert rep.absorbed["d2"] == "d2 + d3 + d4"
-    assert rep.absorbed["d1"] == "d1 + base_z"
-    assert rep.absorbed["theta1"] == "theta1 + base_rz"
-    assert rep.absorbed["d6"] == "d6 + tool_z"
+    assert rep.absorbed["base_z"] == "d1 + base_z"
+    assert rep.absorbed["base_rz"] == "theta1 + base_rz"
+    assert rep.absorbed["tool_z"] == "d6 + tool_z"
     assert all(f.residual < 1e-12 for f in rep.details)
     text = rep.text()
     assert "rank 25 of 33" in text and "d2: d2 + d3 + d4" in text
@@ -297,6 +298,7 @@ def test_a_large_rcond_keeps_a_subset_the_solver_counts_as_full_rank():
 
     class Ten:
         parameter_names = tuple(f"p{i}" for i in range(n))
+        frames = None
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

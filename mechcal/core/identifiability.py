@@ -13,7 +13,8 @@ mm and rad compare) and
    step the column with the largest part not yet explained by the kept ones;
    ties (norms equal to about 1e-8, as for duplicated effects and the unit
    norms of the first step) go to the parameter that comes first in
-   ``priority`` (default: the mechanism's parameter order), so the choice is
+   ``priority`` (default: the frames' parameters where the mechanism declares
+   them, then the mechanism's parameter order), so the choice is
    deterministic; the first ``rank`` pivots are kept;
 3. verifies that the kept columns have full rank by the same rule (and says
    how well conditioned they are), falling back to subset selection from the
@@ -132,6 +133,10 @@ def analyse_linearization(mechanism, lin, mask, d, rcond, priority=None,
     idx = np.flatnonzero(mask)
     Rs, norms, live = _scale(lin.R)
     pf = idx.size
+    if priority is None and mechanism.frames is not None:
+        # Ties between equivalent parameters (a first joint's position and the base frame's) go to the
+        # frames: what is kept then says where the machine stands.
+        priority = mechanism.frames.parameter_names
     order = list(priority or ())
     unknown = [n for n in order if n not in names]
     if unknown:
@@ -275,7 +280,8 @@ def identifiable_subset(mechanism, data, free=None, *, fixed=None, d=None, rcond
         Standard deviation per channel (data units), as for :func:`mechcal.calibrate`.
     priority : sequence of str, optional
         Among equivalent choices keep the parameter listed first (names not
-        listed follow in parameter order).  Default: the parameter order.
+        listed follow in parameter order).  Default: the frames' parameters
+        (``Mechanism.frames``) first, then the parameter order.
 
     Returns
     -------
