@@ -7,6 +7,7 @@ validated values to :func:`solve` here.
 
 from __future__ import annotations
 
+import functools
 import warnings
 from dataclasses import replace
 
@@ -21,7 +22,7 @@ from .identifiability import analyse_linearization
 from .model_selection import candidate_order, cross_validate, frames_only
 from .parameters import resolve_free
 from .problem import CalibrationProblem, make_problem, restrict
-from .result import EstimatedOutputs, Result, ValidationResult
+from .result import Deferred, EstimatedOutputs, Result, ValidationResult
 from .robust import DEFAULT_K, Loss, robust_scale
 from .solver import SolverOptions, decompose, gauss_newton
 from .start import Start, choose_start
@@ -295,8 +296,14 @@ def make_result(mechanism, problem, state, history, status, nfev, start: Start, 
                **(extra or {})},
         weights=weights, loss=problem.loss, n_equations=problem.n_equations, gauge=gauge,
         design=mechanism.design, d_start=start.d, start=start)
-    result = replace(result, outputs=_estimated_outputs(problem, state, result),
-                     invariants=_invariants(mechanism, result))
+    # Read by reports and datasets, not by a study's metric or a Monte Carlo draw: computed on first
+    # read (the outputs on a copy of the solve's pose estimates, at this solution).
+    d = last.d
+    if problem.self_calibration:
+        estimates = problem.new_state()
+        estimates.outputs, estimates.estimated = state.outputs.copy(), state.estimated
+        result.deferred["outputs"] = Deferred(functools.partial(_estimated_outputs, problem, estimates, d))
+    result.deferred["invariants"] = Deferred(functools.partial(_invariants, mechanism, d))
     return _judge_accuracy(problem, state, result)
 
 
@@ -334,29 +341,27 @@ def _gauge(mechanism, history, structure):
             "solution": at_solution}
 
 
-def _estimated_outputs(problem, state, result):
-    """Self-calibration: the unmeasured outputs per pose and their standard errors (data units)."""
-    if not problem.self_calibration:
-        return None
+def _estimated_outputs(problem, state, d, result):
+    """Self-calibration: the unmeasured outputs per pose at ``d`` and their standard errors (data units)."""
     free = result.free
     cov_free = result.covariance[np.ix_(free, free)]
     s2 = result.sigma_hat ** 2 if np.isfinite(result.sigma_hat) else np.nan
-    V, se = problem.output_estimates(result.d, cov_free, s2, state)
+    V, se = problem.output_estimates(d, cov_free, s2, state)
     mech, data = problem.mechanism, problem.data
     fac = report_factors(mech.output_kinds, mech, data.length_unit, data.angle_unit)
     units = tuple(data.length_unit if k == "length" else data.angle_unit for k in mech.output_kinds)
     return EstimatedOutputs(mech.output_names, units, V * fac, se * fac)
 
 
-def _invariants(mechanism, result):
-    """The mechanism's gauge-invariant quantities at the solution, with standard errors."""
+def _invariants(mechanism, d, result):
+    """The mechanism's gauge-invariant quantities at the solution ``d``, with standard errors."""
     N = np.column_stack([nd.coefficients for nd in result.null_space]) if result.null_space else None
     if N is not None:       # the null directions at the solution decide what is invariant there
         svd = result.history[-1].svd
         Nf = svd.V[:, svd.rank:] * svd.scale[:, None]
-        N = np.zeros((result.d.size, Nf.shape[1]))
+        N = np.zeros((d.size, Nf.shape[1]))
         N[result.free] = Nf
-    return invariants(mechanism, result.d, result.covariance, N)
+    return invariants(mechanism, d, result.covariance, N)
 
 
 def _ls_cost(white) -> float:

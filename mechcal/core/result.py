@@ -79,6 +79,23 @@ class EstimatedOutputs:
     std_error: np.ndarray
 
 
+class Deferred:
+    """A result's part computed on first read, once: ``fn(result)`` (:attr:`Result.deferred`).
+
+    ``fn`` gets the result read (for its uncertainty, shared by its copies) and
+    binds whatever else it needs, the solution included: a copy made by
+    ``dataclasses.replace`` with another ``d`` still reads the part of the fit.
+    """
+
+    __slots__ = ("_fn",)
+
+    def __init__(self, fn: Callable):
+        self._fn = fn
+
+    def compute(self, result):
+        return self._fn(result)
+
+
 @dataclass(frozen=True, eq=False)
 class Result:
     """What :func:`mechcal.calibrate` returns.
@@ -179,9 +196,10 @@ class Result:
         solution (:mod:`mechcal.core.gauge`), where it names them.
     outputs : EstimatedOutputs or None
         Self-calibration: every pose's estimated unmeasured outputs and their
-        standard errors.
+        standard errors (computed on first read).
     invariants : Invariants or None
-        The gauge-invariant quantities the mechanism names, with standard errors.
+        The gauge-invariant quantities the mechanism names, with standard errors
+        (computed on first read).
     design : Design or None
         The mechanism's design (nominal values, units, options) the fit started
         from: what rebuilds the model from saved results.
@@ -220,18 +238,34 @@ class Result:
     extra: dict = field(default_factory=dict)
     n_equations: int = 0
     gauge: dict | None = None
-    outputs: object | None = None
-    invariants: object | None = None
     accuracy: object | None = None
     design: object | None = None
     d_start: np.ndarray | None = None
     start: object | None = None
     selection: object | None = None
     frames_only: object | None = None
+    #: What is computed on first read (``outputs``, ``invariants``: a :class:`Deferred` until then)
+    #: and the uncertainty analysis once made: shared by the copies ``dataclasses.replace`` makes
+    #: (the subspace stage's, the verdict's), so that nothing is computed twice.
+    deferred: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self):
         if self.d_start is None:
             object.__setattr__(self, "d_start", np.asarray(self.history[0].d, float).copy())
+
+    def _get(self, name):
+        value = self.deferred.get(name)
+        if isinstance(value, Deferred):
+            value = self.deferred[name] = value.compute(self)
+        return value
+
+    @property
+    def outputs(self):
+        return self._get("outputs")
+
+    @property
+    def invariants(self):
+        return self._get("invariants")
 
     @property
     def outlier(self) -> np.ndarray:
@@ -242,11 +276,18 @@ class Result:
     def subspace(self):
         return self.stages.get("subspace")
 
-    @functools.cached_property
+    @property
     def _uncertainty(self):
+        # Kept with what it is computed from: a copy with another history or free set computes its own.
         last = self.history[-1]
-        return analyse(last.svd, last.lin.rss, self.n_equations or self.residual.size, self.free,
-                       self.parameter_names, self.structure, self.gauge)
+        n = self.n_equations or self.residual.size
+        key = (last.svd, last.lin, self.free, self.structure, self.gauge)
+        memo = self.deferred.get("uncertainty")
+        if memo is None or memo[1] != n or any(a is not b for a, b in zip(memo[0], key)):
+            memo = self.deferred["uncertainty"] = (key, n, analyse(last.svd, last.lin.rss, n, self.free,
+                                                                   self.parameter_names, self.structure,
+                                                                   self.gauge))
+        return memo[2]
 
     @property
     def null_space(self) -> tuple:
@@ -341,4 +382,5 @@ class Result:
         return _dataset_builder(self)
 
 
-__all__ = ["Result", "ValidationResult", "Iterate", "NullDirection", "Status", "Parameter", "Parameters"]
+__all__ = ["Result", "Deferred", "ValidationResult", "Iterate", "NullDirection", "Status", "Parameter",
+           "Parameters"]
