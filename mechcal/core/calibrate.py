@@ -54,7 +54,9 @@ def solve(mechanism, data: Measurements, *, free=None, fixed=None, sigma=None, d
     settings gathered in ``options``.  ``gauge``: parameters held at their
     start values to fix the gauge (instead of the minimum-norm default); they
     must remove null directions only.  ``check(start)``: the caller's checks of
-    the data at the start values (:class:`~mechcal.core.start.Start`), before the fit.
+    the data at the start values (:class:`~mechcal.core.start.Start`), before the fit, with the
+    calibration data's constraints ``(n, m)`` there (mechanism units), where the start's linearisation
+    has them (else None).
     ``prior``: the priors' standard deviations ``(p,)`` (NaN: none; :mod:`mechcal.core.priors`);
     ``select='cross_validation'`` (with ``free='identifiable'``): as many of the identifiable
     parameters as ``folds``-fold cross-validation supports (:mod:`mechcal.core.model_selection`).
@@ -79,8 +81,13 @@ def solve(mechanism, data: Measurements, *, free=None, fixed=None, sigma=None, d
             return lin.cost
 
         start = choose_start(mechanism, problem, state, options.initial, d_given, cost)
+        # The constraints at the start, once: for the caller's data checks (in the mechanism's units)
+        # and the gross-error check below.  Only where the start's linearisation succeeded: a start
+        # outside the domain is the checks' to name.
+        raw0 = problem.residuals(start.d, state) if start.d.tobytes() in lins else None
         if check is not None:
-            check(start)
+            check(start, None if raw0 is None else raw0 / report_factors(
+                mechanism.constraint_kinds, mechanism, data.length_unit, data.angle_unit))
         lin0 = lins.get(start.d.tobytes()) or problem.linearize(start.d, state)
         # Where the model's exact redundancies are exact: the design, or the design with its frames
         # estimated (its placeholder frames -- a tool on the flange's axis, a base at the origin --
@@ -89,7 +96,7 @@ def solve(mechanism, data: Measurements, *, free=None, fixed=None, sigma=None, d
         lin_structure = lin0 if structural else lins.get(mechanism.nominal.tobytes())
         # With a robust loss the poses far off are what it fits around: only the check that
         # every pose is off stays.
-        check_gross_errors(problem.residuals(start.d, state), data,
+        check_gross_errors(problem.residuals(start.d, state) if raw0 is None else raw0, data,
                            0.0 if robust else options.outlier_factor, data.length_unit)
         svd0 = structure = None
         if identifiable:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...core.calibrate import solve
-from ...core.data import Measurements, check_gross_errors, fill_lost_markers
+from ...core.data import Measurements, check_gross_errors, fill_lost_markers, missing_outputs
 from ...core.parameters import resolve_free, sigma_in_mechanism_units
 from ...core.priors import prior_sigmas
 from ...core.problem import make_problem
@@ -95,16 +95,23 @@ def start_of(mechanism, data: Measurements, settings: CalibrationSettings, d0=No
     return choose_start(mechanism, problem, problem.new_state(), settings.options.initial, d0)
 
 
-def check_data(mechanism, data_sets, start: Start, options: SolverOptions) -> None:
+def check_data(mechanism, data_sets, start: Start, options: SolverOptions, residual=None) -> None:
     """Every measured pose of every data set in the model's domain at the start values, and not every
     pose far off for a reason found (columns swapped, units, an option); gross errors refused.
 
-    Poses with unmeasured outputs are solved, and reported, in the fit.
+    Poses with unmeasured outputs are solved, and reported, in the fit.  ``residual``: the first data
+    set's constraints at the start values (mechanism units) where the caller has them (the solve's
+    first linearisation): used, instead of evaluating them again, where every output is measured.
     """
     factor = options.outlier_factor if options.loss == "linear" else 0.0
     d = start.d
-    for data in data_sets:
+    for i, data in enumerate(data_sets):
         if data is None:
+            continue
+        if (i == 0 and residual is not None and residual.shape[0] == data.n
+                and not any(b.unmeasured for b in data.parts) and missing_outputs(mechanism, data) is None):
+            every_pose_off(mechanism, data, residual, d)
+            check_gross_errors(residual, data, factor, mechanism.length_unit)
             continue
         data = data.subset(np.concatenate([np.arange(b.start, b.stop) for b in data.parts
                                            if not b.unmeasured] or [np.zeros(0, int)]))
@@ -143,9 +150,9 @@ def calibration_step(mechanism, data: Measurements, settings: CalibrationSetting
     """
     options = settings.options
 
-    def check(start):
+    def check(start, residual=None):
         if not checked:
-            check_data(mechanism, [data, validation, *others], start, options)
+            check_data(mechanism, [data, validation, *others], start, options, residual)
 
     params = settings.parameters
     prior = prior_sigmas(mechanism, params.prior.sigma if params.prior is not None else None)
