@@ -96,7 +96,7 @@ def output_sensitivities(mechanism, d, S, V, free):
 
 
 def predicted_accuracy(mechanism, d, S, V, covariance, free, null_directions=None, scale=None,
-                       normal=None) -> PredictedAccuracy | None:
+                       normal=None, df_dd=None) -> PredictedAccuracy | None:
     """The calibrated model's and the nominal design's predicted positioning error.
 
     Parameters
@@ -113,11 +113,19 @@ def predicted_accuracy(mechanism, d, S, V, covariance, free, null_directions=Non
         ``Σ_j G_jᵀ G_j / n`` where the caller has it (an explicit mechanism whose outputs are all
         lengths of one weight: the solver's ``RᵀR`` over the weight squared): the mean of
         ``G_j C G_jᵀ`` is then ``tr(C M)``, with no pose evaluated again.
+    df_dd : ndarray (n, m, p), optional
+        ``∂f/∂d`` at ``d`` of every pose (``n <= MAX_POSES``), where the caller has it (the solve's
+        last linearisation): only ``∂f/∂v`` is evaluated then.
     """
     if not any(k == "length" for k in mechanism.output_kinds) or S.shape[0] == 0:
         return None
     C = covariance[np.ix_(free, free)]
-    if normal is None:
+    if normal is None and df_dd is not None and df_dd.shape[0] == S.shape[0] <= MAX_POSES:
+        Jv = mechanism.evaluate_poses(d, S, V)[2]
+        lengths = [j for j, k in enumerate(mechanism.output_kinds) if k == "length"]
+        G = sensitivities(df_dd[:, :, free], Jv)[:, lengths]
+        M = np.einsum("nip,niq->pq", G, G) / S.shape[0]
+    elif normal is None:
         rows = np.unique(np.linspace(0, S.shape[0] - 1, min(S.shape[0], MAX_POSES)).astype(int))
         G = output_sensitivities(mechanism, d, S[rows], V[rows], free)
         M = np.einsum("nip,niq->pq", G, G) / len(rows)

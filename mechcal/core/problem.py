@@ -18,6 +18,7 @@ import copy
 import numpy as np
 
 from ..errors import DomainError, UserError, describe_rows
+from .accuracy import MAX_POSES
 from .common import lapack, upper_mask
 from .data import Measurements, blank_lost, missing_outputs, report_factors
 from .linearization import Linearization, restrict
@@ -184,6 +185,8 @@ class CalibrationProblem(PoseEstimates):
             # Shapes were checked when the mechanism was built: call the implementation.
             f, Jd, outside = mech.evaluate_f_dd(d, S, V)
             mech.raise_domain(mech.poses_outside(f, outside))
+            if miss is None and sl.start == 0 and sl.stop == self.data.n <= MAX_POSES:
+                state.jacobian = (np.asarray(d, dtype=float).tobytes(), Jd)   # the accuracy's, at the end
             f, Jd = blank_lost(miss, f, Jd)
             if self._diag_weight is not None:
                 w = self._diag_weight
@@ -300,10 +303,7 @@ class CalibrationProblem(PoseEstimates):
             self._work = np.zeros((k + min(self.chunk_size, self.data.n) * m, k), order="F")
         work = self._work
         work[:k] = 0.0
-        free_idx = self._free_idx
-        sq = 0.0
-        mx = 0.0
-        cost = 0.0
+        free_idx, sq, mx, cost = self._free_idx, 0.0, 0.0, 0.0
         raw_all = np.empty((self.data.n, m))
         white_all = np.full((self.data.n, m), np.nan)   # a pose's m - u reduced residuals, then NaN
         weights = np.ones(self.data.n)

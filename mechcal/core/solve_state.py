@@ -24,3 +24,7 @@ class SolveState:
         self.damping = None
         self.residuals = None     # (d bytes, raw residuals) of the last linearisation
         self.white = None         # (d bytes, whitened residuals, pose weights)
+        #: (d bytes, raw df/dd (n, m, p) of every pose) of the last linearisation where it has them in
+        #: one piece (every output measured, no more than accuracy.MAX_POSES poses): the predicted
+        #: accuracy at the solution then evaluates only df/dv.
+        self.jacobian = None
