@@ -278,16 +278,19 @@ class Result:
 
     @property
     def _uncertainty(self):
-        # Kept with what it is computed from: a copy with another history or free set computes its own.
+        # Kept with what it is computed from (compared by identity): a copy with another history or
+        # free set makes its own, and the copies that share this fit share one.
         last = self.history[-1]
         n = self.n_equations or self.residual.size
         key = (last.svd, last.lin, self.free, self.structure, self.gauge)
-        memo = self.deferred.get("uncertainty")
-        if memo is None or memo[1] != n or any(a is not b for a, b in zip(memo[0], key)):
-            memo = self.deferred["uncertainty"] = (key, n, analyse(last.svd, last.lin.rss, n, self.free,
-                                                                   self.parameter_names, self.structure,
-                                                                   self.gauge))
-        return memo[2]
+        made = self.deferred.setdefault("uncertainty", [])
+        for k, m, value in made:
+            if m == n and all(a is b for a, b in zip(k, key)):
+                return value
+        value = analyse(last.svd, last.lin.rss, n, self.free, self.parameter_names, self.structure,
+                        self.gauge)
+        made.append((key, n, value))
+        return value
 
     @property
     def null_space(self) -> tuple:
