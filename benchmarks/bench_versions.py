@@ -13,10 +13,14 @@ Cases:
 * ``serial``: the 6-axis arm of ``benchmarks/ur10_convert.py``'s folder (50 poses),
   ``free='identifiable'``, from the design (``initial='design'`` where the version has the
   keyword) (``--serial FOLDER``; skipped without it).
+* ``selfcal``: the 7-leg hexapod self-calibrated from its legs on ``--selfcal N`` poses
+  (tilts ±0.3 rad, 1 µm leg noise), the 12 gauge parameters held (``selfcal_scale.py``'s
+  ``mechcal-fixed``; skipped without it).
 
 Both versions must reach the same solution (checked: max |d_new - d_old| / SE).
 
-    python benchmarks/bench_versions.py --old HEAD~1 [--serial /tmp/ur10] [--repeat 30] [--calls 20]
+    python benchmarks/bench_versions.py --old HEAD~1 [--serial /tmp/ur10] [--selfcal 10000]
+        [--repeat 30] [--calls 20] [--selfcal-calls 2]
 """
 
 from __future__ import annotations
@@ -59,6 +63,15 @@ if serial:
     import inspect
     start = {"initial": "design"} if "initial" in inspect.signature(mechcal.calibrate).parameters else {}
     cases["serial"] = lambda: mechcal.calibrate(arm, cal, free="identifiable", **start)
+n_self = int(sys.argv[2])
+if n_self:
+    sys.path.insert(0, "benchmarks")
+    from selfcal_common import GAUGE_HOLD, LEG_SIGMA, SIGMA, hexapod7, poses, self_data
+    hexa = hexapod7()
+    hsim = mechcal.simulate(hexa, poses(n_self, tilt=0.3, seed=0), encoder_noise=LEG_SIGMA,
+                            machine_seed=1, seed=2)
+    hdata = self_data(hsim, hexa)
+    cases["selfcal"] = lambda: mechcal.calibrate(hexa, hdata, sigma=SIGMA, fixed=GAUGE_HOLD)
 for f in cases.values():
     f(); f()                                   # warm: code caches, imports
 print(json.dumps(sorted(cases)), flush=True)
@@ -78,10 +91,10 @@ for line in sys.stdin:
 '''
 
 
-def worker(tree: Path, serial: str):
+def worker(tree: Path, serial: str, n_self: int = 0):
     env = dict(os.environ, PYTHONPATH=str(tree), MECHCAL_CACHE_DIR=str(Path(tempfile.mkdtemp()) / "cache"))
-    proc = subprocess.Popen([sys.executable, "-c", WORKER, serial], cwd=tree, env=env, stdin=subprocess.PIPE,
-                            stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([sys.executable, "-c", WORKER, serial, str(n_self)], cwd=tree, env=env,
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     names = json.loads(proc.stdout.readline())
     return proc, names
 
@@ -98,6 +111,10 @@ def main(argv=None) -> int:
     ap.add_argument("--serial", default="", help="folder written by benchmarks/ur10_convert.py")
     ap.add_argument("--repeat", type=int, default=30)
     ap.add_argument("--calls", type=int, default=20, help="calls timed per repetition (their median)")
+    ap.add_argument("--selfcal", type=int, default=0, metavar="N",
+                    help="also the 7-leg hexapod's self-calibration on N poses, 12 gauge parameters held "
+                         "(as selfcal_scale.py's mechcal-fixed; timed with --selfcal-calls calls)")
+    ap.add_argument("--selfcal-calls", type=int, default=2)
     args = ap.parse_args(argv)
     print(f"mechcal (new): {git_state(str(ROOT))}; old: {args.old}")
     with tempfile.TemporaryDirectory() as tmp:
@@ -105,7 +122,8 @@ def main(argv=None) -> int:
         subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(old_tree), args.old],
                        check=True, capture_output=True)
         try:
-            procs = {"new": worker(ROOT, args.serial), "old": worker(old_tree, args.serial)}
+            procs = {"new": worker(ROOT, args.serial, args.selfcal),
+                     "old": worker(old_tree, args.serial, args.selfcal)}
             names = sorted(set(procs["new"][1]) & set(procs["old"][1]))
             times = {(v, n): [] for v in procs for n in names}
             last = {}
@@ -113,7 +131,7 @@ def main(argv=None) -> int:
             for k in range(args.repeat):
                 for name in names:
                     for v in (order if k % 2 == 0 else order[::-1]):
-                        out = ask(procs[v][0], name, args.calls)
+                        out = ask(procs[v][0], name, args.selfcal_calls if name == "selfcal" else args.calls)
                         times[(v, name)].append(out["median"])
                         last[(v, name)] = out
             for v in procs:

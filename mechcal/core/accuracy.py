@@ -96,7 +96,7 @@ def output_sensitivities(mechanism, d, S, V, free):
 
 
 def predicted_accuracy(mechanism, d, S, V, covariance, free, null_directions=None, scale=None,
-                       normal=None, df_dd=None) -> PredictedAccuracy | None:
+                       normal=None, df_dd=None, df_dv=None) -> PredictedAccuracy | None:
     """The calibrated model's and the nominal design's predicted positioning error.
 
     Parameters
@@ -113,15 +113,15 @@ def predicted_accuracy(mechanism, d, S, V, covariance, free, null_directions=Non
         ``Σ_j G_jᵀ G_j / n`` where the caller has it (an explicit mechanism whose outputs are all
         lengths of one weight: the solver's ``RᵀR`` over the weight squared): the mean of
         ``G_j C G_jᵀ`` is then ``tr(C M)``, with no pose evaluated again.
-    df_dd : ndarray (n, m, p), optional
-        ``∂f/∂d`` at ``d`` of every pose (``n <= MAX_POSES``), where the caller has it (the solve's
-        last linearisation): only ``∂f/∂v`` is evaluated then.
+    df_dd, df_dv : ndarray (n, m, p), (n, m, q), optional
+        ``∂f/∂d`` and ``∂f/∂v`` at ``d`` of every pose (``n <= MAX_POSES``), where the caller has them
+        (the solve's last linearisation): no pose is evaluated again (only ``∂f/∂v`` without ``df_dv``).
     """
     if not any(k == "length" for k in mechanism.output_kinds) or S.shape[0] == 0:
         return None
     C = covariance[np.ix_(free, free)]
     if normal is None and df_dd is not None and df_dd.shape[0] == S.shape[0] <= MAX_POSES:
-        Jv = mechanism.evaluate_poses(d, S, V)[2]
+        Jv = mechanism.evaluate_poses(d, S, V)[2] if df_dv is None else df_dv
         lengths = [j for j, k in enumerate(mechanism.output_kinds) if k == "length"]
         G = sensitivities(df_dd[:, :, free], Jv)[:, lengths]
         M = np.einsum("nip,niq->pq", G, G) / S.shape[0]

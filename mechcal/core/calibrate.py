@@ -319,12 +319,14 @@ def _judge_accuracy(problem, state, result):
     mech, svd = problem.mechanism, result.history[-1].svd
     V = state.outputs if problem.self_calibration else problem.data.V
     null = svd.V[:, svd.rank:] * svd.scale[:, None]
-    # df/dd at the solution from its linearisation, where the solve kept it.
+    # df/dd (and df/dv) at the solution from its linearisation, where the solve kept them.
     jac = state.jacobian
-    df_dd = jac[1] if jac is not None and jac[0] == np.asarray(result.d, float).tobytes() else None
+    if jac is None or jac[0] != np.asarray(result.d, float).tobytes():
+        jac = (None, None, None)
     try:
         acc = predicted_accuracy(mech, result.d, problem.data.S, V, result.covariance, result.free,
-                                 null, svd.scale, normal=problem.sensitivity_normal(svd.R), df_dd=df_dd)
+                                 null, svd.scale, normal=problem.sensitivity_normal(svd.R), df_dd=jac[1],
+                                 df_dv=jac[2])
     except (np.linalg.LinAlgError, ValueError, UserError):   # no prediction is no verdict
         return result
     if acc is None:

@@ -18,7 +18,6 @@ import copy
 import numpy as np
 
 from ..errors import DomainError, UserError, describe_rows
-from .accuracy import MAX_POSES
 from .common import lapack, upper_mask
 from .data import Measurements, blank_lost, missing_outputs, report_factors
 from .linearization import Linearization, restrict
@@ -185,8 +184,7 @@ class CalibrationProblem(PoseEstimates):
             # Shapes were checked when the mechanism was built: call the implementation.
             f, Jd, outside = mech.evaluate_f_dd(d, S, V)
             mech.raise_domain(mech.poses_outside(f, outside))
-            if miss is None and sl.start == 0 and sl.stop == self.data.n <= MAX_POSES:
-                state.jacobian = (np.asarray(d, dtype=float).tobytes(), Jd)   # the accuracy's, at the end
+            state.keep_jacobian(d, sl, self.data.n, miss, Jd)      # the accuracy's, at the solution
             f, Jd = blank_lost(miss, f, Jd)
             if self._diag_weight is not None:
                 w = self._diag_weight
@@ -195,6 +193,7 @@ class CalibrationProblem(PoseEstimates):
         # Implicit constraints: cov(f_j) = Jv Σv Jvᵀ + Js Σs Jsᵀ, whitened per pose.
         f, Jd, Js, Jv = mech.evaluate(d, S, V)
         mech.raise_domain(mech.poses_outside(f, mech.outside_domain(d, S, V)))
+        state.keep_jacobian(d, sl, self.data.n, miss, Jd, Jv)
         f, Jd, Js, Jv = blank_lost(miss, f, Jd, Js, Jv)
         cov = ((Jv * self._sigma_v**2) @ Jv.transpose(0, 2, 1)
                + (Js * self._sigma_s**2) @ Js.transpose(0, 2, 1))

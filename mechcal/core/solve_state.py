@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import numpy as np
+
+from .accuracy import MAX_POSES
+
 
 class SolveState:
     """What changes while one solve runs; the problem itself never does.
@@ -24,7 +28,13 @@ class SolveState:
         self.damping = None
         self.residuals = None     # (d bytes, raw residuals) of the last linearisation
         self.white = None         # (d bytes, whitened residuals, pose weights)
-        #: (d bytes, raw df/dd (n, m, p) of every pose) of the last linearisation where it has them in
-        #: one piece (every output measured, no more than accuracy.MAX_POSES poses): the predicted
-        #: accuracy at the solution then evaluates only df/dv.
+        #: (d bytes, raw df/dd (n, m, p), df/dv (n, m, q) or None) of every pose at the last
+        #: linearisation, where it has them in one piece (:meth:`keep_jacobian`): what the predicted
+        #: accuracy at the solution needs of the poses (core/accuracy.py).
         self.jacobian = None
+
+    def keep_jacobian(self, d, rows: slice, n: int, lost, df_dd, df_dv=None) -> None:
+        """Keep the linearisation's ``df/dd`` (and ``df/dv``) of the poses ``rows`` if they are all ``n``
+        poses, at most :data:`~mechcal.core.accuracy.MAX_POSES`, every output measured (``lost`` None)."""
+        if lost is None and rows.start == 0 and rows.stop == n <= MAX_POSES:
+            self.jacobian = (np.asarray(d, dtype=float).tobytes(), df_dd, df_dv)
