@@ -138,3 +138,15 @@ def test_self_calibration_outputs_on_first_read(monkeypatch):
     # The estimated poses reproduce the legs at the solution (their residuals are the fit's).
     legs = mech.f(r.d, data.S, out.value)
     np.testing.assert_allclose(legs, r.residual, atol=1e-9)
+
+
+def test_result_pickles_with_its_deferred_parts(trijoint, data):
+    """A result travels (a study's worker): the deferred parts are computed then, not their inputs."""
+    import pickle
+
+    r = mechcal.calibrate(trijoint, data)
+    back = pickle.loads(pickle.dumps(r))
+    assert not any(isinstance(v, result_module.Deferred) for v in back.deferred.values())
+    np.testing.assert_array_equal(back.std_error, r.std_error)
+    np.testing.assert_array_equal(back.d, r.d)
+    assert (back.invariants is None) == (r.invariants is None)

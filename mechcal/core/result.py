@@ -253,6 +253,14 @@ class Result:
         if self.d_start is None:
             object.__setattr__(self, "d_start", np.asarray(self.history[0].d, float).copy())
 
+    def __getstate__(self):
+        # Pickled (a study's worker, a file): the deferred parts computed now, so that nothing of
+        # the solve (the problem, its mechanism's generated code) travels with the result.
+        for name, value in list(self.deferred.items()):
+            if isinstance(value, Deferred):
+                self._get(name)
+        return self.__dict__
+
     def _get(self, name):
         value = self.deferred.get(name)
         if isinstance(value, Deferred):
