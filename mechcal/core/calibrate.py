@@ -309,7 +309,8 @@ def make_result(mechanism, problem, state, history, status, nfev, start: Start, 
     if problem.self_calibration:
         estimates = problem.new_state()
         estimates.outputs, estimates.estimated = state.outputs.copy(), state.estimated
-        result.deferred["outputs"] = Deferred(functools.partial(_estimated_outputs, problem, estimates, d))
+        lean = problem.with_free(problem.free)     # without its work array: the result may live long
+        result.deferred["outputs"] = Deferred(functools.partial(_estimated_outputs, lean, estimates, d))
     result.deferred["invariants"] = Deferred(functools.partial(_invariants, mechanism, d))
     return _judge_accuracy(problem, state, result)
 
