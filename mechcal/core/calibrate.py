@@ -7,6 +7,7 @@ validated values to :func:`solve` here.
 
 from __future__ import annotations
 
+import functools
 import warnings
 from dataclasses import replace
 
@@ -21,7 +22,7 @@ from .identifiability import analyse_linearization
 from .model_selection import candidate_order, cross_validate, frames_only
 from .parameters import resolve_free
 from .problem import CalibrationProblem, make_problem, restrict
-from .result import EstimatedOutputs, Result, ValidationResult
+from .result import Deferred, EstimatedOutputs, Result, ValidationResult
 from .robust import DEFAULT_K, Loss, robust_scale
 from .solver import SolverOptions, decompose, gauss_newton
 from .start import Start, choose_start
@@ -53,7 +54,9 @@ def solve(mechanism, data: Measurements, *, free=None, fixed=None, sigma=None, d
     settings gathered in ``options``.  ``gauge``: parameters held at their
     start values to fix the gauge (instead of the minimum-norm default); they
     must remove null directions only.  ``check(start)``: the caller's checks of
-    the data at the start values (:class:`~mechcal.core.start.Start`), before the fit.
+    the data at the start values (:class:`~mechcal.core.start.Start`), before the fit, with the
+    calibration data's constraints ``(n, m)`` there (mechanism units), where the start's linearisation
+    has them (else None).
     ``prior``: the priors' standard deviations ``(p,)`` (NaN: none; :mod:`mechcal.core.priors`);
     ``select='cross_validation'`` (with ``free='identifiable'``): as many of the identifiable
     parameters as ``folds``-fold cross-validation supports (:mod:`mechcal.core.model_selection`).
@@ -78,8 +81,13 @@ def solve(mechanism, data: Measurements, *, free=None, fixed=None, sigma=None, d
             return lin.cost
 
         start = choose_start(mechanism, problem, state, options.initial, d_given, cost)
+        # The constraints at the start, once: for the caller's data checks (in the mechanism's units)
+        # and the gross-error check below.  Only where the start's linearisation succeeded: a start
+        # outside the domain is the checks' to name.
+        raw0 = problem.residuals(start.d, state) if start.d.tobytes() in lins else None
         if check is not None:
-            check(start)
+            check(start, None if raw0 is None else raw0 / report_factors(
+                mechanism.constraint_kinds, mechanism, data.length_unit, data.angle_unit))
         lin0 = lins.get(start.d.tobytes()) or problem.linearize(start.d, state)
         # Where the model's exact redundancies are exact: the design, or the design with its frames
         # estimated (its placeholder frames -- a tool on the flange's axis, a base at the origin --
@@ -88,7 +96,7 @@ def solve(mechanism, data: Measurements, *, free=None, fixed=None, sigma=None, d
         lin_structure = lin0 if structural else lins.get(mechanism.nominal.tobytes())
         # With a robust loss the poses far off are what it fits around: only the check that
         # every pose is off stays.
-        check_gross_errors(problem.residuals(start.d, state), data,
+        check_gross_errors(problem.residuals(start.d, state) if raw0 is None else raw0, data,
                            0.0 if robust else options.outlier_factor, data.length_unit)
         svd0 = structure = None
         if identifiable:
@@ -295,8 +303,15 @@ def make_result(mechanism, problem, state, history, status, nfev, start: Start, 
                **(extra or {})},
         weights=weights, loss=problem.loss, n_equations=problem.n_equations, gauge=gauge,
         design=mechanism.design, d_start=start.d, start=start)
-    result = replace(result, outputs=_estimated_outputs(problem, state, result),
-                     invariants=_invariants(mechanism, result))
+    # Read by reports and datasets, not by a study's metric or a Monte Carlo draw: computed on first
+    # read (the outputs on a copy of the solve's pose estimates, at this solution).
+    d = last.d
+    if problem.self_calibration:
+        estimates = problem.new_state()
+        estimates.outputs, estimates.estimated = state.outputs.copy(), state.estimated
+        lean = problem.with_free(problem.free)     # without its work array: the result may live long
+        result.deferred["outputs"] = Deferred(functools.partial(_estimated_outputs, lean, estimates, d))
+    result.deferred["invariants"] = Deferred(functools.partial(_invariants, mechanism, d))
     return _judge_accuracy(problem, state, result)
 
 
@@ -305,9 +320,14 @@ def _judge_accuracy(problem, state, result):
     mech, svd = problem.mechanism, result.history[-1].svd
     V = state.outputs if problem.self_calibration else problem.data.V
     null = svd.V[:, svd.rank:] * svd.scale[:, None]
+    # df/dd (and df/dv) at the solution from its linearisation, where the solve kept them.
+    jac = state.jacobian
+    if jac is None or jac[0] != np.asarray(result.d, float).tobytes():
+        jac = (None, None, None)
     try:
         acc = predicted_accuracy(mech, result.d, problem.data.S, V, result.covariance, result.free,
-                                 null, svd.scale, normal=problem.sensitivity_normal(svd.R))
+                                 null, svd.scale, normal=problem.sensitivity_normal(svd.R), df_dd=jac[1],
+                                 df_dv=jac[2])
     except (np.linalg.LinAlgError, ValueError, UserError):   # no prediction is no verdict
         return result
     if acc is None:
@@ -334,29 +354,27 @@ def _gauge(mechanism, history, structure):
             "solution": at_solution}
 
 
-def _estimated_outputs(problem, state, result):
-    """Self-calibration: the unmeasured outputs per pose and their standard errors (data units)."""
-    if not problem.self_calibration:
-        return None
+def _estimated_outputs(problem, state, d, result):
+    """Self-calibration: the unmeasured outputs per pose at ``d`` and their standard errors (data units)."""
     free = result.free
     cov_free = result.covariance[np.ix_(free, free)]
     s2 = result.sigma_hat ** 2 if np.isfinite(result.sigma_hat) else np.nan
-    V, se = problem.output_estimates(result.d, cov_free, s2, state)
+    V, se = problem.output_estimates(d, cov_free, s2, state)
     mech, data = problem.mechanism, problem.data
     fac = report_factors(mech.output_kinds, mech, data.length_unit, data.angle_unit)
     units = tuple(data.length_unit if k == "length" else data.angle_unit for k in mech.output_kinds)
     return EstimatedOutputs(mech.output_names, units, V * fac, se * fac)
 
 
-def _invariants(mechanism, result):
-    """The mechanism's gauge-invariant quantities at the solution, with standard errors."""
+def _invariants(mechanism, d, result):
+    """The mechanism's gauge-invariant quantities at the solution ``d``, with standard errors."""
     N = np.column_stack([nd.coefficients for nd in result.null_space]) if result.null_space else None
     if N is not None:       # the null directions at the solution decide what is invariant there
         svd = result.history[-1].svd
         Nf = svd.V[:, svd.rank:] * svd.scale[:, None]
-        N = np.zeros((result.d.size, Nf.shape[1]))
+        N = np.zeros((d.size, Nf.shape[1]))
         N[result.free] = Nf
-    return invariants(mechanism, result.d, result.covariance, N)
+    return invariants(mechanism, d, result.covariance, N)
 
 
 def _ls_cost(white) -> float:

@@ -184,6 +184,7 @@ class CalibrationProblem(PoseEstimates):
             # Shapes were checked when the mechanism was built: call the implementation.
             f, Jd, outside = mech.evaluate_f_dd(d, S, V)
             mech.raise_domain(mech.poses_outside(f, outside))
+            state.keep_jacobian(d, sl, self.data.n, miss, Jd)      # the accuracy's, at the solution
             f, Jd = blank_lost(miss, f, Jd)
             if self._diag_weight is not None:
                 w = self._diag_weight
@@ -192,6 +193,7 @@ class CalibrationProblem(PoseEstimates):
         # Implicit constraints: cov(f_j) = Jv Σv Jvᵀ + Js Σs Jsᵀ, whitened per pose.
         f, Jd, Js, Jv = mech.evaluate(d, S, V)
         mech.raise_domain(mech.poses_outside(f, mech.outside_domain(d, S, V)))
+        state.keep_jacobian(d, sl, self.data.n, miss, Jd, Jv)
         f, Jd, Js, Jv = blank_lost(miss, f, Jd, Js, Jv)
         cov = ((Jv * self._sigma_v**2) @ Jv.transpose(0, 2, 1)
                + (Js * self._sigma_s**2) @ Js.transpose(0, 2, 1))
@@ -300,10 +302,7 @@ class CalibrationProblem(PoseEstimates):
             self._work = np.zeros((k + min(self.chunk_size, self.data.n) * m, k), order="F")
         work = self._work
         work[:k] = 0.0
-        free_idx = self._free_idx
-        sq = 0.0
-        mx = 0.0
-        cost = 0.0
+        free_idx, sq, mx, cost = self._free_idx, 0.0, 0.0, 0.0
         raw_all = np.empty((self.data.n, m))
         white_all = np.full((self.data.n, m), np.nan)   # a pose's m - u reduced residuals, then NaN
         weights = np.ones(self.data.n)
