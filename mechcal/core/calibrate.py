@@ -24,7 +24,7 @@ from .parameters import resolve_free
 from .problem import CalibrationProblem, make_problem, restrict
 from .result import Deferred, EstimatedOutputs, Result, ValidationResult
 from .robust import DEFAULT_K, Loss, robust_scale
-from .solver import SolverOptions, decompose, gauss_newton
+from .solver import SolverOptions, Status, decompose, gauss_newton
 from .start import Start, choose_start
 from .uncertainty import analyse, null_space_text
 from .units import small_length
@@ -275,7 +275,9 @@ def make_result(mechanism, problem, state, history, status, nfev, start: Start, 
     lengths = [j for j, k in enumerate(mechanism.constraint_kinds) if k == "length"]
     verdict = judge(white, data.pose, weighted=problem.sigma is not None, rank=last.svd.rank,
                     n_free=int(mask.sum()), cost=_ls_cost(white), cost_nominal=start.design_cost,
-                    cost_start=history[0].lin.rss, initial=start.initial,
+                    # the start's cost by the same yardstick (no priors, no loss weights), where it is said
+                    cost_start=None if status.converged else _ls_cost(problem.whitened(start.d, state)[0]),
+                    initial=start.initial, iteration_limit=status == Status.MAX_ITERATIONS,
                     converged=status.converged, status_text=status.message, unit=data.length_unit,
                     frames=mechanism.frames is not None, priors=problem.n_equations - problem.data_equations,
                     raw_scale=robust_scale(raw[:, lengths]) if lengths else 0.0,
@@ -368,8 +370,8 @@ def _estimated_outputs(problem, state, d, result):
 
 def _invariants(mechanism, d, result):
     """The mechanism's gauge-invariant quantities at the solution ``d``, with standard errors."""
-    N = np.column_stack([nd.coefficients for nd in result.null_space]) if result.null_space else None
-    if N is not None:       # the null directions at the solution decide what is invariant there
+    N = None
+    if result.null_space:   # the null directions at the solution decide what is invariant there
         svd = result.history[-1].svd
         Nf = svd.V[:, svd.rank:] * svd.scale[:, None]
         N = np.zeros((d.size, Nf.shape[1]))

@@ -105,7 +105,7 @@ def outlier_threshold(n_residuals: int) -> float:
 
 
 def not_converged_text(status_text: str, cost: float, cost_start: float, initial: str,
-                       frames: bool) -> str:
+                       frames: bool, iteration_limit: bool = False) -> str:
     """What a fit that did not converge says: from where, how far the cost fell, what to try."""
     start = {"design": "the design values", "auto": "the closed-form start (frames estimated)",
              "given": "the given start values"}.get(initial, "its start")
@@ -115,7 +115,7 @@ def not_converged_text(status_text: str, cost: float, cost_start: float, initial
     else:
         fell = f"the cost did not fall (from {cost_start:.4g} to {cost:.4g})"
     advice = ["a start closer to the machine"]
-    if "iteration limit" in status_text:
+    if iteration_limit:
         advice.append("more iterations ('solver: {max_iterations: N}')")
     if frames and initial != "auto":
         advice.append("'solver: {initial: auto}' (the frames estimated in closed form)")
@@ -132,7 +132,7 @@ def explains_limit(dof: int) -> float:
 def judge(white, pose, *, weighted: bool, rank: int, n_free: int, cost, cost_nominal: float,
           converged: bool, status_text: str, unit: str = "", raw_scale: float = 0.0,
           extent: float = float("inf"), cost_start: float | None = None, initial: str = "design",
-          frames: bool = False, priors: int = 0) -> Verdict:
+          frames: bool = False, priors: int = 0, iteration_limit: bool = False) -> Verdict:
     """Judge a fit from its whitened residuals ``white (n, m)`` at the solution.
 
     Parameters
@@ -148,11 +148,13 @@ def judge(white, pose, *, weighted: bool, rank: int, n_free: int, cost, cost_nom
     converged : bool
         Whether the iterations stopped for convergence.
     cost_start, initial : float, str
-        The objective at the start values and how they were chosen
+        The least-squares cost at the start values (as ``cost``) and how they were chosen
         (``design``, ``auto``, ``given``): a fit that did not converge says
         how far it got from there.
     frames : bool
         Whether the mechanism declares frames (then ``initial: auto`` is advice).
+    iteration_limit : bool
+        The solver stopped at its iteration limit (then more iterations are advice).
     priors : int
         Priors on the parameters: pseudo-equations counted in the degrees of freedom.
     unit : str
@@ -203,7 +205,7 @@ def judge(white, pose, *, weighted: bool, rank: int, n_free: int, cost, cost_nom
         # The solver's failure first: the residuals of an unconverged fit say nothing about the data.
         code = "warning" if code == "explains" else code
         reasons.insert(0, not_converged_text(status_text, cost, cost_nominal if cost_start is None
-                                             else cost_start, initial, frames))
+                                             else cost_start, initial, frames, iteration_limit))
     if outliers.any():
         rows = np.flatnonzero(outliers)
         order = rows[np.argsort(-per_pose[rows])]
