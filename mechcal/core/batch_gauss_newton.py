@@ -214,10 +214,10 @@ class BatchGaussNewton:
                 break
             checkpoint("solving")
             cost = st["cost"][a]
-            # The undamped step first: Gauss-Newton (inside the trust radius, for the dogleg).
-            s, h, keep, Q = self._rotated(lin, st, a) if damping.kind == "dogleg" else (None,) * 4
+            # The undamped step first: Gauss-Newton (inside the trust radius, for the dogleg; its
+            # length is the scaled minimum-norm step's, ``z``: no eigendecomposition needed for it).
             tried = (np.ones(a.size, bool) if damping.kind == "lm"
-                     else damping.take(a).undamped_first(s, h, keep)[1])
+                     else sc.step_norm(st["z"][a]) <= damping.value[a])
             damp = a[~tried]
             t = np.flatnonzero(tried)
             if t.size:
