@@ -163,3 +163,32 @@ def test_the_worst_poses_are_those_of_the_farthest_marker(markers_lost):
     rk = worst_poses(r, ev.sets[0].errors, ev.outputs)
     assert rk.by == "the largest marker's 3-D distance"
     assert list(rk.rows) == list(np.argsort(-far, kind="stable")[:5])
+
+
+def test_the_truth_is_compared_as_the_machine_the_data_can_tell_apart():
+    """A truth with errors in every joint, calibrated with `free: identifiable`: the held parameters'
+    errors are absorbed by the free ones, so the truth is re-expressed before z is formed (before:
+    RMS z in the hundreds for honest standard errors; after: about 1)."""
+    import mechcal
+    from mechcal.report.truth import Truth, equivalent_truth
+
+    mech = mechcal.load_mechanism("urdf", ARM, **ARM_OPTIONS, markers=3, marker_points=POINTS)
+    rng = np.random.default_rng(4)
+    d_true = mech.nominal + rng.uniform(-5e-4, 5e-4, mech.nominal.size)     # every parameter moved
+    result, data = calibrated(mech, d_true, 60, 3, [1e-5] * len(mech.output_names))
+    free = np.asarray(result.free, bool)
+    assert (~free).any()
+
+    def rms_z(truth):
+        z = (result.d[free] - truth.d_true[free]) / result.std_error[free]
+        return float(np.sqrt(np.mean(z ** 2)))
+
+    raw = Truth((), d_true)
+    equivalent = equivalent_truth(result, raw, mech, data)
+    assert rms_z(raw) > 20
+    assert 0.5 < rms_z(equivalent) < 1.6, rms_z(equivalent)
+    np.testing.assert_array_equal(equivalent.d_true[~free], result.d[~free])   # held where the fit held
+    assert "re-expressed" in equivalent.equivalent
+    # the equivalent machine is the true one: the same outputs at the calibration inputs
+    np.testing.assert_allclose(mech.forward(equivalent.d_true, data.S), mech.forward(d_true, data.S),
+                               atol=1e-12)

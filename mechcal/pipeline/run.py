@@ -161,10 +161,12 @@ def _run_pipeline(path_or_dict, output, quiet, relative_to, keep_failed, report,
     threshold = prep.pipeline.report.correlation_threshold
     # The evidence (errors at the design values, per data set) serves the reports only.
     evidence = collect(result, run.mechanism, run.data) if report or not quiet else None
-    html = report_files(result, correlation_threshold=threshold, evidence=evidence) if report else None
+    html = report_files(result, run.mechanism, run.data, correlation_threshold=threshold,
+                        evidence=evidence) if report else None
     files = write_results(result, out, report=html)
     if not quiet:
-        print(format_report(result, correlation_threshold=threshold, evidence=evidence))
+        print(format_report(result, correlation_threshold=threshold, mechanism=run.mechanism, data=run.data,
+                            evidence=evidence))
         figs = [f for f in files if f.parent.name == "figures"]
         print("Wrote " + ", ".join(str(f) for f in files if f not in figs)
               + (f" and {len(figs)} figures in {out / 'figures'}" if figs else ""))

@@ -28,7 +28,7 @@ from .html_parts import (
     summary_table,
     verdict_box,
 )
-from .text import _mechanism_of, format_report, report_time
+from .text import _calibration_data, _mechanism_of, format_report, report_time
 from .truth import read_truth
 
 STYLE = """
@@ -121,7 +121,8 @@ def report_files(result, mechanism=None, data=None, correlation_threshold: float
         Correlations above it are listed (the pipeline's ``report.correlation_threshold``).
     """
     ev = evidence if evidence is not None else collect(result, mechanism, data)
-    truth = read_truth(result)
+    mech = mechanism or _mechanism_of(result)
+    truth = read_truth(result, mech, _calibration_data(data))
     pngs, shown, notes = _render(result, ev)
     figs = dict(shown)
 
@@ -130,7 +131,6 @@ def report_files(result, mechanism=None, data=None, correlation_threshold: float
 
     r = result
     when = report_time()
-    mech = mechanism or _mechanism_of(r)
     head = cal.header_lines(r)[2:] if r.verdict is not None else cal.header_lines(r)
     body = [f"<h1>Calibration of {escape(r.mechanism)}</h1>", verdict_box(r), headline(r, ev),
             "".join(f"<p>{escape(line)}</p>" for line in head),

@@ -36,9 +36,10 @@ def report_items(result, correlation_threshold: float = 0.9, *, mechanism=None, 
     straight = straightness_table(result, ev)
     if straight is not None and any(s.straightness is not None for s in ev.sets):
         out += ["", straight]
-    truth = read_truth(result)
+    mech = mechanism or _mechanism_of(result)
+    truth = read_truth(result, mech, _calibration_data(data))
     if truth is not None:
-        out += ["", truth_table(result, truth, mechanism or _mechanism_of(result))]
+        out += ["", truth_table(result, truth, mech)]
     stages = registry().by_kind["stage"]
     for name, outcome in result.stages.items():
         out.extend(stages[name].cls.report_section(outcome, result))
@@ -66,6 +67,11 @@ def format_report(result, correlation_threshold: float = 0.9, *, mechanism=None,
     """
     return "\n".join(text_lines(report_items(result, correlation_threshold, mechanism=mechanism, data=data,
                                              evidence=evidence, now=now)))
+
+
+def _calibration_data(data):
+    """The calibration data of ``data`` (by role, or the calibration data alone), or None."""
+    return data.get("calibration") if isinstance(data, dict) else data
 
 
 def _mechanism_of(result):

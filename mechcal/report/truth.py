@@ -42,11 +42,14 @@ class Truth:
         True values in the result's parameter order (NaN where the file has none).
     notes : tuple of str
         How the data were simulated (seeds, noise, errors the model lacks).
+    equivalent : str
+        Where ``d_true`` is the equivalent machine of :func:`equivalent_truth`: what was done.
     """
 
     paths: tuple
     d_true: np.ndarray
     notes: tuple = ()
+    equivalent: str = ""
 
     @property
     def path(self) -> Path:
@@ -123,10 +126,60 @@ def _load(path, result):
     return data
 
 
-def read_truth(result) -> Truth | None:
+def read_truth(result, mechanism=None, calibration=None) -> Truth | None:
     """The truth of ``result``'s calibration data, or None (no truth file, another mechanism, a
     file that is not a truth file, or the files of a mixed calibration disagree: then the report
-    just has no comparison)."""
+    just has no comparison).
+
+    With the mechanism and the calibration data, a truth with errors in parameters the fit held
+    (not identifiable) is re-expressed as the equivalent machine (:func:`equivalent_truth`).
+    """
+    truth = _read(result)
+    if truth is None or mechanism is None or calibration is None:
+        return truth
+    return equivalent_truth(result, truth, mechanism, calibration)
+
+
+def equivalent_truth(result, truth: Truth, mechanism, calibration) -> Truth:
+    """The truth with the held parameters at the values the fit held them at, the free ones fitted
+    to the true machine's noise-free outputs at the calibration inputs.
+
+    A free set without its redundant parameters (``free: identifiable``) absorbs the truth's errors
+    in the held ones: a first joint's true position error appears in the base frame.  The estimate
+    is then unbiased for this equivalent machine, not for the truth's own numbers, and ``z`` is
+    meaningful only against it.  Unchanged where nothing held differs from the truth, for
+    self-calibration (the invariants are compared) and where the fit fails.
+    """
+    import warnings
+    from dataclasses import replace
+
+    from ..core.calibrate import solve
+
+    held = ~np.asarray(result.free, bool)
+    d_true = truth.d_true
+    if not held.any() or not np.isfinite(d_true).all() or np.array_equal(d_true[held], result.d[held]) \
+            or calibration.self_calibration or not mechanism.explicit:
+        return truth
+    start = d_true.copy()
+    start[held] = result.d[held]
+    try:
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore")
+            V = np.asarray(mechanism.forward(d_true, calibration.S), float)
+            fit = solve(mechanism, replace(calibration, V=V), free=list(np.asarray(result.parameter_names)
+                                                                       [~held]), d0=start)
+    except (UserError, ValueError, ArithmeticError, np.linalg.LinAlgError):
+        return truth
+    if not fit.status.converged:
+        return truth
+    moved = int(np.sum(d_true[held] != result.d[held]))
+    note = (f"true values of the free parameters re-expressed for the {moved} held one(s) the truth "
+            f"moves (not identifiable: the free ones absorb them), fitted to the true machine's "
+            f"noise-free outputs: the machine the data can tell apart")
+    return replace(truth, d_true=fit.d, equivalent=note[0].upper() + note[1:])
+
+
+def _read(result) -> Truth | None:
     paths = truth_paths(result)
     files = [_load(p, result) for p in paths]
     if not files or any(f is None for f in files):
@@ -201,5 +254,6 @@ def truth_table(result, truth: Truth, mechanism=None) -> Table:
                      f"{', '.join(skipped)}")
     if result.invariants is not None and not invariants and mechanism is None:
         notes.append("The gauge-invariant quantities are compared where the mechanism is given.")
-    t.notes = tuple(notes) + tuple(n[0].upper() + n[1:] for n in truth.notes[1:])
+    t.notes = tuple(notes) + tuple(n[0].upper() + n[1:] for n in truth.notes[1:]) \
+        + ((truth.equivalent,) if truth.equivalent else ())
     return t
