@@ -233,6 +233,9 @@ class Registry:
         """The mechanism ``name``, checked on first use (see :mod:`mechcal.plugins`)."""
         info = self.get("mechanism", name)
         if ("mechanism", name) not in self._checked:
+            from ..mechanisms.symbolic.compiled import choice
+
+            choice()            # a bad MECHCAL_EVALUATOR is the user's error, not the plugin's
             try:
                 mech = first_use(info.cls)
             except Exception as exc:

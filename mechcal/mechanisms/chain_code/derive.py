@@ -22,7 +22,7 @@ from __future__ import annotations
 import inspect
 
 from ..symbolic.codegen import emit_function, module_header, printer, unpack_lines
-from .helpers import _HELPERS, _SERIES_U
+from .helpers import _HELPERS, _SCALAR_HELPERS, _SERIES_U
 from .tape import Tape, cross, orientation_error, rodrigues, sympy_functions
 
 
@@ -127,8 +127,9 @@ def generate_chain_source(ex, title: str, explicit: bool, constants=None) -> str
     definition = dict(tape)
     order = {sym: k for k, (sym, _) in enumerate(tape)}
     lines = module_header(title, explicit)
-    for helper in _HELPERS:
+    for helper in _HELPERS + _SCALAR_HELPERS:
         lines += inspect.getsource(helper).splitlines() + [""]
+    lines += [f"LOOP_HELPERS = {tuple(h.__name__ for h in _HELPERS)!r}", ""]
     lines += [f"_SERIES_U = {_SERIES_U!r}", ""]
     lines += [f"{name} = {float(value)!r}" for name, value in (constants or {}).items()] + [""]
 

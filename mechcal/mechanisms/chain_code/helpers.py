@@ -78,4 +78,54 @@ def _rotation_vector(r00, r01, r02, r10, r11, r12, r20, r21, r22):
     return factor * vx, factor * vy, factor * vz
 
 
+# ----------------------------------------------------------------- scalar twins, for the compiled loop
+# The loop variant of the generated code (``_loop_*``) calls the helpers on one pose's scalars; where
+# the vectorised helper above cannot run on scalars under numba, ``<name>__scalar`` is its twin, the
+# same formula in the same order (the two agree to rounding; tests/test_compiled.py).
+def _rod_da__scalar(u):
+    if u < _SERIES_U:
+        series = 0.0
+        for k in range(1, 9):
+            series += (-1.0) ** k * k * u ** (k - 1) / _factorial(2 * k + 1)
+        return series
+    t = np.sqrt(u)
+    return (np.cos(t) - np.sin(t) / t) / (2 * t * t)
+
+
+def _rod_db__scalar(u):
+    if u < _SERIES_U:
+        series = 0.0
+        for k in range(1, 9):
+            series += (-1.0) ** k * k * u ** (k - 1) / _factorial(2 * k + 2)
+        return series
+    t = np.sqrt(u)
+    return (np.sin(t) / (2 * t) - (1 - np.cos(t)) / (t * t)) / (t * t)
+
+
+def _rotation_vector__scalar(r00, r01, r02, r10, r11, r12, r20, r21, r22):
+    tr = r00 + r11 + r22
+    if tr >= r00 and tr >= r11 and tr >= r22:         # numpy.argmax: the first of equal largest
+        t = np.sqrt(max(1 + tr, 0.0)) * 2
+        qw, qx, qy, qz = t / 4, (r21 - r12) / t, (r02 - r20) / t, (r10 - r01) / t
+    elif r00 >= r11 and r00 >= r22:
+        t = np.sqrt(max(1 + r00 - r11 - r22, 0.0)) * 2
+        qw, qx, qy, qz = (r21 - r12) / t, t / 4, (r01 + r10) / t, (r02 + r20) / t
+    elif r11 >= r22:
+        t = np.sqrt(max(1 - r00 + r11 - r22, 0.0)) * 2
+        qw, qx, qy, qz = (r02 - r20) / t, (r01 + r10) / t, t / 4, (r12 + r21) / t
+    else:
+        t = np.sqrt(max(1 - r00 - r11 + r22, 0.0)) * 2
+        qw, qx, qy, qz = (r10 - r01) / t, (r02 + r20) / t, (r12 + r21) / t, t / 4
+    sign = -1.0 if qw < 0 else 1.0
+    w = abs(qw)
+    vx, vy, vz = sign * qx, sign * qy, sign * qz
+    n = np.sqrt(vx * vx + vy * vy + vz * vz)
+    if n < 1e-7:
+        factor = (2 / w) * (1 - n * n / (3 * w * w))
+    else:
+        factor = 2 * np.arctan2(n, w) / n
+    return factor * vx, factor * vy, factor * vz
+
+
 _HELPERS = (_rod_a, _rod_b, _rod_da, _rod_db, _factorial, _rotation_vector)
+_SCALAR_HELPERS = (_rod_da__scalar, _rod_db__scalar, _rotation_vector__scalar)

@@ -23,6 +23,7 @@ from ...core.design import Design
 from ...core.mechanism import Mechanism
 from .cache import compiled_module
 from .codegen import generate_source
+from .compiled import evaluator
 
 
 class SymbolicMechanism(Mechanism):
@@ -38,7 +39,8 @@ class SymbolicMechanism(Mechanism):
 
     def __init__(self, design):
         super().__init__(design)
-        self._code = compiled_module(self, lambda mech: mech.generate())
+        # The generated module, or its compiled evaluator (numba, one design; :mod:`.compiled`).
+        self._code = evaluator(compiled_module(self, lambda mech: mech.generate()))
 
     @classmethod
     def from_design(cls, design=None) -> "SymbolicMechanism":

@@ -20,10 +20,12 @@ the same :func:`emit_function`.
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 
-__all__ = ["derive", "generate_source", "module_header", "unpack_lines", "emit_function", "printer",
-           "symbols_of"]
+__all__ = ["derive", "generate_source", "module_header", "unpack_lines", "emit_function", "loop_function",
+           "printer", "symbols_of"]
 
 
 def printer():
@@ -83,6 +85,57 @@ def emit_function(fname, head, assignments, outputs, args="d, S, V") -> list[str
             body.append(f"      {name}[..., {sub}] = {text}")
     body.append(f"  return {', '.join(name for name, _, _ in outputs)}")
     body.append("")
+    return body + loop_function(fname, head, assignments, outputs, args)
+
+
+# --------------------------------------------------------------------------- the loop variant
+_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+_UNPACK_D = re.compile(r"^\s*(.+), = d$")
+_COLUMN = re.compile(r"^\s*(\w+) = ([SV])\[:, (\d+)\]$")
+
+
+def loop_function(fname, head, assignments, outputs, args="d, S, V") -> list[str]:
+    """The same function as one loop over poses on scalars: ``_loop_<fname>``, one design only.
+
+    Plain Python (never run as such): :mod:`.compiled` compiles it with numba
+    when that is installed and chosen.  The intermediates that depend on the
+    design only are computed once, before the loop; the rest per pose, from
+    ``S[i, j]`` and ``V[i, j]``; the outputs are ``(n, ...)`` arrays.
+    """
+    before, per_pose, varying, columns = [], [], set(), {"S": 0, "V": 0}
+    for line in head:
+        unpack, column = _UNPACK_D.match(line), _COLUMN.match(line)
+        if unpack:
+            names = unpack.group(1).split(",")
+            before += [f"    if d.shape[0] != {len(names)}:",
+                       f"        raise ValueError('d: expected {len(names)} values')"]
+            before += [f"    {name.strip()} = d[{k}]" for k, name in enumerate(names)]
+        elif column:
+            per_pose.append(f"        {column.group(1)} = {column.group(2)}[_i, {column.group(3)}]")
+            varying.add(column.group(1))
+            columns[column.group(2)] = max(columns[column.group(2)], int(column.group(3)) + 1)
+        elif not line.strip().startswith("shape = "):
+            raise ValueError(f"loop_function: unexpected head line {line!r}")
+    # Compiled code does not check its indices: the shapes are checked here, once (too few columns
+    # fail as the numpy code's S[:, j] does; rows that numpy would broadcast never reach the loop).
+    checks = [f"    if S.shape[1] < {columns['S']}:",
+              f"        raise IndexError('S: expected {columns['S']} columns')"]
+    if "V" in args:
+        checks += [f"    if V.shape[0] != _n or V.shape[1] < {columns['V']}:",
+                   f"        raise IndexError('V: expected {columns['V']} columns, a row per row of S')"]
+    before = checks + before
+    for name, text in assignments:
+        if varying.intersection(_IDENT.findall(text)):
+            varying.add(name)
+            per_pose.append(f"        {name} = {text}")
+        else:
+            before.append(f"    {name} = {text}")
+    body = [f"def _loop_{fname}({args}):", "    _n = S.shape[0]", *before]
+    body += [f"    {name} = numpy.zeros((_n,) + {tuple(shape)!r})" for name, shape, _ in outputs]
+    body += ["    for _i in range(_n):", *per_pose]
+    for name, _, entries in outputs:
+        body += [f"        {name}[_i, {', '.join(str(i) for i in idx)}] = {text}" for idx, text in entries]
+    body += ["        pass", f"    return {', '.join(name for name, _, _ in outputs)}", ""]
     return body
 
 
