@@ -162,7 +162,7 @@ def test_code_numba_cannot_compile_falls_back_to_numpy():
     module = types.ModuleType("mechcal_generated_untypable")
     source = ("import numpy\n"
               "def f(d, S, V):\n    return numpy.zeros((S.shape[0], 1)) + d[0]\n"
-              "def _loop_f(d, S, V):\n    return {'a': object()}\n")
+              "_LOOP_f = 'def _loop_f(d, S, V):\\n    return {1: object()}\\n'\n")
     exec(compile(source, "<untypable>", "exec"), module.__dict__)  # noqa: S102 - test's own text
     fast = evaluator(module, "compiled")
     with pytest.warns(RuntimeWarning, match="cannot compile"):

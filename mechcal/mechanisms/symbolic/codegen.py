@@ -85,7 +85,9 @@ def emit_function(fname, head, assignments, outputs, args="d, S, V") -> list[str
             body.append(f"      {name}[..., {sub}] = {text}")
     body.append(f"  return {', '.join(name for name, _, _ in outputs)}")
     body.append("")
-    return body + loop_function(fname, head, assignments, outputs, args)
+    # The loop variant as text: compiled (by Python and numba) only when the compiled evaluator is chosen.
+    loop = "\n".join(loop_function(fname, head, assignments, outputs, args)) + "\n"
+    return body + [f"_LOOP_{fname} = {loop!r}", ""]
 
 
 # --------------------------------------------------------------------------- the loop variant
@@ -97,10 +99,11 @@ _COLUMN = re.compile(r"^\s*(\w+) = ([SV])\[:, (\d+)\]$")
 def loop_function(fname, head, assignments, outputs, args="d, S, V") -> list[str]:
     """The same function as one loop over poses on scalars: ``_loop_<fname>``, one design only.
 
-    Plain Python (never run as such): :mod:`.compiled` compiles it with numba
-    when that is installed and chosen.  The intermediates that depend on the
-    design only are computed once, before the loop; the rest per pose, from
-    ``S[i, j]`` and ``V[i, j]``; the outputs are ``(n, ...)`` arrays.
+    Plain Python, kept in the generated module as the text ``_LOOP_<fname>``:
+    :mod:`.compiled` compiles it with numba when that is installed and chosen.
+    The intermediates that depend on the design only are computed once, before
+    the loop; the rest per pose, from ``S[i, j]`` and ``V[i, j]``; the outputs
+    are ``(n, ...)`` arrays.
     """
     before, per_pose, varying, columns = [], [], set(), {"S": 0, "V": 0}
     for line in head:

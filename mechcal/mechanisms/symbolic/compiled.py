@@ -1,8 +1,9 @@
 """The compiled evaluator: the generated code's loop variant compiled by numba, one design at a time.
 
 Every generated function ``f``, ``f_dd``, ... has a twin ``_loop_f``, ...
-(:func:`.codegen.loop_function`): the same assignments on one pose's scalars
-inside one loop over the poses.  With numba installed (``pip install
+(:func:`.codegen.loop_function`, kept as text ``_LOOP_f``, ... so that the
+numpy path does not pay for compiling it): the same assignments on one
+pose's scalars inside one loop over the poses.  With numba installed (``pip install
 mechcal[fast]``) and chosen, a call with one design ``(p,)`` runs the
 compiled loop; a population ``(p, P, 1)`` keeps the vectorised numpy code.
 For 50-100 poses the loop does the work of hundreds of small numpy operations
@@ -72,7 +73,7 @@ def evaluator(module: types.ModuleType, kind: str | None = None):
     evaluator per module and kind (compiled once per process).
     """
     kind = choice() if kind is None else kind
-    if kind == "numpy" or not any(name.startswith("_loop_") for name in vars(module)):
+    if kind == "numpy" or not any(name.startswith("_LOOP_") for name in vars(module)):
         return module
     key = (module.__name__, kind)
     if key not in _evaluators:
@@ -132,7 +133,7 @@ class Evaluator:
 
 
 def loop_functions(module: types.ModuleType, wrap) -> dict:
-    """``{name: wrap(_loop_<name>)}`` of a generated module, helpers bound to ``wrap``-ped scalar twins.
+    """``{name: wrap(_loop_<name>)}`` of a generated module (from its texts ``_LOOP_<name>``).
 
     ``wrap`` is ``numba.njit(...)`` for the evaluator; the identity runs the
     loops as plain Python (slow; the tests do, to check the loop code where
@@ -152,5 +153,11 @@ def loop_functions(module: types.ModuleType, wrap) -> dict:
 
     for name in getattr(module, "LOOP_HELPERS", ()):
         space[name] = bound(space.get(f"{name}__scalar", space[name]), name)
-    return {name[len("_loop_"):]: bound(fn, name) for name, fn in vars(module).items()
-            if name.startswith("_loop_")}
+    out = {}
+    for name, text in vars(module).items():
+        if name.startswith("_LOOP_"):
+            target = name[len("_LOOP_"):]
+            # (named by the module's file: numba keys its cache by the file and the function's name)
+            exec(compile(text, space["__file__"] or "<generated loops>", "exec"), space)  # noqa: S102
+            out[target] = bound(space[f"_loop_{target}"], f"_loop_{target}")
+    return out
