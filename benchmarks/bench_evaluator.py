@@ -87,7 +87,7 @@ def operations(module, name) -> int:
     """numpy operations in a generated function: arithmetic operators and calls (a rough count)."""
     text = Path(module.__file__).read_text()
     body = text[text.index(f"\ndef {name}("):]
-    body = body[:body.find("\ndef ", 1)]
+    body = body[:body.find("\n_LOOP_", 1)]          # the loop variant's text follows each function
     return len(re.findall(r"\*\*|[-+*/]|numpy\.\w+\(", body))
 
 
