@@ -9,11 +9,11 @@ from __future__ import annotations
 import os
 import re
 import shutil
-import subprocess
-import sys
+import tempfile
 from pathlib import Path
 
 import pytest
+from _forkcli import Runner
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "examples" / "trijoint_900h"
@@ -37,13 +37,26 @@ def cli_env(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
-def cli(cli_env):
-    """``cli(*args, cwd=DIR)``: run ``python -m mechcal.cli ARGS`` in DIR; a CompletedProcess."""
+def cli_runner(cli_env, tmp_path_factory):
+    """The session's :class:`_forkcli.Runner`: ``python -m mechcal.cli`` in a fork of a server that has
+    imported mechcal's dependencies once (a fresh interpreter where the environment asks for one)."""
+    folder = tmp_path_factory.mktemp("cli_server")
+    if len(str(folder)) > 80:               # a Unix socket's path is short
+        folder = Path(tempfile.mkdtemp(prefix="mechcal-cli-"))
+    runner = Runner(cli_env, folder)
+    yield runner
+    runner.close()
 
-    def run(*args, cwd, timeout=300):
-        return subprocess.run([sys.executable, "-m", "mechcal.cli", *map(str, args)], cwd=cwd,
-                              env=cli_env, capture_output=True, text=True, encoding="utf-8",
-                              timeout=timeout)
+
+@pytest.fixture(scope="session")
+def cli(cli_runner):
+    """``cli(*args, cwd=DIR, env=None)``: ``python -m mechcal.cli ARGS`` in DIR; a CompletedProcess.
+
+    ``env``: the whole environment (default: :func:`cli_env`).  ``fresh=True``: in a new interpreter.
+    """
+
+    def run(*args, cwd, timeout=300, env=None, fresh=False):
+        return cli_runner.run(args, cwd=cwd, env=env, timeout=timeout, fresh=fresh)
 
     return run
 

@@ -7,8 +7,6 @@ Not a test module: the session fixtures here are imported by tests/conftest.py
 from __future__ import annotations
 
 import shutil
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -42,11 +40,10 @@ output: {{directory: results}}
 
 
 @pytest.fixture(scope="session")
-def example_results(tmp_path_factory, cli_env):
+def example_results(tmp_path_factory, cli):
     """``mechcal run examples/trijoint_900h/pipeline.yaml -o DIR``, once per session: DIR."""
     out = tmp_path_factory.mktemp("example") / "results"
-    proc = subprocess.run([sys.executable, "-m", "mechcal.cli", "run", str(EXAMPLE / "pipeline.yaml"),
-                           "-o", str(out), "-q"], env=cli_env, capture_output=True, text=True, timeout=600)
+    proc = cli("run", EXAMPLE / "pipeline.yaml", "-o", out, "-q", cwd=out.parent, timeout=600)
     assert proc.returncode == 0, proc.stderr
     return out
 

@@ -208,6 +208,7 @@ def test_report(results, example_run):
         assert _length(cells[6]) < _length(cells[4]) / 100
 
 
+@pytest.mark.slow
 def test_quiet_prints_no_report(cli, tmp_path, results, example_run):
     d = copy_example(tmp_path / "work")
     proc = cli("run", "pipeline.yaml", "--quiet", cwd=d)
@@ -224,6 +225,7 @@ def test_quiet_prints_no_report(cli, tmp_path, results, example_run):
         (first / "out" / "parameters.csv").read_bytes()
 
 
+@pytest.mark.slow
 def test_same_pipeline_twice_bitwise(cli, example_run, results):
     d, _ = example_run
     proc = cli("run", "pipeline.yaml", "--output", "out2", "--quiet", cwd=d)
@@ -258,11 +260,11 @@ SIM_ARGS = ["simulate", "-m", "trijoint_900h", "--targets", "grid", "--nx", "6",
             "--x", "-500", "500", "--y", "-400", "400", "--noise", "2um", "--machine-seed", "3"]
 
 
-def _simulate(cli, folder, seed, machine_seed=3):
+def _simulate(cli, folder, seed, machine_seed=3, fresh=False):
     folder.mkdir()
     args = list(SIM_ARGS)
     args[args.index("--machine-seed") + 1] = str(machine_seed)
-    proc = cli(*args, "--seed", seed, "-o", "sim.csv", cwd=folder)
+    proc = cli(*args, "--seed", seed, "-o", "sim.csv", cwd=folder, fresh=fresh)
     assert proc.returncode == 0, proc.stderr
     assert sorted(p.name for p in folder.iterdir()) == ["sim.csv", "sim.truth.yaml"]
     return (folder / "sim.csv").read_bytes(), yaml.safe_load((folder / "sim.truth.yaml").read_text())
@@ -272,7 +274,8 @@ def test_simulate_reproducible(cli, tmp_path):
     import mechcal
 
     csv_a, truth_a = _simulate(cli, tmp_path / "a", seed=5)
-    csv_b, truth_b = _simulate(cli, tmp_path / "b", seed=5)
+    # in a new interpreter (its own hash seed: no set or dict order of one process can make them agree)
+    csv_b, truth_b = _simulate(cli, tmp_path / "b", seed=5, fresh=True)
     assert csv_a == csv_b
     truth_file = "sim.truth.yaml"
     assert (tmp_path / "a" / truth_file).read_bytes() == (tmp_path / "b" / truth_file).read_bytes()
@@ -302,6 +305,7 @@ def test_simulate_reproducible(cli, tmp_path):
 
 
 # --------------------------------------------------------------------------- Python API
+@pytest.mark.slow
 def test_api_run_pipeline_dict(tmp_path, monkeypatch, results):
     import xarray as xr
 

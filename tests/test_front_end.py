@@ -317,15 +317,13 @@ def plugin_dist(tmp_path, cli_env):
     return {**cli_env, "PYTHONPATH": str(site)}
 
 
-def _run(env, *args, cwd):
-    import subprocess
-    import sys
-
-    return subprocess.run([sys.executable, "-m", "mechcal.cli", *map(str, args)], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=300)
+@pytest.fixture
+def _run(cli):
+    """``_run(env, *args, cwd=DIR)``: the command line with the environment ``env``."""
+    return lambda env, *args, cwd: cli(*args, cwd=cwd, env=env)
 
 
-def test_hand_written_mechanism_passes_the_check(plugin_dist, tmp_path):
+def test_hand_written_mechanism_passes_the_check(plugin_dist, _run, tmp_path):
     proc = _run(plugin_dist, "plugins", "--check", "pendulum", cwd=tmp_path)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "(distribution hand-plugins 1.0), class hand_mech.Pendulum" in proc.stdout
@@ -335,7 +333,8 @@ def test_hand_written_mechanism_passes_the_check(plugin_dist, tmp_path):
     assert re.search(r"^echo\s+stage\s+hand-plugins\s+1\.0\s", proc.stdout, re.M), proc.stdout
 
 
-def test_a_plugin_stage_runs_in_a_pipeline(plugin_dist, tmp_path):
+@pytest.mark.slow
+def test_a_plugin_stage_runs_in_a_pipeline(plugin_dist, _run, tmp_path):
     d = copy_example(tmp_path / "work")
     with open(d / "pipeline.yaml", "a") as fh:
         fh.write("\necho: {message: from a plugin}\n")
@@ -356,7 +355,7 @@ def test_a_plugin_stage_runs_in_a_pipeline(plugin_dist, tmp_path):
     assert proc.returncode == 2 and "echo.message: must not be empty" in proc.stderr, proc.stderr
 
 
-def test_a_plugin_stage_declares_its_conflicts_and_losses(plugin_dist, tmp_path):
+def test_a_plugin_stage_declares_its_conflicts_and_losses(plugin_dist, _run, tmp_path):
     """A stage's declarations are checked once, before anything runs, for validate and run alike."""
     d = copy_example(tmp_path / "work")
     with open(d / "pipeline.yaml", "a") as fh:

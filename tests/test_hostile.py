@@ -2,8 +2,10 @@
 
 Every case builds a fresh folder (the example's data, examples/trijoint_900h,
 with a pipeline written here), breaks one thing and runs
-``python -m mechcal.cli ...`` in a subprocess.  The promise checked for every
-user mistake:
+``python -m mechcal.cli ...`` in a process of its own (a fork of a server that
+has imported mechcal's dependencies, tests/_forkcli.py; a fresh interpreter
+where the case's environment changes what one reads at start-up).  The promise
+checked for every user mistake:
 
 * exit status 2;
 * exactly one line on stderr, starting ``mechcal: error: ``, naming the file
@@ -12,7 +14,9 @@ user mistake:
 * nothing written: the case's folder (file contents included) is unchanged,
   no ``--output`` folder appears, an existing results directory stays
   byte-identical;
-* no hang (every subprocess has a timeout; some cases must answer quickly).
+* no hang (every command has a timeout; some cases must answer quickly).  Both
+  are seconds of the command's own time: wall-clock time less the time it
+  waited for a CPU, so that a busy machine does not make a case fail.
 
 Ctrl-C (``MECHCAL_TEST_INTERRUPT_AT``) must give ``mechcal: interrupted``,
 exit 130, nothing written.  A few cases are good inputs that must be accepted
@@ -29,7 +33,8 @@ The cases are grouped by category in :data:`CATEGORY`; ``pytest -s -k count``
 prints how many there are per category.  The subprocesses of all selected
 cases are run up front, in parallel (a module fixture), and each case then
 checks its own outcome; ``MECHCAL_HOSTILE_DUMP=FILE`` writes every case's
-time, exit status and stderr to FILE.  This module does not duplicate
+time, exit status and stderr to FILE.  The quick subset (``-m "not slow"``)
+runs the first case of every category.  This module does not duplicate
 tests/test_bad_input.py: where a mistake is tested there, it is tested here by
 another route (another command, file or column).
 """
@@ -45,7 +50,6 @@ import re
 import shutil
 import stat
 import subprocess
-import sys
 import threading
 import time
 import traceback
@@ -256,8 +260,8 @@ class Spec:
     expect: str = "error"
     env: dict = field(default_factory=dict)
     cwd: Path | None = None
-    timeout: float = 60.0
-    max_seconds: float | None = None      # "refused quickly"
+    timeout: float = 60.0                 # a hang: no answer within this much of its own time
+    max_seconds: float | None = None      # "refused quickly": at most this much of its own time
     outdir: Path | None = None            # must not appear (error cases)
     check: Callable | None = None         # check(outcome): further assertions
     skip: str | None = None
@@ -2059,22 +2063,24 @@ class Outcome:
     d: Path
     spec: Spec | None = None
     proc: subprocess.CompletedProcess | None = None
-    timed_out: bool = False
-    seconds: float = 0.0
+    timed_out: str = ""             # why it was stopped
+    seconds: float = 0.0            # its own time (wall-clock time less its waits for a busy CPU)
+    wall: float = 0.0
     before: dict | None = None
     after: dict | None = None
     setup_error: str | None = None
 
 
 class Context:
-    def __init__(self, base: Path, env: dict):
-        self.base, self.env = base, env
+    def __init__(self, base: Path, env: dict, runner):
+        self.base, self.env, self.runner = base, env, runner
         self.cleanups = []
 
     def cli(self, args, cwd, env=None, timeout=120):
-        return subprocess.run([sys.executable, "-m", "mechcal.cli", *map(str, args)], cwd=cwd,
-                              env={**self.env, **(env or {})}, capture_output=True, text=True,
-                              encoding="utf-8", errors="replace", timeout=timeout)
+        """``python -m mechcal.cli ARGS`` (tests/_forkcli.py): ``timeout`` and the result's ``own`` are
+        seconds of the command's own time (wall-clock time less its waits for a busy CPU)."""
+        return self.runner.run(args, cwd=cwd, env={**self.env, **(env or {})}, timeout=timeout,
+                               errors="replace")
 
 
 def execute(c: Case, ctx: Context) -> Outcome:
@@ -2088,9 +2094,10 @@ def execute(c: Case, ctx: Context) -> Outcome:
         t0 = time.monotonic()
         try:
             o.proc = ctx.cli(spec.args, cwd=spec.cwd or d, env=spec.env, timeout=spec.timeout)
-        except subprocess.TimeoutExpired:
-            o.timed_out = True
-        o.seconds = time.monotonic() - t0
+            o.seconds = o.proc.own
+        except subprocess.TimeoutExpired as exc:
+            o.timed_out = str(exc)
+        o.wall = time.monotonic() - t0
         o.after = snapshot(d)
     except Exception:
         o.setup_error = traceback.format_exc()
@@ -2098,12 +2105,12 @@ def execute(c: Case, ctx: Context) -> Outcome:
 
 
 @pytest.fixture(scope="module")
-def outcomes(request, tmp_path_factory, cli_env):
+def outcomes(request, tmp_path_factory, cli_env, cli_runner):
     """Run every selected case's subprocess, in parallel, before the first case checks its own."""
     keys = [item.callspec.params["key"] for item in request.session.items
             if getattr(item, "originalname", None) == "test_hostile" and hasattr(item, "callspec")]
     selected = [CASES[k] for k in dict.fromkeys(keys)]
-    ctx = Context(tmp_path_factory.mktemp("hostile"), dict(cli_env))
+    ctx = Context(tmp_path_factory.mktemp("hostile"), dict(cli_env), cli_runner)
     # Generate the code that many cases need once, before many processes would each generate it:
     # the Trijoint and the variants that a failed fit tries as likely causes (its other assembly
     # mode, ...), all made by one validate of data with swapped columns.
@@ -2126,7 +2133,9 @@ def outcomes(request, tmp_path_factory, cli_env):
             for k, o in sorted(results.items(), key=lambda kv: -kv[1].seconds):
                 rc = "hang" if o.timed_out else "skip" if o.proc is None else o.proc.returncode
                 err = "" if o.proc is None else " | ".join(o.proc.stderr.splitlines())[:1500]
-                fh.write(f"{o.seconds:6.2f}s  exit {rc}  {k}\n        {err}\n")
+                cpu = o.proc.cpu if o.proc is not None else 0.0
+                fh.write(f"{o.seconds:6.2f}s ({o.wall:6.2f}s wall, {cpu:6.2f}s CPU)  exit {rc}  {k}\n"
+                         f"        {err}\n")
     yield results
     for fn in ctx.cleanups:
         fn()
@@ -2138,8 +2147,8 @@ def _needle_ok(needle, msg):
 
 def _describe(o: Outcome) -> str:
     p = o.proc
-    return (f"exit status {p.returncode} after {o.seconds:.1f}s\n--- stdout ---\n{p.stdout[:3000]}\n"
-            f"--- stderr ---\n{p.stderr[:3000]}")
+    return (f"exit status {p.returncode} after {o.seconds:.1f}s (own time; {o.wall:.1f}s wall)\n"
+            f"--- stdout ---\n{p.stdout[:3000]}\n--- stderr ---\n{p.stderr[:3000]}")
 
 
 def check_nothing_written(o: Outcome):
@@ -2183,7 +2192,11 @@ def check_interrupt(o: Outcome):
     check_nothing_written(o)
 
 
-@pytest.mark.parametrize("key", list(CASES))
+#: The quick subset (``-m "not slow"``) has the first case of every category; the others are marked slow.
+QUICK = {cases[0].key for cases in CATEGORY.values() if cases}
+
+
+@pytest.mark.parametrize("key", [k if k in QUICK else pytest.param(k, marks=pytest.mark.slow) for k in CASES])
 def test_hostile(key, outcomes):
     o = outcomes[key]
     if o.setup_error:
@@ -2191,7 +2204,7 @@ def test_hostile(key, outcomes):
     spec = o.spec
     if spec.skip:
         pytest.skip(spec.skip)
-    assert not o.timed_out, f"no answer within {spec.timeout:.0f} s: a hang"
+    assert not o.timed_out, f"a hang: {o.timed_out}"
     if spec.max_seconds is not None:
         assert o.seconds <= spec.max_seconds, f"took {o.seconds:.1f} s, not refused quickly\n{_describe(o)}"
     if spec.expect == "error":

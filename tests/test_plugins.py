@@ -1,9 +1,11 @@
 """Plugins: the contract (mechcal/hookspecs.py), discovery, the checks, and a real plugin.
 
 (a) The third-party example ``examples/plugins/mechcal-fivebar`` (a separate
-    package with its own pyproject.toml and entry point) is pip-installed into
-    the running environment (without network: ``--no-build-isolation``) and
-    uninstalled at the end.  ``mechcal plugins`` finds it, ``--check`` passes,
+    package with its own pyproject.toml and entry point) is pip-installed
+    (without network: ``--no-build-isolation``) into a ``site-packages`` folder
+    of its own, on the ``PYTHONPATH`` of these tests' commands only (other
+    tests, on other pytest-xdist workers at the same time, never see it
+    half-installed).  ``mechcal plugins`` finds it, ``--check`` passes,
     ``MECHCAL_DISABLE_PLUGIN_AUTOLOAD`` hides it, and a simulated five-bar is
     calibrated through ``mechcal.load_mechanism("fivebar")`` and through a
     pipeline: the truth is recovered within 4 standard errors.  Everything runs
@@ -60,36 +62,22 @@ def _pip(*args):
                           capture_output=True, text=True, timeout=300)
 
 
-def _forget_fivebar():
-    plugins.registry.cache_clear()
-    for name in [m for m in sys.modules if m == "mechcal_fivebar" or m.startswith("mechcal_fivebar.")]:
-        del sys.modules[name]
-    importlib.invalidate_caches()
-
-
 @pytest.fixture(scope="class")
-def fivebar_installed(tmp_path_factory):
-    """``pip install`` the example plugin (from a copy: no build files in the repository)."""
-    src = tmp_path_factory.mktemp("fivebar_src") / "mechcal-fivebar"
+def fivebar_env(tmp_path_factory, cli_env):
+    """``pip install`` the example plugin (from a copy: no build files in the repository) into a folder
+    of its own: the commands' environment with that folder on ``PYTHONPATH``."""
+    base = tmp_path_factory.mktemp("fivebar")
+    src, site = base / "mechcal-fivebar", base / "site-packages"
     shutil.copytree(FIVEBAR, src, ignore=shutil.ignore_patterns("build", "*.egg-info", "__pycache__"))
-    try:
-        importlib.metadata.distribution("mechcal-fivebar")
-        was_installed = True
-    except importlib.metadata.PackageNotFoundError:
-        was_installed = False
-    args = ["install", "--no-deps", "--force-reinstall", str(src)]
+    args = ["install", "--no-deps", "--target", str(site), str(src)]
     # Offline with a setuptools that builds wheels; else pip fetches setuptools for the build.
     args[1:1] = ["--no-build-isolation"] if _can_build_offline() else []
     proc = _pip(*args)
     assert proc.returncode == 0, (
         f"pip {' '.join(args)} failed (an offline build needs setuptools >= 70.1 or wheel):\n"
         f"{proc.stdout}\n{proc.stderr}")
-    _forget_fivebar()
-    yield src
-    if not was_installed:
-        proc = _pip("uninstall", "--yes", "mechcal-fivebar")
-        assert proc.returncode == 0, proc.stderr
-    _forget_fivebar()
+    assert (site / "mechcal_fivebar").is_dir()
+    yield {**cli_env, "PYTHONPATH": str(site)}
 
 
 CALIBRATE = """
@@ -122,19 +110,18 @@ output:
 """
 
 
-@pytest.mark.usefixtures("fivebar_installed")
 class TestFiveBar:
     """The example plugin, installed for the tests of this class only."""
 
-    def test_fivebar_listed_and_checked(self, cli, tmp_path):
-        proc = cli("plugins", cwd=tmp_path)
+    def test_fivebar_listed_and_checked(self, cli, fivebar_env, tmp_path):
+        proc = cli("plugins", cwd=tmp_path, env=fivebar_env, fresh=True)     # in a new interpreter
         assert proc.returncode == 0, proc.stderr
         assert re.search(r"^fivebar\s+mechanism\s+mechcal-fivebar\s+0\.1\.0\s+planar five-bar", proc.stdout,
                          re.M), proc.stdout
         assert re.search(r"^trijoint_900h\s+mechanism\s+mechcal\s", proc.stdout, re.M), proc.stdout
         assert "fivebar" not in proc.stderr, proc.stderr
 
-        proc = cli("plugins", "--check", "fivebar", cwd=tmp_path)
+        proc = cli("plugins", "--check", "fivebar", cwd=tmp_path, env=fivebar_env)
         assert proc.returncode == 0, proc.stdout + proc.stderr
         assert "(distribution mechcal-fivebar 0.1.0), class mechcal_fivebar.fivebar.FiveBar" in proc.stdout
         for label in ("shapes", "f at the poses", "forward kinematics", "df/dd", "df/dv", "df/ds",
@@ -145,28 +132,26 @@ class TestFiveBar:
         assert proc.stdout.rstrip().endswith("fivebar: OK")
         assert list(tmp_path.iterdir()) == []
 
-    def test_autoload_disabled_hides_fivebar(self, cli, cli_env, tmp_path):
-        env = {**cli_env, "MECHCAL_DISABLE_PLUGIN_AUTOLOAD": "1"}
-        proc = subprocess.run([sys.executable, "-m", "mechcal.cli", "plugins"], cwd=tmp_path, env=env,
-                              capture_output=True, text=True, timeout=120)
+    def test_autoload_disabled_hides_fivebar(self, cli, fivebar_env, tmp_path):
+        env = {**fivebar_env, "MECHCAL_DISABLE_PLUGIN_AUTOLOAD": "1"}
+        proc = cli("plugins", cwd=tmp_path, env=env, fresh=True)
         assert proc.returncode == 0, proc.stderr
         assert not re.search(r"^fivebar\s", proc.stdout, re.M), proc.stdout
         assert re.search(r"^trijoint_900h\s", proc.stdout, re.M)
         assert "MECHCAL_DISABLE_PLUGIN_AUTOLOAD is set" in proc.stdout
-        proc = subprocess.run([sys.executable, "-m", "mechcal.cli", "simulate", "-m", "fivebar",
-                               "-o", "x.csv"], cwd=tmp_path, env=env, capture_output=True, text=True,
-                              timeout=120)
+        proc = cli("simulate", "-m", "fivebar", "-o", "x.csv", cwd=tmp_path, env=env, fresh=True)
         assert proc.returncode == 2
         assert re.search(r"unknown mechanism 'fivebar' \(known: .*trijoint_900h", proc.stderr), proc.stderr
         assert list(tmp_path.iterdir()) == []
 
-    def test_calibrate_simulated_fivebar(self, cli_env, tmp_path):
-        proc = subprocess.run([sys.executable, "-c", CALIBRATE], cwd=tmp_path, env=cli_env,
+    @pytest.mark.slow
+    def test_calibrate_simulated_fivebar(self, fivebar_env, tmp_path):
+        proc = subprocess.run([sys.executable, "-c", CALIBRATE], cwd=tmp_path, env=fivebar_env,
                               capture_output=True, text=True, timeout=300)
         assert proc.returncode == 0, proc.stderr
         out = json.loads(proc.stdout)
         # Through the installed distribution, not this repository's folder.
-        assert "site-packages" in out["module"] or "dist-packages" in out["module"], out["module"]
+        assert out["module"].startswith(fivebar_env["PYTHONPATH"]), out["module"]
         assert str(FIVEBAR) not in out["module"]
         assert out["names"] == ["xA1", "yA1", "xA2", "yA2", "r1", "r2", "l1", "l2", "th1", "th2"]
         assert out["explicit"] is False and out["n"] == 42
@@ -179,14 +164,15 @@ class TestFiveBar:
         # The manufacturing errors (0.05..0.3 mm, 0.5..2 mrad) are far above what is left.
         assert 5 * np.linalg.norm(z) < np.linalg.norm((np.array(out["d_nominal"]) - truth) / se)
 
-    def test_fivebar_pipeline(self, cli, tmp_path):
+    @pytest.mark.slow
+    def test_fivebar_pipeline(self, cli, fivebar_env, tmp_path):
         grid = ["--targets", "grid", "--nx", "9", "--ny", "7", "--x", "-110", "110", "--y", "240", "370"]
         for name, extra in (("calibration", ["--seed", "1"]), ("validation", [*grid, "--seed", "2"])):
             proc = cli("simulate", "-m", "fivebar", "--noise", "2um", "--machine-seed", "5", *extra,
-                       "-o", f"{name}.csv", cwd=tmp_path)
+                       "-o", f"{name}.csv", cwd=tmp_path, env=fivebar_env)
             assert proc.returncode == 0, proc.stderr
         (tmp_path / "pipeline.yaml").write_text(PIPELINE)
-        proc = cli("run", "pipeline.yaml", cwd=tmp_path)
+        proc = cli("run", "pipeline.yaml", cwd=tmp_path, env=fivebar_env)
         assert proc.returncode == 0, proc.stderr
         truth = yaml.safe_load((tmp_path / "calibration.truth.yaml").read_text())["d_true"]
         with open(tmp_path / "results" / "parameters.csv", newline="") as fh:

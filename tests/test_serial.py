@@ -118,6 +118,7 @@ def test_jacobians_match_central_differences(joints, measure, tool_orientation):
         assert (np.abs(J - N) <= 1e-7 * np.maximum(scale, 1.0)).all()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("joints,measure", [("PR", "position"), ("R", "pose")])
 def test_generated_code_matches_generic_sympy_derivation(joints, measure):
     """The chain-rule code agrees with the generic helper's sympy differentiation."""
@@ -207,11 +208,11 @@ def test_population_and_vectorised_speed():
     S = random_inputs(mech, 10_000, rng)
     V = measured(mech, mech.nominal, S, rng)
     mech.f_and_df_dd(mech.nominal, S[:10], V[:10])       # warm
-    t = time.perf_counter()
+    t = time.process_time()             # CPU seconds (all threads): a busy machine does not stretch them
     f, J = mech.f_and_df_dd(mech.nominal, S, V)
-    elapsed = time.perf_counter() - t
+    elapsed = time.process_time() - t
     assert f.shape == (10_000, 3) and J.shape == (10_000, 3, 33)
-    assert elapsed < 1.0, f"f and df/dd on 10^4 poses took {elapsed:.3f} s"
+    assert elapsed < 1.0, f"f and df/dd on 10^4 poses took {elapsed:.3f} CPU s"
     D = mech.nominal + rng.normal(0, 1e-3, (4, 33))
     fb, Jb, outside = mech.f_and_df_dd_batch(D, S[:30], V[:30])
     assert fb.shape == (4, 30, 3) and Jb.shape == (4, 30, 3, 33) and not outside.any()

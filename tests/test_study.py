@@ -10,9 +10,6 @@ from __future__ import annotations
 
 import json
 import re
-import subprocess
-import sys
-import time
 import warnings
 
 import numpy as np
@@ -102,6 +99,7 @@ def test_metrics_agree_with_the_api(tmp_path, trijoint):
     assert (ds["rank"] == 10).all()
 
 
+@pytest.mark.slow
 def test_identical_on_dask_and_in_process(tmp_path):
     pytest.importorskip("distributed", reason="Dask is an optional extra: pip install 'mechcal[dask]'")
     path = write_study(tmp_path, SMALL.replace("[4, 5]", "[4, 5, 6, 7]"))
@@ -115,8 +113,7 @@ def test_identical_on_dask_and_in_process(tmp_path):
 def test_killed_study_resumes_without_redoing_cases(tmp_path, cli, cli_env):
     path = write_study(tmp_path, SMALL)
     env = {**cli_env, EXIT_AFTER_ENV: "3"}
-    killed = subprocess.run([sys.executable, "-m", "mechcal.cli", "study", str(path), "--in-process"],
-                            cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    killed = cli("study", path, "--in-process", cwd=tmp_path, env=env)
     assert killed.returncode == 3, killed.stderr
     work = tmp_path / "study.nc.work"
     first = {p.name: p.stat().st_mtime_ns for p in work.glob("*.json")}
@@ -281,11 +278,10 @@ def test_a_scheduler_that_does_not_answer(tmp_path, cli):
     pytest.importorskip("distributed", reason="Dask is an optional extra: pip install 'mechcal[dask]'")
     path = write_study(tmp_path, SMALL)
     before = snapshot(tmp_path)
-    t0 = time.perf_counter()
     proc = cli("study", path, "--scheduler", "tcp://127.0.0.1:9", cwd=tmp_path)
-    elapsed = time.perf_counter() - t0
     assert_user_error(proc, tmp_path, before, ["--scheduler", "does not answer", "3 s"])
-    assert elapsed < 30, f"took {elapsed:.0f} s"          # the connection times out; it does not hang
+    # The connection times out; it does not hang (seconds of the command's own time: not the load's).
+    assert proc.own < 30, f"took {proc.own:.0f} s"
     proc = cli("study", path, "--scheduler", "no::address", cwd=tmp_path)
     assert_user_error(proc, tmp_path, before, ["not a scheduler address"])
 
