@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
-from _cli_util import cli, cli_env  # noqa: F401  (fixtures of the command-line tests)
+from _cli_util import cli, cli_env, cli_runner  # noqa: F401  (fixtures of the command-line tests)
 from _results_util import compensated_results, example_results, serial_results, xy_table_results  # noqa: F401
 
 
@@ -22,9 +24,15 @@ def mechcal_cache_dir(tmp_path_factory):
     """Generated kinematics go to a fresh directory, never to ~/.cache.
 
     Session-scoped (the Trijoint's code is generated once per run); every
-    mechanism is built inside a fixture or test, after this has run.
+    mechanism is built inside a fixture or test, after this has run.  Under
+    pytest-xdist the workers share it (entries are written atomically), so that
+    each mechanism's code is generated once, not once per worker.
     """
-    path = tmp_path_factory.mktemp("mechcal_cache")
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        path = tmp_path_factory.getbasetemp().parent / "mechcal_cache"
+        path.mkdir(exist_ok=True)
+    else:
+        path = tmp_path_factory.mktemp("mechcal_cache")
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("MECHCAL_CACHE_DIR", str(path))
         mp.delenv("XDG_CACHE_HOME", raising=False)

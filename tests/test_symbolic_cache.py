@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
+import pytest
 
 PROBE = """
 import json, sys, time
@@ -35,6 +38,7 @@ def test_cold_then_warm_start(tmp_path):
     assert sorted(p.name for p in tmp_path.glob("*.py")) == files
 
 
+@pytest.mark.slow
 def test_cached_code_equals_fresh_derivation(tmp_path, trijoint, plate):
     """The module loaded from disk computes what a fresh derivation computes."""
     import types
@@ -49,8 +53,19 @@ def test_cached_code_equals_fresh_derivation(tmp_path, trijoint, plate):
         np.testing.assert_array_equal(a, b)
 
 
-def test_corrupt_cache_entry_is_regenerated(tmp_path):
-    _start(tmp_path)
+def _session_entry(trijoint, mechcal_cache_dir, folder):
+    """The session cache's entry of the Trijoint, copied to ``folder`` (a derivation the test needs not
+    pay for again)."""
+    from mechcal.mechanisms import symbolic
+
+    name = f"trijoint_900h_{symbolic.cache_key(trijoint)}.py"
+    return Path(shutil.copy2(mechcal_cache_dir / name, folder / name))
+
+
+@pytest.mark.slow
+def test_corrupt_cache_entry_is_regenerated(tmp_path, trijoint, mechcal_cache_dir):
+    _session_entry(trijoint, mechcal_cache_dir, tmp_path)
+    assert _start(tmp_path)["sympy"] is False           # the copied entry is this one's
     (entry,) = tmp_path.glob("*.py")
     entry.write_text("this is not python(")
     warm = _start(tmp_path)
@@ -58,10 +73,12 @@ def test_corrupt_cache_entry_is_regenerated(tmp_path):
     compile(entry.read_text(), str(entry), "exec")   # rewritten, valid again
 
 
-def test_assembly_mode_has_its_own_cache_entry(tmp_path, monkeypatch):
+@pytest.mark.slow
+def test_assembly_mode_has_its_own_cache_entry(tmp_path, monkeypatch, trijoint, mechcal_cache_dir):
     import mechcal
     from mechcal.mechanisms import symbolic
 
+    _session_entry(trijoint, mechcal_cache_dir, tmp_path)       # the default mode's entry
     monkeypatch.setenv("MECHCAL_CACHE_DIR", str(tmp_path))
     monkeypatch.setattr(symbolic.cache, "_loaded", {})
     plus = mechcal.load_mechanism("trijoint_900h")

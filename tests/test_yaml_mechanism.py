@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import uuid
@@ -347,8 +348,12 @@ print(json.dumps({"sympy": "sympy" in sys.modules, "V": V.tolist()}))
 """
 
 
-def test_warm_start_does_not_import_sympy(yaml_trijoint, mechcal_cache_dir):
-    # The fixture's entry is there (other tests of the session may have made others of this name).
+def test_warm_start_does_not_import_sympy(yaml_trijoint, mechcal_cache_dir, tmp_path):
+    # The fixture's entry is there (other tests of the session may have made others of this name);
+    # copied to a cache of this test's own (other pytest-xdist workers write to the session's).
+    for entry in mechcal_cache_dir.glob("trijoint_yaml_*.py"):
+        shutil.copy2(entry, tmp_path / entry.name)
+    mechcal_cache_dir = tmp_path
     before = sorted(p.name for p in mechcal_cache_dir.glob("trijoint_yaml_*.py"))
     assert before
     env = {**os.environ, "MECHCAL_CACHE_DIR": str(mechcal_cache_dir)}
