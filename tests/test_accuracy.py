@@ -78,6 +78,7 @@ def test_positioning_error_below_one_micron(trijoint, campaigns, dense_targets, 
     assert rms0 > 0.1
 
 
+@pytest.mark.slow
 def test_monte_carlo_standard_errors(trijoint, plate):
     """One machine, 400 noise draws: the scatter of the estimates is what std_error says.
 

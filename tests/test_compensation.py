@@ -80,6 +80,7 @@ def test_legendre_values_and_derivatives_match_numpy():
                            atol=1e-11)
 
 
+@pytest.mark.slow
 def test_extended_trijoint_jacobians_match_finite_differences(trijoint, plate, axes, travel):
     ext = ExtendedMechanism(axes.model, trijoint, build_terms(axes, 5, 5.0, travel))
     assert ext.parameter_names[10:] == (
@@ -148,6 +149,7 @@ def test_output_direction_terms_jacobians_and_forward(table):
     assert max(errors.values()) < 1e-8, errors
 
 
+@pytest.mark.slow
 def test_lateral_model_is_the_true_machine_with_guide_deviations(trijoint, plate, axes):
     """The base of the Trijoint's extended model against the simulator's true machine."""
     S = trijoint.inverse(trijoint.nominal, plate)

@@ -256,6 +256,7 @@ def test_calibrate_free_identifiable(ur10, ur10_poses, ur10_report):
     np.testing.assert_array_equal(auto.free, there.kept)
 
 
+@pytest.mark.slow
 @needs_wiring
 def test_pipeline_free_identifiable(tmp_path, ur10, ur10_poses):
     import yaml

@@ -280,6 +280,7 @@ def test_the_form_is_recorded_in_the_results(tmp_path, cli):
     assert loaded.attrs["orientation_form"] == "rpy"
 
 
+@pytest.mark.slow
 def test_design_candidates_take_the_forms(tmp_path, cli):
     """mechcal design observability: the same targets as rx ry rz and as roll pitch yaw say the same."""
     import shutil

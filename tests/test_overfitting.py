@@ -140,6 +140,7 @@ def frames_only_arm():
     return _nine_joint_arm(0.0, 20)
 
 
+@pytest.mark.slow
 def test_cross_validation_chooses_the_free_set(small_arm):
     m, cal, val = small_arm
     sigma = {"x": 0.5, "y": 0.5, "z": 0.5}

@@ -364,6 +364,7 @@ def _browser(*args, timeout=120):
                           timeout=timeout)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(_chromium() is None, reason="Chromium is not installed (apt-get install chromium; "
                                                 "the browser test then opens report.html)")
 def test_renders_in_chromium(run, page, tmp_path):
@@ -394,6 +395,7 @@ def test_renders_in_chromium(run, page, tmp_path):
     assert 0.03 < ink < 0.6, f"the screenshot is {ink:.0%} ink: blank or broken"
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(_chromium() is None, reason="Chromium is not installed (apt-get install chromium; "
                                                 "the browser test then opens report.html)")
 def test_subspace_page_fits_in_chromium(subspace_page, tmp_path):

@@ -286,6 +286,7 @@ def test_weighted_sum_ga_lies_on_the_nsga2_front(run, seed):
     assert gap <= 0.01, f"GA weighted sum {ga_ws:.6g} is {100 * gap:.3f}% above the front's {front_ws:.6g}"
 
 
+@pytest.mark.slow
 def test_same_seed_same_result_other_seeds_same_best(trijoint, data, gn, run):
     for optimizer in ("weighted_sum_ga", "nsga2"):
         a = run(optimizer=optimizer, seed=0, **FULL).subspace

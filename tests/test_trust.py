@@ -173,6 +173,7 @@ def test_units_off_by_1000_are_refused_with_the_cause(trijoint):
             mechcal.calibrate(trijoint, wrong, sigma=SIGMA)
 
 
+@pytest.mark.slow
 def test_wrong_assembly_mode_is_refused_with_the_cause(trijoint):
     other = mechcal.load_mechanism("trijoint_900h", assembly_mode=-1)
     data = mechcal.read_measurements(EXAMPLE / "calibration.csv", other)
@@ -192,6 +193,7 @@ def test_far_design_is_the_fits_to_correct():
     assert r.verdict.code == "explains" and r.success
 
 
+@pytest.mark.slow
 def test_cli_fit_that_fails_exits_2_and_writes_nothing_unless_asked(cli, tmp_path):
     d = copy_example(tmp_path / "work")
     replace_text(d / "pipeline.yaml", "sigma: {xV: 0.002, yV: 0.002}", "sigma: {xV: 0.00001, yV: 0.00001}")

@@ -154,6 +154,7 @@ def test_jacobians_match_central_differences(options, mixed):
         assert np.abs(J - N).max() <= 1e-7 * max(1.0, np.abs(J).max())
 
 
+@pytest.mark.slow
 def test_generated_code_matches_the_generic_sympy_derivation(tmp_path):
     """The closed-form derivatives agree with sympy's own differentiation of the same chain (the
     symbolic helper's :func:`derive`, evaluated by lambdify: its CSE would take minutes)."""
@@ -207,6 +208,7 @@ def test_inverse_kinematics_reaches_the_targets():
     np.testing.assert_allclose(mech.forward(mech.nominal, back), V, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_plugins_check_through_the_command_line(cli, tmp_path):
     res = cli("plugins", "--check", "urdf", "--design", ARM, "--option", "base=base_link",
               "--option", "tip=tool0", "--option", "markers=2", cwd=tmp_path)
@@ -219,6 +221,7 @@ def test_plugins_check_through_the_command_line(cli, tmp_path):
     assert res.returncode == 2 and "give the robot's URDF" in res.stdout + res.stderr
 
 
+@pytest.mark.slow
 def test_simulated_robot_end_to_end(tmp_path, cli):
     """simulate a URDF robot (random joint values within its limits), then calibrate it with a pipeline:
     the calibrated model predicts the simulated true machine (its truth file) at new poses to the noise."""
