@@ -9,6 +9,25 @@ import pytest
 from _cli_util import cli, cli_env, cli_runner  # noqa: F401  (fixtures of the command-line tests)
 from _results_util import compensated_results, example_results, serial_results, xy_table_results  # noqa: F401
 
+#: Modules whose parametrized tests are many cases of one claim (bad inputs, each refused with its
+#: one-line error): the quick subset (``-m "not slow"``) runs the first case of each such test.
+FIRST_CASE_QUICK = {"test_bad_input.py", "test_urdf_hostile.py", "test_subspace_cli.py", "test_study.py",
+                    "test_trust.py", "test_io_read.py", "test_yaml_mechanism.py", "test_options.py",
+                    "test_export.py", "test_command.py", "test_unmodelled.py", "test_urdf_export.py",
+                    "test_travel.py"}
+
+
+@pytest.hookimpl(tryfirst=True)         # before -m deselects
+def pytest_collection_modifyitems(items):
+    """Mark ``slow`` the cases of :data:`FIRST_CASE_QUICK` but the first of each parametrized test."""
+    seen = set()
+    for item in items:
+        if item.path.name in FIRST_CASE_QUICK and hasattr(item, "callspec"):
+            key = (item.path, getattr(item.cls, "__name__", None), item.originalname)
+            if key in seen:
+                item.add_marker(pytest.mark.slow)
+            seen.add(key)
+
 
 @pytest.fixture(scope="session", autouse=True)
 def single_blas_thread():

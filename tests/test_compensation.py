@@ -163,6 +163,7 @@ def test_lateral_model_is_the_true_machine_with_guide_deviations(trijoint, plate
     assert np.abs(V_model - V_true).max() < 1e-9
 
 
+@pytest.mark.slow
 def test_extended_model_identifies_the_true_drive_error(trijoint, plate, axes, travel):
     sim = mechcal.simulate(trijoint, plate, machine_seed=4, seed=1,
                            unmodelled=UnmodelledErrors(drive_error=1 * UM, drive_pitch=5.0))

@@ -26,6 +26,7 @@ output: {directory: results}
 """
 
 
+@pytest.mark.slow
 def test_mixed_calibration_of_simulated_files_whose_labels_restart_at_0(cli, tmp_path):
     sim = ["simulate", "-m", "planar_4rpr", "--targets", "random", "--encoder-noise", "1um"]
     for name, extra in (("tracker", ["--count", "20", "--seed", "1"]),

@@ -291,6 +291,7 @@ def test_after_compensation_errors_are_the_stages_own(unmodelled_run):
     assert np.sqrt(np.mean(view.errors.after**2)) == pytest.approx(o.validation["none"].rms, rel=1e-9)
 
 
+@pytest.mark.slow
 def test_compensation_figures(unmodelled_run):
     from mechcal.report import report_files
 

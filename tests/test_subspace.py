@@ -258,7 +258,7 @@ def test_bound_factor_and_bounds_override(problem, gn, run):
 
 
 # --------------------------------------------------------------------------- optimizers
-@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize("seed", [0, pytest.param(1, marks=pytest.mark.slow)])
 def test_nsga2_variants_are_mutually_non_dominated(run, problem, gn, seed):
     o = run(optimizer="nsga2", seed=seed, **FULL).subspace
     F = o.F["calibration"]
@@ -275,7 +275,7 @@ def test_nsga2_variants_are_mutually_non_dominated(run, problem, gn, seed):
     assert np.all(F <= sample.max(axis=0))
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("seed", [0, *(pytest.param(s, marks=pytest.mark.slow) for s in (1, 2))])
 def test_weighted_sum_ga_lies_on_the_nsga2_front(run, seed):
     ga = run(optimizer="weighted_sum_ga", seed=seed, **FULL).subspace
     ns = run(optimizer="nsga2", seed=seed, **FULL).subspace

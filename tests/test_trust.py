@@ -64,6 +64,7 @@ def test_unmodelled_example_warns(trijoint):
     assert 1.3 < r.sigma_hat < 1.7
 
 
+@pytest.mark.slow
 def test_sigma_far_too_small_fails(trijoint):
     data = mechcal.read_measurements(EXAMPLE / "calibration.csv", trijoint)
     with pytest.warns(FitWarning, match="FAILS"):
