@@ -177,6 +177,7 @@ def test_extended_model_identifies_the_true_drive_error(trijoint, plate, axes, t
     assert np.abs(r.residual).max() < 0.01 * UM
 
 
+@pytest.mark.slow
 def test_straightness_terms_converge_to_the_true_guides(trijoint, plate, axes, travel):
     sim = mechcal.simulate(trijoint, plate, machine_seed=4, seed=1, unmodelled=UnmodelledErrors(
         guide_bow=6 * UM, guide_wave=2 * UM, guide_wave_pitch=800.0))

@@ -321,6 +321,7 @@ def subspace_page(mechcal_cache_dir):
     return r, report_files(r, prep.mechanism, prep.run.data)
 
 
+@pytest.mark.slow
 def test_subspace_figure_and_table(subspace_page):
     r, files = subspace_page
     assert "figures/pareto.png" in files

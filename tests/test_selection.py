@@ -133,6 +133,7 @@ def test_deterministic_and_independent_of_the_candidates_order(trijoint):
         assert sorted(cands.pose[a.indices]) == sorted(cands.subset(perm).pose[c.indices])
 
 
+@pytest.mark.slow
 def test_self_calibration_selects_on_what_the_sensors_determine(plate):
     """The O54 encoder with xV, yV unmeasured: 6 of 11 combinations; chosen beats random on them."""
     mech = mechcal.load_mechanism("trijoint_900h", encoder="O54")

@@ -73,6 +73,7 @@ def test_sigma_far_too_small_fails(trijoint):
     assert "grossly inconsistent with the stated noise" in r.verdict.text()
 
 
+@pytest.mark.slow
 def test_too_few_poses_fail(trijoint):
     data = mechcal.read_measurements(EXAMPLE / "calibration.csv", trijoint).subset(np.arange(7))
     r = quiet(mechcal.calibrate, trijoint, data, sigma=SIGMA)
