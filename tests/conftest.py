@@ -12,6 +12,7 @@ from _results_util import compensated_results, example_results, serial_results, 
 #: Modules whose parametrized tests are many cases of one claim (bad inputs, each refused with its
 #: one-line error): the quick subset (``-m "not slow"``) runs the first case of each such test.
 FIRST_CASE_QUICK = {"test_bad_input.py", "test_urdf_hostile.py", "test_subspace_cli.py", "test_study.py",
+                    "test_subspace.py", "test_compiled.py",
                     "test_trust.py", "test_io_read.py", "test_yaml_mechanism.py", "test_options.py",
                     "test_export.py", "test_command.py", "test_unmodelled.py", "test_urdf_export.py",
                     "test_travel.py"}

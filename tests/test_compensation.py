@@ -258,6 +258,7 @@ def _compensate(trijoint, sim, r, validation=None, **kw):
                               extended={"drive_pitch": 5.0}, **kw).stages["compensation"]
 
 
+@pytest.mark.slow          # a whole compensation study; the quick subset keeps the method tests
 def test_compensation_helps_on_a_machine_with_unmodelled_errors(trijoint, unmodelled):
     sim, r, val = unmodelled
     o = _compensate(trijoint, sim, r, validation=val)

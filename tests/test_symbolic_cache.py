@@ -28,6 +28,7 @@ def _start(cache):
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.slow          # two fresh interpreters, one generating code
 def test_cold_then_warm_start(tmp_path):
     cold = _start(tmp_path)
     files = sorted(p.name for p in tmp_path.glob("*.py"))
