@@ -24,8 +24,9 @@ command to the next.  A command whose environment changes what an interpreter
 reads at start-up (``PYTHON*`` but PYTHONPATH, locale, BLAS and Dask settings,
 ...) or that asks for ``fresh=True`` is run by ``execve`` of a new interpreter
 instead, from the same supervisor (same deadline and measurements).
-Tests of start-up itself (what a command imports, how long it takes, Ctrl-C by
-a real signal) use ``subprocess`` directly.  Forks share the server's string
+Tests of start-up itself (what a command imports, how long it takes) use
+``subprocess`` directly.  Every command gets SIGINT as an interactive shell
+gives it (Ctrl-C interrupts), whatever the test session inherited.  Forks share the server's string
 hash seed: a test that two commands give the same bytes runs one of them with
 ``fresh=True`` (a set's order in one process must not make them agree).
 """
@@ -199,6 +200,9 @@ def _worker(req, base_path):
         os.close(new)
     os.chdir(req["cwd"])
     env = req["env"]
+    # Ctrl-C as a terminal delivers it, whatever the test session inherited: a session started in the
+    # background (nohup, `cmd &` in a script) ignores SIGINT, and so would every command it runs.
+    signal.signal(signal.SIGINT, signal.SIG_DFL if req["exec"] else signal.default_int_handler)
     if req["exec"]:
         for sig in (signal.SIGPIPE, signal.SIGXFSZ):       # as subprocess does (restore_signals)
             signal.signal(sig, signal.SIG_DFL)

@@ -131,7 +131,8 @@ def test_a_wrong_held_value_still_gives_the_best_fit_with_it_held():
     Y = P @ R_true.T + [100.0, -50.0, 20.0]
     values = np.array([0.0, 0.0, 70.0, 0.0, 0.0, 0.0])          # base_z held 50 mm off
     fixed = np.array([False, False, True, False, False, False])
-    R, p = _base_with_held(P, Y, (values, fixed), None)
+    x = _base_with_held(P, Y, (values, fixed), None)
+    R, p = rotation_zyx(*x[3:]), x[:3]
     assert p[2] == 70.0
 
     def cost(x):
@@ -202,3 +203,21 @@ def test_a_far_start_fails_without_step_control_converges_with_it(far_arm):
         r = mechcal.calibrate(m, data, free="identifiable", sigma={"x": 0.5, "y": 0.5, "z": 0.5},
                               initial="design")
     assert r.success
+
+
+def test_a_held_angle_beside_a_pitch_beyond_a_right_angle_keeps_its_rotation():
+    """Yaw held, the base turned so that the fitted pitch passes π/2: the estimate keeps the fitted
+    angles themselves (a decomposition of their matrix is another triple, inconsistent with the held
+    yaw)."""
+    m = _arm()
+    rng = np.random.default_rng(3)
+    names = list(m.parameter_names)
+    truth = _moved(m, rng)
+    ix = {n: names.index(n) for n in ("base_rz", "base_ry", "base_rx")}
+    truth[ix["base_rz"]], truth[ix["base_ry"]], truth[ix["base_rx"]] = m.nominal[ix["base_rz"]], 2.0, 0.4
+    S = rng.uniform(-np.pi, np.pi, (30, 6))
+    free = np.ones(len(names), bool)
+    free[ix["base_rz"]] = False
+    V = m.forward(truth, S)
+    estimate = estimate_frames(m, m.nominal, S, V, free)
+    np.testing.assert_allclose(m.forward(estimate.d, S), V, atol=1e-6)     # the same machine

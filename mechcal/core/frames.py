@@ -220,11 +220,14 @@ def estimate_frames(mechanism, d, S, V, free=None) -> FrameEstimate:
     Rb = rpy_to_matrix(*(d[base[3:]] * ang)[::-1])      # (rz, ry, rx): the rpy reversed
     pb = d[base[:3]].copy()
     held_base = (np.concatenate([pb, d[base[3:]] * ang]), ~base_free) if not base_free.all() else None
-    for it in range(FRAME_ITERATIONS):
+    base_values = None          # with some held: the fitted (x, y, z, rz, ry, rx), m and rad
+    for _ in range(FRAME_ITERATIONS):
         Q = Og + np.einsum("nkij,kj->nki", R, t)
-        if fit_base:
-            Rb, pb = kabsch(Q[ok], Y[ok]) if held_base is None else \
-                _base_with_held(Q[ok], Y[ok], held_base, None if it == 0 else (Rb, pb))
+        if fit_base and held_base is None:
+            Rb, pb = kabsch(Q[ok], Y[ok])
+        elif fit_base:
+            base_values = _base_with_held(Q[ok], Y[ok], held_base, base_values)
+            Rb, pb = rpy_to_matrix(*base_values[3:][::-1]), base_values[:3]
         Z = np.einsum("ji,nkj->nki", Rb, Y - pb) - Og            # R_bᵀ (y - p_b) - o
         t_new = t.copy()
         for k, fit in enumerate(fit_point):
@@ -237,7 +240,10 @@ def estimate_frames(mechanism, d, S, V, free=None) -> FrameEstimate:
     out = d.copy()
     estimated = []
     if fit_base:
-        values = np.concatenate([pb, np.array(matrix_to_rpy(Rb)[::-1]) / ang])
+        # With angles held, the fitted angles themselves: a decomposition of the matrix would take
+        # another of the equivalent angle triples (pitch within ±π/2), inconsistent with the held ones.
+        values = np.concatenate([pb, np.array(matrix_to_rpy(Rb)[::-1]) / ang]) if base_values is None \
+            else np.concatenate([base_values[:3], base_values[3:] / ang])
         out[base] = np.where(base_free, values, d[base])       # (held ones are unchanged anyway)
         estimated += [n for n, f in zip(frames.base, base_free) if f]
     for k, (pi, _) in enumerate(pts):
@@ -261,21 +267,27 @@ def _point(R, Z, t, free):
 
 
 def _base_with_held(P, Y, held, previous):
-    """``(R, p)`` of ``T = Trans(x, y, z) Rz Ry Rx`` minimising ``Σ |R P_i + p - Y_i|²`` over its free
-    values, the others held at ``held = (values (6,) in m/rad order x y z rz ry rx, mask of the held)``.
+    """``(x, y, z, rz, ry, rx)`` (lengths, rad) of ``T = Trans(x, y, z) Rz Ry Rx`` minimising
+    ``Σ |R P_i + p - Y_i|²`` over its free values, the others held at ``held = (values (6,) in that
+    order, mask of the held)``.
 
     Started from the Kabsch fit with the held values reset (or ``previous``,
-    the alternation's last base): a local fit over at most six values.
+    the alternation's last values): a local fit over at most six values.
     """
     from scipy.optimize import least_squares
 
     values, fixed = held
     if previous is None:
         Rk, pk = kabsch(P, Y)
-        x0 = np.concatenate([pk, matrix_to_rpy(Rk)[::-1]])
+        # Of the rotation's two angle triples, the one whose held angles lie nearest the held values
+        # (resetting them in the other would start the fit a half-turn away).
+        rz, ry, rx = matrix_to_rpy(Rk)[::-1]
+        triples = np.array([[rz, ry, rx], [rz + np.pi, np.pi - ry, rx + np.pi]])
+        off = np.angle(np.exp(1j * (triples - values[3:])))[:, fixed[3:]]
+        best = triples[int(np.argmin(np.abs(off).sum(axis=1)))] if off.size else triples[0]
+        x0 = np.where(fixed, values, np.concatenate([pk, best]))
     else:
-        x0 = np.concatenate([previous[1], matrix_to_rpy(previous[0])[::-1]])
-    x0 = np.where(fixed, values, x0)
+        x0 = previous
 
     def residual(x):
         full = np.where(fixed, values, 0.0)
@@ -286,7 +298,7 @@ def _base_with_held(P, Y, held, previous):
                       xtol=1e-12, ftol=1e-12).x
     full = values.copy()
     full[~fixed] = x
-    return rpy_to_matrix(*full[3:][::-1]), full[:3]
+    return full
 
 
 def _tool_rotation(mechanism, frames, out, S, V, Rb, R, free, at, ang, skipped) -> list:

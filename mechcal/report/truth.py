@@ -170,7 +170,9 @@ def equivalent_truth(result, truth: Truth, mechanism, calibration) -> Truth:
                                                                        [~held]), d0=start)
     except (UserError, ValueError, ArithmeticError, np.linalg.LinAlgError):
         return truth
-    if not fit.status.converged:
+    # Equivalent only where the free parameters reproduce the true machine (held ones the data could
+    # have determined, fixed by the user, leave a misfit: then the truth is compared as it is).
+    if not fit.status.converged or np.abs(fit.residual).max() > 1e-9 * max(1.0, float(np.abs(V).max())):
         return truth
     moved = int(np.sum(d_true[held] != result.d[held]))
     note = (f"true values of the free parameters re-expressed for the {moved} held one(s) the truth "

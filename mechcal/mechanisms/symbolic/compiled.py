@@ -47,7 +47,7 @@ def numba_available() -> bool:
     """Whether numba imports (the optional extra ``mechcal[fast]``)."""
     try:
         import numba  # noqa: F401
-    except ImportError:
+    except Exception:          # not installed, or broken (an llvmlite that does not load): numpy then
         return False
     return True
 
