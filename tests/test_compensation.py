@@ -271,6 +271,7 @@ def test_compensation_helps_on_a_machine_with_unmodelled_errors(trijoint, unmode
     assert np.abs(o.extended_mechanism.forward(o.extended.d, S) - T).max() < 1e-9
 
 
+@pytest.mark.slow          # three compensations with their cross-validation (15 s)
 def test_validation_data_never_change_a_choice(trijoint, plate, unmodelled):
     sim, r, val = unmodelled
     other = _grid_data(trijoint, 3, ERRORS, shape=(7, 9), noise=0.002, noise_seed=8)
@@ -284,6 +285,7 @@ def test_validation_data_never_change_a_choice(trijoint, plate, unmodelled):
     assert runs[0].validation["none"].max != runs[1].validation["none"].max and not runs[2].validation
 
 
+@pytest.mark.slow          # a compensation with its cross-validation per seed (8 s each)
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_on_model_consistent_data_auto_keeps_the_plain_model(trijoint, plate, seed):
     sim, r = _machine(trijoint, plate, seed, None)

@@ -178,10 +178,29 @@ def derive(mech):
     return out
 
 
-def _cse_function(fname, head, outputs, pr, args="d, S, V"):
-    """:func:`emit_function` with the intermediates from sympy's CSE over all outputs."""
-    import sympy as sp
+def _cse(flat, prepared):
+    """``sympy.cse(flat, optimizations="basic")``, each expression's preprocessing done once.
 
+    The preprocessing (``factor_terms``) is most of the time of a CSE, and the same
+    expressions go through several functions (``f`` through five): ``prepared`` keeps
+    what was done, by expression, across the calls of one :func:`generate_source`.
+    """
+    import sympy as sp
+    from sympy.simplify.cse_main import basic_optimizations, postprocess_for_cse, preprocess_for_cse
+
+    pre = []
+    for e in flat:
+        if e not in prepared:
+            prepared[e] = preprocess_for_cse(e, basic_optimizations)
+        pre.append(prepared[e])
+    replacements, reduced = sp.cse(pre, symbols=sp.numbered_symbols("_c"), order="none",
+                                   optimizations=None)
+    return ([(sym, postprocess_for_cse(e, basic_optimizations)) for sym, e in replacements],
+            [postprocess_for_cse(e, basic_optimizations) for e in reduced])
+
+
+def _cse_function(fname, head, outputs, pr, prepared, args="d, S, V"):
+    """:func:`emit_function` with the intermediates from sympy's CSE over all outputs."""
     flat, where = [], []
     for k, (_, mat, _) in enumerate(outputs):
         for i in range(mat.shape[0]):
@@ -189,8 +208,7 @@ def _cse_function(fname, head, outputs, pr, args="d, S, V"):
                 if mat[i, j] != 0:
                     flat.append(mat[i, j])
                     where.append((k, i, j))
-    replacements, reduced = sp.cse(flat, symbols=sp.numbered_symbols("_c"), order="none",
-                                   optimizations="basic")
+    replacements, reduced = _cse(flat, prepared)
     entries = [[] for _ in outputs]
     for (k, i, j), e in zip(where, reduced):
         idx = (i,) if len(outputs[k][2]) == 1 else (i, j)
@@ -220,25 +238,27 @@ def generate_source(mech) -> str:
     m = ex["f"].shape[0]
     p, q, r = len(d), len(v), len(s)
     pr = printer()
+    prepared = {}
     lines = module_header(f"symbolic helper, {mech.name!r}", _is_explicit(ex["dv"], m, q))
     head = unpack_lines(d, s, v)
-    lines += _cse_function("f", head, [("f", ex["f"], (m,))], pr)
+    lines += _cse_function("f", head, [("f", ex["f"], (m,))], pr, prepared)
     dd_outputs = [("f", ex["f"], (m,)), ("J", ex["dd"], (m, p))]
     if "domain" in ex:
         dd_outputs.append(("dom", sp.Matrix([e for e, _, _ in ex["domain"]]), (len(ex["domain"]),)))
-    lines += _cse_function("f_dd", head, dd_outputs, pr)
-    lines += _cse_function("f_dv", head, [("f", ex["f"], (m,)), ("J", ex["dv"], (m, q))], pr)
-    lines += _cse_function("f_ds", head, [("f", ex["f"], (m,)), ("J", ex["ds"], (m, r))], pr)
+    lines += _cse_function("f_dd", head, dd_outputs, pr, prepared)
+    lines += _cse_function("f_dv", head, [("f", ex["f"], (m,)), ("J", ex["dv"], (m, q))], pr, prepared)
+    lines += _cse_function("f_ds", head, [("f", ex["f"], (m,)), ("J", ex["ds"], (m, r))], pr, prepared)
     lines += _cse_function("jacobians", head, [("f", ex["f"], (m,)), ("Jd", ex["dd"], (m, p)),
-                                               ("Jv", ex["dv"], (m, q)), ("Js", ex["ds"], (m, r))], pr)
+                                               ("Jv", ex["dv"], (m, q)), ("Js", ex["ds"], (m, r))],
+                           pr, prepared)
     if "forward" in ex:
-        lines += _cse_function("forward", unpack_lines(d, s, {}), [("V", ex["forward"], (q,))], pr,
+        lines += _cse_function("forward", unpack_lines(d, s, {}), [("V", ex["forward"], (q,))], pr, prepared,
                                args="d, S")
     if "domain" in ex:
         exprs = sp.Matrix([e for e, _, _ in ex["domain"]])
         low = [float(lo) for _, lo, _ in ex["domain"]]
         high = [float(hi) for _, _, hi in ex["domain"]]
-        lines += _cse_function("_domain_values", head, [("values", exprs, (len(low),))], pr)
+        lines += _cse_function("_domain_values", head, [("values", exprs, (len(low),))], pr, prepared)
         lines += [f"DOMAIN_LOW = numpy.array([{_floats(low)}])",
                   f"DOMAIN_HIGH = numpy.array([{_floats(high)}])",
                   "def domain(d, S, V):",
