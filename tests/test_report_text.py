@@ -338,7 +338,8 @@ def _stand_in(mechanism, names, kinds):
     n = 3
     return SimpleNamespace(mechanism=mechanism, constraint_names=names, constraint_kinds=kinds,
                            validation=None, outputs=None, residual=np.zeros((n, len(names))),
-                           pose=np.arange(n), residual_rms=np.zeros(1), residual_max=np.zeros(1), stages={})
+                           pose=np.arange(n), residual_rms=np.zeros(1), residual_max=np.zeros(1), stages={},
+                           provenance={}, design=None)
 
 
 def test_implicit_channels_have_no_distance():

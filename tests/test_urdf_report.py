@@ -192,3 +192,36 @@ def test_the_truth_is_compared_as_the_machine_the_data_can_tell_apart():
     # the equivalent machine is the true one: the same outputs at the calibration inputs
     np.testing.assert_allclose(mech.forward(equivalent.d_true, data.S), mech.forward(d_true, data.S),
                                atol=1e-12)
+
+
+def test_the_truth_is_re_expressed_once_for_both_reports(tmp_path, monkeypatch):
+    """The re-expression is a calibration of its own: done once (in the evidence), and the text
+    report printed and the one inside the HTML page compare with the same equivalent machine."""
+    import html as htmllib
+
+    import yaml
+
+    import mechcal
+    import mechcal.report.evidence as evidence
+    from mechcal.io.measurements import write_measurements_csv
+    from mechcal.report.html import report_files
+    from mechcal.report.text import format_report
+
+    mech = mechcal.load_mechanism("serial_mdh")
+    Q = np.random.default_rng(3).uniform(-1.2, 1.2, (60, 6))
+    sim = mechcal.simulate(mech, None, inputs=Q, noise=0.005, machine_seed=4, seed=5)
+    write_measurements_csv(tmp_path / "cal.csv", mech, sim.data)
+    (tmp_path / "cal.truth.yaml").write_text(yaml.safe_dump({k: v for k, v in sim.truth.items()
+                                                             if k in ("mechanism", "d_true")}))
+    data = mechcal.read_measurements(str(tmp_path / "cal.csv"), mech)
+    result = mechcal.calibrate(mech, data, free="identifiable")
+    calls = []
+    original = evidence.read_truth
+    monkeypatch.setattr(evidence, "read_truth", lambda *a: calls.append(1) or original(*a))
+    ev = evidence.collect(result, mech, {"calibration": data})
+    assert ev.truth is not None and ev.truth.equivalent, "the test needs a truth to re-express"
+    text = format_report(result, mechanism=mech, data={"calibration": data}, evidence=ev)
+    page = report_files(result, mech, {"calibration": data}, evidence=ev)["report.html"].decode()
+    assert len(calls) == 1
+    table = text[text.index("Identified vs true"):].split("\n\n")[0]
+    assert "re-expressed" in text and table in htmllib.unescape(page)

@@ -21,6 +21,7 @@ from ..core.units import factor
 from ..errors import UserError
 from ..plugins import registry
 from ..stages.calibration.report_errors import Outputs, SetErrors
+from .truth import Truth, read_truth
 
 #: Above this many poses the errors at the design values are not recomputed (the
 #: table then shows the first iteration's RMS and max over every channel).
@@ -83,6 +84,9 @@ class Evidence:
         (None where the mechanism is not known).
     groups : dict or None
         The mechanism's ``parameter_groups()`` (the parameter table's groups), or None.
+    truth : Truth or None
+        The calibration data's truth (simulated data), re-expressed where the fit held parameters
+        the truth moves (:func:`~mechcal.report.truth.read_truth`): read once for every report.
     """
 
     sets: tuple
@@ -91,6 +95,7 @@ class Evidence:
     notes: tuple = field(default=())
     outputs: Outputs | None = None
     groups: dict | None = None
+    truth: Truth | None = None
 
     def get(self, role: str):
         return next((s for s in self.sets if s.role == role), None)
@@ -184,7 +189,19 @@ def collect(result, mechanism=None, data=None) -> Evidence:
         pair = [names.index(n) for n in sets[0].position_names[:2] if n in names]
         vector = tuple(pair) if len(pair) == 2 else ()
     groups = mechanism.parameter_groups() if isinstance(mechanism, Capabilities) else None
-    return Evidence(tuple(sets), columns, vector, tuple(notes), outputs, groups)
+    truth = read_truth(result, mechanism or mechanism_of(result), data.get("calibration"))
+    return Evidence(tuple(sets), columns, vector, tuple(notes), outputs, groups, truth)
+
+
+def mechanism_of(result):
+    """The result's mechanism rebuilt from its design (for the invariants of the truth), or None."""
+    if result.design is None:
+        return None
+    info = registry().mechanisms.get(result.mechanism)
+    try:
+        return info.cls(result.design) if info is not None else None
+    except Exception:  # noqa: BLE001 - without it the truth's invariants are just not compared
+        return None
 
 
 def _points(mechanism, out_names) -> tuple:

@@ -16,7 +16,7 @@ from .._version import __version__
 from ..plugins import registry
 from ..stages.calibration import report as cal
 from . import figures
-from .evidence import collect
+from .evidence import collect, mechanism_of
 from .html_parts import (
     condition_section,
     error_tables,
@@ -28,8 +28,7 @@ from .html_parts import (
     summary_table,
     verdict_box,
 )
-from .text import _calibration_data, _mechanism_of, format_report, report_time
-from .truth import read_truth
+from .text import format_report, report_time
 
 STYLE = """
 body{font-family:system-ui,-apple-system,"Segoe UI",Helvetica,Arial,sans-serif;margin:0 auto;max-width:1060px;
@@ -121,8 +120,8 @@ def report_files(result, mechanism=None, data=None, correlation_threshold: float
         Correlations above it are listed (the pipeline's ``report.correlation_threshold``).
     """
     ev = evidence if evidence is not None else collect(result, mechanism, data)
-    mech = mechanism or _mechanism_of(result)
-    truth = read_truth(result, mech, _calibration_data(data))
+    mech = mechanism or mechanism_of(result)
+    truth = ev.truth
     pngs, shown, notes = _render(result, ev)
     figs = dict(shown)
 

@@ -15,8 +15,8 @@ from ..plugins import registry
 from ..stages.calibration import report as calibration_report
 from ..stages.calibration.report_errors import rms_max
 from ..stages.table import Column, Table, number, quantity, text_lines
-from .evidence import collect
-from .truth import read_truth, truth_table
+from .evidence import collect, mechanism_of
+from .truth import truth_table
 
 
 def report_time(now: datetime | None = None) -> str:
@@ -36,10 +36,9 @@ def report_items(result, correlation_threshold: float = 0.9, *, mechanism=None, 
     straight = straightness_table(result, ev)
     if straight is not None and any(s.straightness is not None for s in ev.sets):
         out += ["", straight]
-    mech = mechanism or _mechanism_of(result)
-    truth = read_truth(result, mech, _calibration_data(data))
-    if truth is not None:
-        out += ["", truth_table(result, truth, mech)]
+    mech = mechanism or mechanism_of(result)
+    if ev.truth is not None:
+        out += ["", truth_table(result, ev.truth, mech)]
     stages = registry().by_kind["stage"]
     for name, outcome in result.stages.items():
         out.extend(stages[name].cls.report_section(outcome, result))
@@ -68,21 +67,6 @@ def format_report(result, correlation_threshold: float = 0.9, *, mechanism=None,
     return "\n".join(text_lines(report_items(result, correlation_threshold, mechanism=mechanism, data=data,
                                              evidence=evidence, now=now)))
 
-
-def _calibration_data(data):
-    """The calibration data of ``data`` (by role, or the calibration data alone), or None."""
-    return data.get("calibration") if isinstance(data, dict) else data
-
-
-def _mechanism_of(result):
-    """The result's mechanism rebuilt from its design (for the invariants of the truth), or None."""
-    if result.design is None:
-        return None
-    info = registry().mechanisms.get(result.mechanism)
-    try:
-        return info.cls(result.design) if info is not None else None
-    except Exception:  # noqa: BLE001 - without it the truth's invariants are just not compared
-        return None
 
 
 def straightness_table(result, ev) -> Table | None:
