@@ -106,13 +106,14 @@ def test_gross_error_still_refused(trijoint, data):
 
 @pytest.mark.parametrize("sigma", [None, {"xV": 0.002, "yV": 0.002}])
 def test_accuracy_from_the_last_linearisation(monkeypatch, trijoint, data, sigma):
-    """The verdict's accuracy evaluates no df/dd again (with sigma, whose whitening has df/dv too,
-    nothing at all), and equals the full evaluation."""
+    """The verdict's accuracy evaluates no pose again (df/dd from the last linearisation; df/dv from
+    the whitening with sigma, the identity of an explicit mechanism without), and equals the full
+    evaluation."""
     calls = _spy(monkeypatch, type(trijoint), "derivatives")
     poses = _spy(monkeypatch, type(trijoint), "evaluate_poses")
     r = mechcal.calibrate(trijoint, data, sigma=sigma)
     assert calls == []
-    assert len(poses) == (0 if sigma else 1)
+    assert poses == []
     assert r.accuracy is not None
     full = accuracy.predicted_accuracy(trijoint, r.d, data.S, data.V, r.covariance, r.free)
     assert len(calls) == 1                 # the independent path does evaluate them

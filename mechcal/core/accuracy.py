@@ -115,15 +115,19 @@ def predicted_accuracy(mechanism, d, S, V, covariance, free, null_directions=Non
         ``G_j C G_jᵀ`` is then ``tr(C M)``, with no pose evaluated again.
     df_dd, df_dv : ndarray (n, m, p), (n, m, q), optional
         ``∂f/∂d`` and ``∂f/∂v`` at ``d`` of every pose (``n <= MAX_POSES``), where the caller has them
-        (the solve's last linearisation): no pose is evaluated again (only ``∂f/∂v`` without ``df_dv``).
+        (the solve's last linearisation): no pose is evaluated again (an implicit mechanism's ``∂f/∂v``
+        without ``df_dv``; an explicit one's is the identity).
     """
     if not any(k == "length" for k in mechanism.output_kinds) or S.shape[0] == 0:
         return None
     C = covariance[np.ix_(free, free)]
     if normal is None and df_dd is not None and df_dd.shape[0] == S.shape[0] <= MAX_POSES:
-        Jv = mechanism.evaluate_poses(d, S, V)[2] if df_dv is None else df_dv
         lengths = [j for j, k in enumerate(mechanism.output_kinds) if k == "length"]
-        G = sensitivities(df_dd[:, :, free], Jv)[:, lengths]
+        if df_dv is None and mechanism.explicit:          # f = v - g(d, s): ∂f/∂v = I, G = -∂f/∂d
+            G = -df_dd[:, lengths][:, :, free]
+        else:
+            Jv = mechanism.evaluate_poses(d, S, V)[2] if df_dv is None else df_dv
+            G = sensitivities(df_dd[:, :, free], Jv)[:, lengths]
         M = np.einsum("nip,niq->pq", G, G) / S.shape[0]
     elif normal is None:
         rows = np.unique(np.linspace(0, S.shape[0] - 1, min(S.shape[0], MAX_POSES)).astype(int))
