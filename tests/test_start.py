@@ -15,7 +15,7 @@ from mechcal.core.frames import (
     estimate_frames,
     kabsch,
 )
-from mechcal.core.rotations import matrix_to_rpy, rotvec_to_matrix, rpy_to_matrix
+from mechcal.core.rotations import frame_jacobian, matrix_to_rpy, rotvec_to_matrix, rpy_to_matrix
 
 
 def rotation_zyx(rz, ry, rx):
@@ -97,6 +97,20 @@ def test_the_closed_form_recovers_moved_frames_exactly(measure):
     # Missing cells leave their point out at that pose.
     V[3, 0] = np.nan
     np.testing.assert_allclose(estimate_frames(m, m.nominal, S, V).d, truth, atol=1e-8)
+
+
+@pytest.mark.parametrize("angles", [(0.3, -0.4, 1.1), (2.9, 1.55, -2.0), (0.0, 0.0, 0.0)])
+def test_the_frame_fits_jacobian_matches_central_differences(angles):
+    """The held-angle base fit's analytic Jacobian of ``R P_i + p`` against central differences."""
+    P = np.random.default_rng(1).normal(0.0, 300.0, (7, 3))
+
+    def points(x):
+        return (P @ rpy_to_matrix(*x[3:][::-1]).T + x[:3]).ravel()
+
+    x = np.array([10.0, -20.0, 30.0, *angles])
+    h = 1e-6
+    fd = np.column_stack([(points(x + h * e) - points(x - h * e)) / (2 * h) for e in np.eye(6)])
+    np.testing.assert_allclose(frame_jacobian(P, x[3:]), fd, rtol=0, atol=1e-6)
 
 
 @pytest.mark.parametrize("held", [("base_z",), ("base_x", "base_rx"), ("base_rz", "tool_y"),

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .rotations import matrix_to_rpy, rotvec_to_matrix, rpy_to_matrix
+from .rotations import frame_jacobian, matrix_to_rpy, rotvec_to_matrix, rpy_to_matrix
 
 #: The only base-frame convention so far: translation, then rotations about z, y and x.
 CONVENTIONS = ("Trans·Rz·Ry·Rx",)
@@ -294,8 +294,15 @@ def _base_with_held(P, Y, held, previous):
         full[~fixed] = x
         return (P @ rpy_to_matrix(*full[3:][::-1]).T + full[:3] - Y).ravel()
 
-    x = least_squares(residual, x0[~fixed], method="lm" if P.size >= (~fixed).sum() else "trf",
-                      xtol=1e-12, ftol=1e-12).x
+    def jacobian(x):
+        """Analytic: ``∂(R P_i + p)/∂p = I``, ``∂/∂angle = (∂R/∂angle) P_i`` (finite differences would
+        be most of a serial arm's calibration time here)."""
+        full = np.where(fixed, values, 0.0)
+        full[~fixed] = x
+        return frame_jacobian(P, full[3:])[:, ~fixed]
+
+    x = least_squares(residual, x0[~fixed], jac=jacobian,
+                      method="lm" if P.size >= (~fixed).sum() else "trf", xtol=1e-12, ftol=1e-12).x
     full = values.copy()
     full[~fixed] = x
     return full

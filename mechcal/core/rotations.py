@@ -88,14 +88,13 @@ def rotvec_to_matrix(rx, ry, rz) -> np.ndarray:
 
 def rpy_to_matrix(roll, pitch, yaw) -> np.ndarray:
     """``Rz(yaw) Ry(pitch) Rx(roll)`` as matrices ``(..., 3, 3)``, multiplied out (an independent route)."""
-    def axis(k, a):
-        a = np.asarray(a, float)
-        c, s, o, z = np.cos(a), np.sin(a), np.ones_like(a), np.zeros_like(a)
-        m = {0: [[o, z, z], [z, c, -s], [z, s, c]], 1: [[c, z, s], [z, o, z], [-s, z, c]],
-             2: [[c, -s, z], [s, c, z], [z, z, o]]}[k]
-        return np.stack([np.stack(r, axis=-1) for r in m], axis=-2)
-
-    return axis(2, yaw) @ axis(1, pitch) @ axis(0, roll)
+    r, p, y = np.broadcast_arrays(*(np.asarray(a, float) for a in (roll, pitch, yaw)))
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    R = np.empty(r.shape + (3, 3))
+    R[..., 0, 0], R[..., 0, 1], R[..., 0, 2] = cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr
+    R[..., 1, 0], R[..., 1, 1], R[..., 1, 2] = sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr
+    R[..., 2, 0], R[..., 2, 1], R[..., 2, 2] = -sp, cp * sr, cp * cr
+    return R
 
 
 def matrix_to_rpy(R) -> tuple:
@@ -117,3 +116,25 @@ def axis_angle_matrix(axis, angle) -> np.ndarray:
     c, s = np.cos(angle), np.sin(angle)
     K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
     return c * np.eye(3) + s * K + (1 - c) * np.outer(a, a)
+
+
+def frame_jacobian(P, angles) -> np.ndarray:
+    """``∂(R P_i + p)/∂(x, y, z, rz, ry, rx)`` of ``R = Rz Ry Rx``, flattened as ``(3n, 6)`` (row ``3i + k``:
+    coordinate ``k`` of point ``i``)."""
+    rz, ry, rx = (float(a) for a in angles)
+    Z, Y, X = rpy_to_matrix(0.0, 0.0, rz), rpy_to_matrix(0.0, ry, 0.0), rpy_to_matrix(rx, 0.0, 0.0)
+    # The derivative of a rotation about axis k by a is its matrix times [e_k]x.
+    dZ, dY, dX = (R @ _cross(k) for R, k in ((Z, 2), (Y, 1), (X, 0)))
+    n = P.shape[0]
+    J = np.empty((n, 3, 6))
+    J[:, :, :3] = np.eye(3)
+    for j, dR in enumerate((dZ @ Y @ X, Z @ dY @ X, Z @ Y @ dX)):
+        J[:, :, 3 + j] = P @ dR.T
+    return J.reshape(3 * n, 6)
+
+
+def _cross(k) -> np.ndarray:
+    """``[e_k]x``: the cross-product matrix of the unit vector of axis ``k``."""
+    e = np.zeros(3)
+    e[k] = 1.0
+    return np.array([[0.0, -e[2], e[1]], [e[2], 0.0, -e[0]], [-e[1], e[0], 0.0]])
