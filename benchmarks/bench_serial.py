@@ -141,8 +141,15 @@ def main(argv=None):
 
     # 4. speed --------------------------------------------------------------------
     d0 = mech.nominal.copy()
+    # scipy on the free set mechcal's `free="identifiable"` chooses (the set of step 1, checked)
+    chosen = np.asarray(mechcal.calibrate(mech, cal, free="identifiable").free, bool)
+    if not np.array_equal(chosen, free):
+        print(f"  note: free='identifiable' chose {int(chosen.sum())} parameters, not the "
+              f"{int(free.sum())} of step 1: scipy runs on mechcal's choice")
+        free = chosen
     methods = {
         "mechcal.calibrate": lambda: mechcal.calibrate(mech, cal, free=rep.kept_names),
+        "mechcal, free='identifiable'": lambda: mechcal.calibrate(mech, cal, free="identifiable"),
         "scipy lm, finite differences": lambda: run_scipy(mech, cal, free, d0, "2-point"),
         "scipy lm, analytic Jacobian": lambda: run_scipy(mech, cal, free, d0, "analytic"),
         "scipy lm, hand-written model": lambda: run_scipy(mech, cal, free, d0, "analytic", model=model),
@@ -165,7 +172,7 @@ def main(argv=None):
     base = np.median(times["mechcal.calibrate"])
     for k in keys:
         out = outputs[k]
-        if k == "mechcal.calibrate":
+        if k.startswith("mechcal"):
             d_k, evals = out.d, f"{out.nfev}"
         else:
             d_k, _, calls = out
@@ -175,6 +182,12 @@ def main(argv=None):
               f"{med / base:10.2f}x")
     print("  (evals: mechcal: linearisations, each f and df/dd on all poses; scipy: calls of the "
           "residuals (finite differences), or fJ: evaluations of f and df/dd together, jac reusing fun's)")
+    ours = np.array(times["mechcal, free='identifiable'"])
+    theirs = np.array(times["scipy lm, hand-written model"])
+    ratio, paired = np.median(ours) / np.median(theirs), np.median(ours / theirs)
+    verdict = "meets" if ratio <= 0.5 else "MISSES"
+    print(f"HEADLINE: mechcal.calibrate(free='identifiable') / scipy lm on the hand-written model = "
+          f"{ratio:.2f} (paired {paired:.2f}; target <= 0.5): {verdict} the target")
 
 
 if __name__ == "__main__":
