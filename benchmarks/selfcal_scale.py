@@ -11,15 +11,19 @@ Memory: every job runs in a fresh subprocess and reports
 * ``mechcal-fixed``: the same with the 12 gauge parameters fixed at nominal;
 * ``scipy``: the same data, ``scipy.optimize.least_squares`` (method 'trf',
   ``x_scale='jac'``, analytic sparse Jacobian as a CSR matrix, ``tr_solver='lsmr'``)
-  on the stacked problem: 37 free parameters (the same 12 fixed) + 6 per pose.
+  on the stacked problem: 37 free parameters (the same 12 fixed) + 6 per pose;
+* ``numpy-gn``: the independent reference, benchmarks/selfcal_reference.py: a
+  hand-written numpy model of the legs and a joint Gauss-Newton whose every
+  iteration eliminates the poses by one batched Schur complement.
 
 Time: in this process, all sizes and solvers interleaved, ``--repeat`` rounds
-(after one warm-up call), medians; ratios to the 10^3-pose time and to scipy.
-Both solvers start at the nominal design with the poses of its forward
-kinematics and are checked to reach the same cost and d.
+(after one warm-up call), medians; ratios to the 10^3-pose time, to scipy and
+to the numpy Gauss-Newton.  Every solver starts at the nominal design with the
+poses of its forward kinematics and is checked to reach mechcal's cost and d.
 
 Targets: 10^4 poses in <= 2 s and <= 300 MB peak (the whole process); time
-about linear in the number of poses.  If the time or memory target is
+about linear in the number of poses; mechcal-fixed <= 1.0x the numpy
+Gauss-Newton at 10^4 poses (HEADLINE) and < 1 GB peak at 10^5 poses.  If the time or memory target is
 missed, a subprocess profiles one 10^4-pose calibration: cProfile (functions),
 line_profiler (lines of mechcal's self-calibration path) and tracemalloc
 (the transient peak of each function above its entry level).
@@ -41,10 +45,13 @@ import sys
 import time
 
 import numpy as np
+import selfcal_reference as ref
 from selfcal_common import GAUGE_HOLD, LEG_SIGMA, SIGMA, header, hexapod7, mechcal, poses, quiet, self_data
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 TARGET_N, TARGET_S, TARGET_MB = 10_000, 2.0, 300.0
+#: mechcal-fixed / numpy-gn at TARGET_N poses; peak memory (MB) of mechcal-fixed at BIG_N poses.
+TARGET_RATIO, BIG_N, BIG_MB = 1.0, 100_000, 1024.0
 #: lsmr tolerances of scipy's trust-region steps: with the defaults (1e-6 ... ) trf needs thousands of
 #: evaluations on this ill-conditioned problem and stops short of the optimum (see the report).
 LSMR = {"atol": 1e-12, "btol": 1e-12, "regularize": False}
@@ -109,9 +116,42 @@ class Stacked:
         return d, V, sol
 
 
+def run_reference(mech, data):
+    """The numpy Gauss-Newton from the nominal design: ``(d, V, cost, linearisations)``."""
+    return ref.solve(mech.nominal, data.S, LEG_SIGMA, ~np.isin(mech.parameter_names, GAUGE_HOLD))
+
+
 def cost_of(mech, d, S, V):
     """0.5 x the whitened sum of squares (scipy's ``cost``)."""
     return 0.5 * float(np.sum((mech.f(d, S, V) / LEG_SIGMA) ** 2))
+
+
+def reference_report(mech, datas, results, med, times):
+    """The numpy Gauss-Newton beside mechcal-fixed: its Jacobians' check, the ratios, the same solution."""
+    n0 = min(datas)
+    S = datas[n0].S[:200]
+    d = mech.nominal + np.random.default_rng(3).uniform(-0.5, 0.5, mech.nominal.size)
+    V = ref.forward(d, S)
+    e_d, e_v = ref.jacobian_check(d, S, V)
+    f_diff = np.abs(ref.legs_model(d, S, V, False) - mech.f(d, S, V)).max()
+    print(f"\nnumpy Gauss-Newton (benchmarks/selfcal_reference.py): its df/dd and df/dv against central "
+          f"differences\n(200 poses, a perturbed design): max relative column error {e_d:.1e} (df/dd), "
+          f"{e_v:.1e} (df/dv) (target < 1e-6: {'PASS' if max(e_d, e_v) < 1e-6 else 'FAIL'}); its legs "
+          f"against mechcal's f: max |diff| {f_diff:.1e} mm")
+    print(f"  {'poses':>7}  {'fixed s':>8} {'numpy-gn s':>10} {'fixed/gn':>8}  {'gn lin.':>7} "
+          f"{'mc iters':>8}  {'cost numpy-gn':>14} {'rel. diff':>10}  {'max|dd| um':>10} {'max|dd|/SE':>10}")
+    for n in sorted(datas):
+        r = results[("mechcal-fixed", n)]
+        d_g, V_g, c_g, nlin = results[("numpy-gn", n)]
+        c_m = ref.cost(r.d, datas[n].S, r.outputs.value, LEG_SIGMA)   # mechcal's solution, the reference's f
+        dd = np.abs(d_g - r.d)[r.free]
+        tf, tg = med[("mechcal-fixed", n)], med[("numpy-gn", n)]
+        print(f"  {n:7d}  {tf:8.3f} {tg:10.3f} {tf / tg:8.2f}  {nlin:7d} {r.n_iterations:8d}  {c_g:14.6f} "
+              f"{(c_m - c_g) / c_g:10.1e}  {1e3 * dd.max():10.2e} {np.max(dd / r.std_error[r.free]):10.1e}"
+              f"{'' if abs(c_m - c_g) <= 1e-9 * c_g else '  COST DIFFERS > 1e-9'}")
+    for n in sorted(datas):
+        print(f"  (at {n}: mechcal-fixed rounds " + ", ".join(f"{x:.2f}" for x in times[("mechcal-fixed", n)])
+              + " s; numpy-gn " + ", ".join(f"{x:.2f}" for x in times[("numpy-gn", n)]) + " s)")
 
 
 # ---------------------------------------------------------------------------- subprocess jobs
@@ -127,6 +167,8 @@ def child(kind, n):
     elif kind == "scipy":
         _, _, sol = Stacked(mech, data).solve()
         out.update(nfev=sol.nfev, status=int(sol.status))
+    elif kind == "numpy-gn":
+        out["nfev"] = run_reference(mech, data)[3]
     elif kind == "time":                  # warm up, then time two calibrations
         run_mechcal(mech, build(mech, 1000))
         ts = []
@@ -319,17 +361,16 @@ def main(argv=None):
     print("\nPeak memory (ru_maxrss of a fresh process per job; MB)")
     mem = {}
     for n in sizes:
-        kinds = ["baseline", "mechcal"] + ([] if args.quick else ["mechcal-fixed"]) + (
-            ["scipy"] if n <= scipy_max else [])
+        kinds = ["baseline", "mechcal", "mechcal-fixed", "numpy-gn"] + (["scipy"] if n <= scipy_max else [])
         for kind in kinds:
             mem[(kind, n)] = spawn(["--child", kind, "--n", str(n)])
             sys.stderr.write(f"  memory job {kind} n={n}: {mem[(kind, n)]['peak_mb']:.0f} MB\n")
     print(f"  {'poses':>7}  {'baseline':>8}  {'mechcal':>8} {'(own)':>7}  {'fixed':>8} {'(own)':>7}  "
-          f"{'scipy':>8} {'(own)':>7}")
+          f"{'numpy-gn':>8} {'(own)':>7}  {'scipy':>8} {'(own)':>7}")
     for n in sizes:
         b = mem[("baseline", n)]["peak_mb"]
         row = f"  {n:7d}  {b:8.0f}"
-        for kind in ("mechcal", "mechcal-fixed", "scipy"):
+        for kind in ("mechcal", "mechcal-fixed", "numpy-gn", "scipy"):
             if (kind, n) in mem:
                 v = mem[(kind, n)]["peak_mb"]
                 row += f"  {v:8.0f} {v - b:+7.0f}"
@@ -343,13 +384,14 @@ def main(argv=None):
     stacked = {n: Stacked(mech, datas[n]) for n in sizes if n <= scipy_max}
     run_mechcal(mech, datas[sizes[0]])                       # warm-up
     run_mechcal(mech, datas[sizes[0]], fixed=True)
+    run_reference(mech, datas[sizes[0]])
     times = {}
     results = {}
     jobs = []
     for n in sizes:
-        jobs.append(("mechcal", n))
+        jobs += [("mechcal", n), ("mechcal-fixed", n), ("numpy-gn", n)]
         if n <= scipy_max:
-            jobs += [("mechcal-fixed", n), ("scipy", n)]
+            jobs.append(("scipy", n))
     for rnd in range(repeat):
         order = jobs[rnd % len(jobs):] + jobs[:rnd % len(jobs)]         # rotate the order per round
         for kind, n in order:
@@ -358,6 +400,8 @@ def main(argv=None):
             t = time.perf_counter()
             if kind == "scipy":
                 out = stacked[n].solve()
+            elif kind == "numpy-gn":
+                out = run_reference(mech, datas[n])
             else:
                 out = run_mechcal(mech, datas[n], fixed=kind == "mechcal-fixed")
             times.setdefault((kind, n), []).append(time.perf_counter() - t)
@@ -403,6 +447,8 @@ def main(argv=None):
         print(f"  {n:7d}  {cm:13.6f} {cs:13.6f} {(cs - cm) / cm:10.1e}  {dd_se:10.1e} "
               f"{1e3 * dd.max():10.2e}  {inv_diff:34.1e}")
 
+    reference_report(mech, datas, results, med, times)
+
     # ------------------------------------------------------------------ BLAS threads
     cap = 1000 if args.quick else TARGET_N
     n_thr = TARGET_N if TARGET_N in sizes else max(n for n in sizes if n <= cap)
@@ -430,6 +476,17 @@ def main(argv=None):
     lin = ", ".join(f"t({n})/t({n0}) = {med[('mechcal', n)] / med[('mechcal', n0)]:.1f} for n ratio {n // n0}"
                     for n in big)
     print(f"SCALING: {lin}")
+    if ("mechcal-fixed", TARGET_N) in med:
+        ratio = med[("mechcal-fixed", TARGET_N)] / med[("numpy-gn", TARGET_N)]
+        print(f"HEADLINE: {TARGET_N} poses, mechcal-fixed / numpy-GN = {ratio:.2f} "
+              f"(target <= {TARGET_RATIO}: {'PASS' if ratio <= TARGET_RATIO else 'FAIL'}); mechcal-fixed "
+              f"{med[('mechcal-fixed', TARGET_N)]:.3f} s, numpy-GN {med[('numpy-gn', TARGET_N)]:.3f} s "
+              f"(medians of {len(times[('numpy-gn', TARGET_N)])} interleaved rounds)")
+    if ("mechcal-fixed", BIG_N) in mem:
+        pk = mem[("mechcal-fixed", BIG_N)]["peak_mb"]
+        print(f"MEMORY: {BIG_N} poses, mechcal-fixed peak RSS of the whole process {pk:.0f} MB (target < "
+              f"{BIG_MB:.0f} MB: {'PASS' if pk < BIG_MB else 'FAIL'}); numpy-GN "
+              f"{mem[('numpy-gn', BIG_N)]['peak_mb']:.0f} MB")
     need = t_target is not None and (not ok_t or not ok_m)
     if (need or args.profile) and not args.no_profile and TARGET_N in sizes:
         print("\n" + "=" * 100)
