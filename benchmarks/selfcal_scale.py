@@ -117,8 +117,15 @@ class Stacked:
 
 
 def run_reference(mech, data):
-    """The numpy Gauss-Newton from the nominal design: ``(d, V, cost, linearisations)``."""
-    return ref.solve(mech.nominal, data.S, LEG_SIGMA, ~np.isin(mech.parameter_names, GAUGE_HOLD))
+    """The numpy Gauss-Newton from the nominal design: ``(d, V, cost, linearisations)``.
+
+    With one BLAS thread, as mechcal's calls run by default (``MECHCAL_BLAS_THREADS``): the same
+    resources for both (on a busy machine OpenBLAS's spinning threads slow either several-fold).
+    """
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        return ref.solve(mech.nominal, data.S, LEG_SIGMA, ~np.isin(mech.parameter_names, GAUGE_HOLD))
 
 
 def cost_of(mech, d, S, V):

@@ -23,6 +23,14 @@ mechanism's unmeasured rows), ``τ² A Aᵀ`` is added: for any ``C``,
 ``Σ + A C Aᵀ`` gives the same projected residuals and normal matrix (the
 projection ``Z (ZᵀΣZ)⁻¹ Zᵀ`` with ``Zᵀ A = 0`` does not see it) and the same
 pose estimates, so this only makes the Cholesky factor exist.
+
+Diagonal weights.  Where every pose's ``Σ_j`` is diagonal and positive (each
+constraint sees its own sensors, e.g. a hexapod's legs) it is its own
+whitener: ``L⁻¹`` is a row scaling (no Cholesky, no inverse, no τ² term: by
+the argument above the projected residuals, normal matrix and pose estimates
+are the same), and each pose's Gauss-Newton step comes from the Cholesky
+factor of ``AᵀA`` (6x6 for a pose) where that is well conditioned, else from
+the QR of ``A`` as in the general case.
 """
 
 from __future__ import annotations
@@ -41,15 +49,68 @@ JITTER = 1e-8
 POSE_RCOND = 1e-10
 
 
+#: The Cholesky factor of ``AᵀA`` gives a pose's step only where its smallest relative diagonal entry
+#: exceeds this (``cond(A)`` below about 1e6: the squared condition number then costs at most 1e-4 of
+#: a step that the next iteration corrects); otherwise the QR of ``A``.
+NORMAL_RCOND = 1e-6
+
+
 def covariance(sigma_v, sigma_s, measured_v, Jv, Js):
     """``Σ_j`` of the constraints from the measured channels ``(n, m, m)``; None for unit weights."""
     if sigma_v is None:
         return None
     sv = np.where(measured_v, sigma_v, 0.0)
-    cov = (Jv * sv**2) @ Jv.transpose(0, 2, 1)
+    if sv.any():
+        cov = (Jv * sv**2) @ Jv.transpose(0, 2, 1)
+    else:                                        # no measured output: only the inputs' term
+        cov = np.zeros((Jv.shape[0], Jv.shape[1], Jv.shape[1]))
     if np.any(sigma_s):
         cov = cov + (Js * sigma_s**2) @ Js.transpose(0, 2, 1)
     return cov
+
+
+def diagonal_scale(cov):
+    """``1 / sqrt(diag Σ_j)`` ``(n, m)`` where every ``Σ_j`` is diagonal and positive (its own
+    whitener, module docstring), else None."""
+    if cov is None:
+        return None
+    diag = np.diagonal(cov, axis1=1, axis2=2)
+    if not (diag > 0).all() or np.count_nonzero(cov) != diag.size:
+        return None
+    return 1.0 / np.sqrt(diag)
+
+
+def _weights(sigma_v, sigma_s, measured, Jv, Js, A):
+    """``(row scale, None)`` for diagonal weights, else ``(None, L⁻¹ or None)``."""
+    cov = covariance(sigma_v, sigma_s, measured, Jv, Js)
+    scale = diagonal_scale(cov)
+    if scale is not None:
+        return scale, None
+    return None, _inverse(whitener(cov, A))
+
+
+def _apply(scale, Linv, x):
+    """``x`` whitened: rows scaled, or ``L⁻¹ x`` (:func:`_whiten`)."""
+    if scale is None:
+        return _whiten(Linv, x)
+    return x * scale if x.ndim == 2 else x * scale[..., None]
+
+
+def _pose_steps(Aw, fw, what):
+    """Each pose's Gauss-Newton step ``-Aw⁺ fw`` ``(n, u)``: from the Cholesky factor of ``AwᵀAw`` where
+    every pose's is well conditioned (:data:`NORMAL_RCOND`), else from the QR of ``Aw``."""
+    At = Aw.transpose(0, 2, 1)
+    N = At @ Aw
+    try:
+        C = np.linalg.cholesky(N)
+    except np.linalg.LinAlgError:
+        C = None
+    if C is not None:
+        diag = np.diagonal(C, axis1=1, axis2=2)
+        if (diag > NORMAL_RCOND * diag.max(axis=1, initial=0.0)[:, None]).all() and np.isfinite(diag).all():
+            return -np.linalg.solve(N, (At @ fw[..., None]))[..., 0]
+    Q, R = _reduced_qr(Aw, what)
+    return -np.linalg.solve(R, np.einsum("nmu,nm->nu", Q, fw)[..., None])[..., 0]
 
 
 def whitener(cov, A):
@@ -115,21 +176,23 @@ def solve_outputs(mechanism, d, S, V, unknown, sigma_v=None, sigma_s=None, *, wh
     for _ in range(POSE_ITERATIONS):
         f, Js, Jv = mechanism.evaluate_poses(d, S[active], V[active])
         A = Jv[:, :, unknown]
-        Linv = _inverse(whitener(covariance(sigma_v, sigma_s, measured, Jv, Js), A))
-        fw, Aw = _whiten(Linv, f), _whiten(Linv, A)
-        Q, R = _reduced_qr(Aw, what)
-        step = -np.linalg.solve(R, np.einsum("nmu,nm->nu", Q, fw)[..., None])[..., 0]
+        scale, Linv = _weights(sigma_v, sigma_s, measured, Jv, Js, A)
+        fw, Aw = _apply(scale, Linv, f), _apply(scale, Linv, A)
+        step = _pose_steps(Aw, fw, what)
         before = np.einsum("nm,nm->n", fw, fw)
         x = V[active][:, unknown]
         t = np.ones(len(active))
-        for _ in range(30):                    # backtracking, pose by pose
-            trial = V[active].copy()
-            trial[:, unknown] = x + t[:, None] * step
+        trial = V[active]
+        after = np.empty(len(active))
+        worse = np.ones(len(active), bool)
+        for _ in range(30):                    # backtracking, pose by pose: only the poses still worse
+            rows = np.flatnonzero(worse)
+            trial[np.ix_(rows, unknown)] = x[rows] + t[rows, None] * step[rows]
             with np.errstate(all="ignore"):
-                ft = mechanism.evaluate_f(d, S[active], trial)[0]
-            ftw = _whiten(Linv, ft)
-            after = np.einsum("nm,nm->n", ftw, ftw)
-            worse = ~(after <= before * (1 + JITTER) + 1e-300)
+                ft = mechanism.evaluate_f(d, S[active[rows]], trial[rows])[0]
+            ftw = _apply(None if scale is None else scale[rows], None if Linv is None else Linv[rows], ft)
+            after[rows] = np.einsum("nm,nm->n", ftw, ftw)
+            worse[rows] = ~(after[rows] <= before[rows] * (1 + JITTER) + 1e-300)
             if not worse.any():
                 break
             t[worse] *= 0.5
@@ -155,17 +218,19 @@ def project(f, Jd, Js, Jv, unknown, sigma_v=None, sigma_s=None, *, what="", whit
     measured[unknown] = False
     u = len(unknown)
     A = Jv[:, :, unknown]
-    Linv = _inverse(whitener(covariance(sigma_v, sigma_s, measured, Jv, Js), A))
-    Aw = _whiten(Linv, A)
+    scale, Linv = _weights(sigma_v, sigma_s, measured, Jv, Js, A)
+    Aw = _apply(scale, Linv, A)
     Q, R = np.linalg.qr(Aw, mode="complete")
     _check_rank(R[:, :u, :], what)
     P = Q[:, :, u:].transpose(0, 2, 1)                       # Q2ᵀ (n, m-u, m)
-    if Linv is not None:
+    if scale is not None:
+        P = P * scale[:, None, :]                            # Q2ᵀ L⁻¹, L⁻¹ a row scaling
+    elif Linv is not None:
         P = P @ Linv                                         # Q2ᵀ L⁻¹
     r, J = np.einsum("nkm,nm->nk", P, f), P @ Jd
     if not whitened:
         return r, J, None
-    return r, J, (Aw, _whiten(Linv, Jd), _whiten(Linv, f))
+    return r, J, (Aw, _apply(scale, Linv, Jd), _apply(scale, Linv, f))
 
 
 def output_covariance(Aw, Jw, free, cov_free, s2):
