@@ -39,7 +39,7 @@ from . import step_control as sc
 from .batch_linearization import BatchLinearisation, batch_evaluator, decide_ranks
 from .common import column_scale
 from .rank import WEAK
-from .robust import DEFAULT_K, MAD_TO_SIGMA
+from .robust import MAD_TO_SIGMA, ROBUST_PASSES, auto_loss_scale, scale_settled
 from .solver import SolverOptions, Status, StepSVD
 from .step_control import Damping
 from .uncertainty import analyse
@@ -50,8 +50,6 @@ __all__ = ["BatchGaussNewton", "BatchSolution", "FAILED", "decide_ranks", "Batch
 FAST_CONDITION = 1e10
 #: ``status`` of a data set whose steps all left the model's domain (no solution).
 FAILED = -1
-#: Passes of a robust loss whose scale is re-estimated (as :mod:`mechcal.core.calibrate`).
-ROBUST_PASSES = 3
 
 
 @dataclass(frozen=True)
@@ -332,7 +330,7 @@ class BatchGaussNewton:
                 F = white(rows, d[rows])
                 n_res = F.shape[1]
                 dof = np.maximum(n_res - st["rank"][rows], 1)
-                c = DEFAULT_K[name] * MAD_TO_SIGMA * np.median(np.abs(F), axis=1) * np.sqrt(n_res / dof)
+                c = auto_loss_scale(name, MAD_TO_SIGMA * np.median(np.abs(F), axis=1), n_res, dof)
             else:
                 c = np.full(rows.size, float(self.o.loss_scale))
             go = c > 0                  # an exact fit: nothing to reweight
@@ -354,7 +352,7 @@ class BatchGaussNewton:
             damping.put(rows, sub_damping)
             for k in st:
                 st[k][rows] = sub_st[k]
-            settled = ~np.isnan(c_prev[rows]) & (np.abs(c - c_prev[rows]) <= 0.02 * c_prev[rows])
+            settled = scale_settled(c, c_prev[rows])
             todo = np.zeros(len(d), bool)
             if auto:
                 todo[rows[~settled & (sub_status != FAILED)]] = True

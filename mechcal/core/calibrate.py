@@ -23,7 +23,7 @@ from .model_selection import candidate_order, cross_validate, frames_only
 from .parameters import resolve_free
 from .problem import CalibrationProblem, make_problem, restrict
 from .result import Deferred, EstimatedOutputs, Result, ValidationResult
-from .robust import DEFAULT_K, Loss, robust_scale
+from .robust import ROBUST_PASSES, Loss, auto_loss_scale, robust_scale, scale_settled
 from .solver import SolverOptions, Status, decompose, gauss_newton
 from .start import Start, choose_start
 from .uncertainty import analyse, null_space_text
@@ -196,10 +196,6 @@ def _hold_gauge(mechanism, problem, lin_all, lin_design, gauge, options):
     return problem.with_free(keep), lin, design
 
 
-#: Passes of the robust fit whose loss scale is re-estimated (``loss_scale: auto``).
-ROBUST_PASSES = 3
-
-
 def _robust_passes(problem, state, history, status, nfev, options, cap, callback):
     """Iteratively reweighted Gauss-Newton from the least-squares solution (see core/robust.py).
 
@@ -210,14 +206,14 @@ def _robust_passes(problem, state, history, status, nfev, options, cap, callback
     Returns the problem with its final loss, the history, status and count.
     """
     auto = options.loss_scale == "auto"
-    c_prev = None
+    c_prev = float("nan")
     for _ in range(ROBUST_PASSES):
         d = history[-1].d
         if auto:
             white, _ = problem.whitened(d, state)
             n_res = int(np.isfinite(white).sum())
             dof = max(n_res - history[-1].svd.rank, 1)
-            c = DEFAULT_K[options.loss] * robust_scale(white) * np.sqrt(n_res / dof)
+            c = float(auto_loss_scale(options.loss, robust_scale(white), n_res, dof))
         else:
             c = float(options.loss_scale)
         if not c > 0:          # an exact fit: nothing to reweight
@@ -225,7 +221,7 @@ def _robust_passes(problem, state, history, status, nfev, options, cap, callback
         problem = problem.with_loss(Loss(options.loss, c))
         more, status, n = gauss_newton(problem, d, options, state=state, callback=callback, rank_cap=cap)
         history, nfev = history[:-1] + more, nfev + n
-        if not auto or (c_prev is not None and abs(c - c_prev) <= 0.02 * c_prev):
+        if not auto or scale_settled(c, c_prev):
             break
         c_prev = c
     return problem, history, status, nfev

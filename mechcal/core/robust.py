@@ -69,6 +69,25 @@ def weight(name: str, z):
     raise ValueError(f"unknown loss {name!r}")
 
 
+#: Passes of a robust fit whose loss scale is re-estimated (``loss_scale: auto``), one rule for the
+#: single solve (:mod:`mechcal.core.calibrate`) and the batched one (:mod:`mechcal.core.batch_gauss_newton`).
+ROBUST_PASSES = 3
+#: The relative change of the loss scale between passes below which it has settled.
+SCALE_SETTLED = 0.02
+
+
+def auto_loss_scale(name: str, scale, n_res, dof):
+    """``loss_scale: auto``: ``k`` of the loss times the residuals' robust ``scale``, corrected for the
+    ``n_res - dof`` fitted parameters (``sqrt(n_res / dof)``); arrays broadcast (a batch)."""
+    return DEFAULT_K[name] * scale * np.sqrt(n_res / dof)
+
+
+def scale_settled(c, c_prev):
+    """Whether the loss scale ``c`` has settled since the last pass's ``c_prev`` (NaN: none yet)."""
+    with np.errstate(invalid="ignore"):
+        return np.abs(c - c_prev) <= SCALE_SETTLED * c_prev
+
+
 def robust_scale(r) -> float:
     """``1.4826 · median |r|``: the standard deviation of Gaussian residuals, untouched by outliers."""
     r = np.asarray(r, float).ravel()
