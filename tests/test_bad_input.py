@@ -342,3 +342,25 @@ def test_domain_error_during_solve_emits_no_numpy_warning():
             with pytest.raises(mechcal.DomainError) as info:
                 getattr(mech, method)(mech.nominal, S, data.V)
         assert info.value.poses == (42,), method
+
+
+@pytest.mark.parametrize("fixed, hold, message", [
+    (["l3"], ["l3"], "gauge.hold: 'l3' is fixed already"),
+    ([], "every", "gauge.hold: holds every free parameter: none is left to calibrate"),
+])
+def test_holds_refused_alike_by_the_api_and_validate(cli, tmp_path, fixed, hold, message):
+    """One rule for the gauge's holds: the API's solve and `mechcal validate` (no solve) refuse alike."""
+    import mechcal
+
+    mech = mechcal.load_mechanism("trijoint_900h")
+    hold = list(mech.parameter_names) if hold == "every" else hold
+    data = mechcal.read_measurements(EXAMPLE / "calibration.csv", mech)
+    with pytest.raises(mechcal.UserError, match=re.escape(message)):
+        mechcal.calibrate(mech, data, gauge=hold, fixed=fixed)
+    d = copy_example(tmp_path / "work")
+    fixed_line = f"  fixed: [{', '.join(fixed)}]\n"
+    text = (d / "pipeline.yaml").read_text().replace("  free: all ", fixed_line + "  free: all ")
+    (d / "pipeline.yaml").write_text(text + f"\ngauge: {{hold: [{', '.join(hold)}]}}\n")
+    before = snapshot(d)
+    proc = cli("validate", "pipeline.yaml", cwd=d)
+    assert_user_error(proc, d, before, ["pipeline.yaml", message])

@@ -170,3 +170,4 @@ def test_gauge_held_by_name(hexapod7, hexapod_self):
     with pytest.raises(UserError, match=r"gauge.hold: holding .* fixes more than the gauge: the rank "
                                         r"drops from 37 to 36"):
         mechcal.calibrate(hexapod7, data, sigma=SIGMA, gauge=GAUGE_HOLD + ["l0_1"])
+

@@ -20,7 +20,7 @@ from .data import Measurements, check_gross_errors, extent, missing_outputs, rep
 from .gauge import gauge_motions, invariants
 from .identifiability import analyse_linearization
 from .model_selection import candidate_order, cross_validate, frames_only
-from .parameters import resolve_free
+from .parameters import resolve_free, resolve_holds
 from .problem import CalibrationProblem, make_problem, restrict
 from .result import Deferred, EstimatedOutputs, Result, ValidationResult
 from .robust import ROBUST_PASSES, Loss, auto_loss_scale, robust_scale, scale_settled
@@ -176,14 +176,8 @@ def _hold_gauge(mechanism, problem, lin_all, lin_design, gauge, options):
     Holding a parameter the data do determine would bias the others: the
     rank with the held parameters fixed must be the rank with them free.
     """
-    held = resolve_free(mechanism, list(gauge), None)
     mask = problem.free
-    if (held & ~mask).any():
-        name = mechanism.parameter_names[int(np.flatnonzero(held & ~mask)[0])]
-        raise UserError(f"{name!r} is fixed already", key="gauge.hold")
-    keep = mask & ~held
-    if not keep.any():
-        raise UserError("holding every free parameter leaves nothing to calibrate", key="gauge.hold")
+    keep = mask & ~resolve_holds(mechanism, gauge, mask)
     svd_all = decompose(lin_all, options.rcond, options.scaling)
     columns = np.flatnonzero(keep[mask])
     lin = restrict(lin_all, columns)

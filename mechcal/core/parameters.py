@@ -58,6 +58,21 @@ def resolve_free(mechanism, free=None, fixed=None) -> np.ndarray:
     return mask
 
 
+def resolve_holds(mechanism, hold, free) -> np.ndarray:
+    """The mask of the parameters ``hold`` names (a gauge's), checked against the ``free`` mask: each
+    one free, and not all of them (raises :class:`~mechcal.errors.UserError` keyed ``gauge.hold``)."""
+    try:
+        held = resolve_free(mechanism, list(hold), None)
+    except UserError as exc:            # the names are the gauge block's, not parameters.free's
+        raise exc._copy(key="gauge.hold") from None
+    if (held & ~free).any():
+        name = mechanism.parameter_names[int(np.flatnonzero(held & ~free)[0])]
+        raise UserError(f"{name!r} is fixed already", key="gauge.hold")
+    if not (free & ~held).any():
+        raise UserError("holds every free parameter: none is left to calibrate", key="gauge.hold")
+    return held
+
+
 def channel_kinds(mechanism) -> dict:
     """Kind of every input and output channel, by name."""
     return dict(zip(mechanism.input_names + mechanism.output_names,

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ...core.parameters import check_sigma, resolve_free
+from ...core.parameters import check_sigma, resolve_free, resolve_holds
 from ...core.priors import prior_sigmas
 from ...core.problem import make_problem
 from ...errors import UserError
@@ -37,12 +37,11 @@ class CalibrationStage(Stage):
             mask = resolve_free(mech, None if free == "identifiable" else free, s.parameters.fixed)
         except UserError as exc:
             raise run.locate(exc, "parameters") from None
-        try:
-            held = resolve_free(mech, s.hold, None) if s.hold else None
-        except UserError as exc:       # the names are the gauge block's, not parameters.free's
-            raise run.locate(exc._copy(key=None), "gauge.hold") from None
-        if held is not None and not (mask & ~held).any():
-            raise run.locate(UserError("holds every free parameter: none is left to calibrate"), "gauge.hold")
+        if s.hold:
+            try:
+                resolve_holds(mech, s.hold, mask)
+            except UserError as exc:
+                raise run.locate(exc._copy(key=None), "gauge.hold") from None
         try:
             check_sigma(mech, s.sigma)
         except UserError as exc:
