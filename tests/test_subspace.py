@@ -141,6 +141,26 @@ def test_zero_offsets_reproduce_weighted_gauss_newton(weighted_problem, freed):
     rel_close(D[0], r.d)
 
 
+@pytest.mark.parametrize("freed", ["all", "last"])
+def test_shared_designs_linearised_once(weighted_problem, monkeypatch, freed):
+    """Up to the first freed iteration all individuals are at one design: it is linearised once,
+    and every design's linearisation has the bits that a batch of its own gives."""
+    problem, r = weighted_problem
+    spec = SubspaceSpec(3, 2, freed)
+    space = WeakSubspace(problem, r.d_nominal, spec)
+    T = np.random.default_rng(4).uniform(space.lower, space.upper, (5, space.n_var)) * 0.5
+    rows = []
+    batched = WeakSubspace._batched_svd
+    monkeypatch.setattr(WeakSubspace, "_batched_svd",
+                        lambda self, D, ref: rows.append(len(D)) or batched(self, D, ref))
+    D, bad = space.designs(T)
+    # Iterations 2 and 3 linearised: at five designs each ("all"), at one shared design ("last").
+    assert rows == ([5, 5] if freed == "all" else [1, 1])
+    assert not bad.any()
+    alone = np.vstack([space.designs(t[None])[0] for t in T])
+    np.testing.assert_array_equal(D, alone)
+
+
 def _sequential_design(problem, space, t):
     """One individual, step by step with the solver itself (``gauss_newton(steps=...)``)."""
     k = space.spec.free_directions

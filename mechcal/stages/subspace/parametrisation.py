@@ -94,6 +94,8 @@ class WeakSubspace:
         pf = int(problem.free.sum())
         spec.check(pf)
         self.d0 = np.asarray(d0, dtype=float)
+        self._n_free, self._all_free = pf, bool(problem.free.all())
+        self._w = None
         self.reference = self._reference_iterates()
         last = self.reference[-1]
         rank = last.svd.rank
@@ -151,7 +153,12 @@ class WeakSubspace:
                 V = np.broadcast_to(ref.V, (P,) + ref.V.shape)
                 Y = np.repeat(ref.rhs[None, :], P, axis=0)
             else:
-                scale, V, Y, bad = self._batched_svd(D, ref)
+                # Up to the first freed iteration every individual is at the same design
+                # (``freed: last``): one linearisation serves all, the row a batch gives.
+                shared = i <= self.freed_iterations[0]
+                scale, V, Y, bad = self._batched_svd(D[:1] if shared else D, ref)
+                if shared:
+                    scale, V, Y, bad = (_repeat(a, P) for a in (scale, V, Y, bad))
                 outside |= bad
             if i in self.freed_iterations:
                 Y[:, ref.rank - k:ref.rank] += T[:, col:col + k]
@@ -159,17 +166,27 @@ class WeakSubspace:
             D[:, free] += scale * np.einsum("pij,pj->pi", V, Y)
         return D, outside
 
+    def _weights(self, m):
+        """Whitening factors ``(m,)`` of the outputs (ones for unit weights), as
+        :meth:`CalibrationProblem.whiten_batch` applies them (its checks included)."""
+        if self._w is None:
+            w = self.problem.whiten_batch(np.ones((1, 1, m)), None, None)[0]
+            self._w = np.ascontiguousarray(np.broadcast_to(w, (1, 1, m))[0, 0])
+        return self._w
+
     def _batched_svd(self, D, ref):
         """Least-squares components of the step at every design of the population."""
         prob = self.problem
         mech, data = prob.mechanism, prob.data
         f, J, outside = mech.f_and_df_dd_batch(D, data.S, data.V)
-        f, J = prob.whiten_batch(f, J, D)
-        P = len(D)
-        pf = int(prob.free.sum())
-        A = np.empty((P, f.shape[1] * f.shape[2], pf + 1))
-        A[:, :, :pf] = J[..., prob.free].reshape(P, -1, pf)
-        A[:, :, pf] = f.reshape(P, -1)
+        P, n, m = f.shape
+        w = self._weights(m)
+        pf = self._n_free
+        # The whitened [J_free | f] written in place: the products whiten_batch forms, no copies.
+        A4 = np.empty((P, n, m, pf + 1))
+        np.multiply(J if self._all_free else J[..., prob.free], w[:, None], out=A4[..., :pf])
+        np.multiply(f, w, out=A4[..., pf])
+        A = A4.reshape(P, n * m, pf + 1)
         bad = outside | ~np.isfinite(A).all(axis=(1, 2))
         A[bad] = np.nan_to_num(A[bad], nan=0.0, posinf=0.0, neginf=0.0)
         R = np.linalg.qr(A, mode="r")
@@ -201,3 +218,11 @@ class WeakSubspace:
         bad = bad | ~np.isfinite(E).all(axis=(1, 2))
         E[bad] = 0.0
         return E, bad
+
+
+def _repeat(a, n):
+    """``a (1, ...)`` repeated ``n`` times along axis 0, in ``a``'s memory layout (a transposed
+    product stays one: the sums over it run in the order the batch's would)."""
+    out = np.empty_like(a, shape=(n,) + a.shape[1:])
+    out[...] = a
+    return out
