@@ -171,3 +171,13 @@ def test_gauge_held_by_name(hexapod7, hexapod_self):
                                         r"drops from 37 to 36"):
         mechcal.calibrate(hexapod7, data, sigma=SIGMA, gauge=GAUGE_HOLD + ["l0_1"])
 
+
+
+def test_the_subspace_stage_refuses_self_calibration_data(hexapod7, hexapod_self):
+    """The weak-subspace search evaluates designs at measured outputs: self-calibration data are refused
+    by the API with the reason (a pipeline refuses them by the stage's declared requirements)."""
+    _, data = hexapod_self
+    r = mechcal.calibrate(hexapod7, data, sigma=SIGMA, gauge=GAUGE_HOLD)
+    with pytest.raises(UserError, match=r"subspace: .*every output measured .*self-calibration"):
+        mechcal.modified_calibration(hexapod7, data, r, sigma=SIGMA, objectives=[("rms", 1.0)],
+                                     evaluations=80, population=8)

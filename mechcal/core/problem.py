@@ -217,11 +217,11 @@ class CalibrationProblem(PoseEstimates):
     def whiten_batch(self, f, J, D):
         """Whiten ``f (P, n, m)`` and ``df/dd (P, n, m, p)`` of a population as :meth:`linearize` does."""
         if self.self_calibration:
-            raise UserError("the subspace stage needs every output measured (these data have "
-                            "unmeasured outputs: self-calibration)")
+            raise UserError("a population of designs is whitened only with every output measured "
+                            "(these data have unmeasured outputs: self-calibration)")
         if self._sigma_v is not None:
-            raise UserError("the subspace stage supports unit weights or per-output sigma of an "
-                            "explicit mechanism, not input sigma or implicit constraints")
+            raise UserError("a population of designs is whitened only with unit weights or per-output "
+                            "sigma of an explicit mechanism, not input sigma or implicit constraints")
         if self._diag_weight is None:
             return f, J
         w = self._diag_weight
