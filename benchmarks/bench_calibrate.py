@@ -205,7 +205,7 @@ def main(argv=None):
     print(f"HEADLINE: mechcal / scipy (fastest variant, {best}) = {ratio:.3f}  "
           f"(target <= 1.0, aim 0.5): {verdict}")
     print(f"HEADLINE (independent baseline): mechcal / scipy-indep (scipy on the hand-written model) = "
-          f"{ratio_ind:.3f}")
+          f"{ratio_ind:.3f}  (target <= 0.5): {'meets' if ratio_ind <= 0.5 else 'MISSES'} the target")
 
     if args.profile:
         print()
