@@ -16,15 +16,61 @@ from .solve_state import SolveState
 class PoseEstimates:
     """The problem's unmeasured outputs: estimates and standard errors (needs ``_chunks``, ``_sigma``)."""
 
-    def estimate_outputs(self, d, sl, unknown, state: SolveState):
-        """Solve the poses of ``sl`` for their unmeasured outputs at ``d`` (kept in ``state.outputs``)."""
+    def estimate_outputs(self, d, sl, unknown, state: SolveState, jacobians=False):
+        """Solve the poses of ``sl`` for their unmeasured outputs at ``d`` (kept in ``state.outputs``).
+
+        Starts from the last estimates, moved by the first-order prediction of the last
+        linearisation (:meth:`_predicted`) where it left one.  With ``jacobians`` returns
+        ``(V, (f, df/dd, df/dS, df/dV))`` at the solved poses
+        (:func:`~mechcal.core.poses.solve_outputs`).
+        """
         V = state.outputs[sl]
+        warm = False
         if not state.estimated:
             V = V.copy()
             V[:, unknown] = self._start_outputs(d, self.data.S[sl])[:, unknown]
-        state.outputs[sl] = solve_outputs(self.mechanism, d, self.data.S[sl], V, unknown,
-                                          *self._sigma(), what=self.mechanism.name)
-        return state.outputs[sl]
+        else:
+            V, warm = self._predicted(d, sl, unknown, state, V)
+        out = solve_outputs(self.mechanism, d, self.data.S[sl], V, unknown, *self._sigma(),
+                            what=self.mechanism.name, jacobians=jacobians, warm=warm)
+        V, kept = out if jacobians else (out, None)
+        state.outputs[sl] = V
+        return (state.outputs[sl], kept) if jacobians else state.outputs[sl]
+
+    def _predicted(self, d, sl, unknown, state, V):
+        """``(start values, predicted)``: the last estimates plus ``G δd`` (``G = -A⁺ J_d`` of the last
+        linearisation, kept by :meth:`whitened_poses`), used once; a pose whose predicted start is
+        non-finite or outside the domain keeps its last estimate."""
+        d_last, cols, G = state.predictions.pop(sl.start, (None, None, None))
+        if G is None:
+            return V, False
+        delta = np.asarray(d, dtype=float) - d_last
+        moved = np.zeros(len(delta), bool)
+        moved[cols] = True                  # (the state may pass to a problem with other free parameters)
+        if np.any(delta[~moved]) or not np.isfinite(delta).all():
+            return V, False
+        V = V.copy()
+        if delta.any():
+            S = self.data.S[sl]
+            V[:, unknown] += G @ delta[cols]
+            f, outside = self.mechanism.evaluate_f(d, S, V)
+            bad = ~np.isfinite(f).all(axis=1) | ~np.isfinite(V).all(axis=1)
+            if outside is not None:
+                bad |= outside
+            V[bad] = state.outputs[sl][bad]
+        return V, True
+
+    def whitened_poses(self, d, sl, unknown, state: SolveState):
+        """``(raw f, reduced whitened residuals, Jacobian)`` of the poses ``sl`` with unmeasured outputs
+        at ``d`` (solved, then projected: :func:`~mechcal.core.poses.project`); keeps the next
+        solve's first-order prediction in ``state``."""
+        mech = self.mechanism
+        V, (f, Jd, Js, Jv) = self.estimate_outputs(d, sl, unknown, state, jacobians=True)
+        mech.raise_domain(mech.poses_outside(f, mech.outside_domain(d, self.data.S[sl], V)))
+        cols = np.flatnonzero(self.free)
+        r, J, G = project(f, Jd, Js, Jv, unknown, *self._sigma(), what=mech.name, sensitivity=cols)
+        state.predictions[sl.start] = (np.array(d, dtype=float), cols, G)
+        return f, r, J
 
     def _start_outputs(self, d, S):
         mech = self.mechanism

@@ -162,57 +162,117 @@ def _reduced_qr(A, what):
     return Q, R
 
 
-def solve_outputs(mechanism, d, S, V, unknown, sigma_v=None, sigma_s=None, *, what=""):
+#: Where a caller wants the Jacobians at the solved poses, an iteration evaluates ``df/dd`` with the
+#: rest once the last step was below this (relative) or the start was predicted: the next step is
+#: then likely the last (below :data:`POSE_TOL`), and its evaluation is the one the projection needs.
+FULL_BELOW = 1e-5
+
+
+def solve_outputs(mechanism, d, S, V, unknown, sigma_v=None, sigma_s=None, *, what="",
+                  jacobians=False, warm=False):
     """``V`` with the ``unknown`` columns solved per pose for ``d`` (least squares, whitened).
 
     ``V[:, unknown]`` holds the start values.  Each pose's Gauss-Newton step is
     halved until the whitened constraint norm decreases (at most 30 times);
-    poses that do not converge in ``POSE_ITERATIONS`` raise a DomainError.
+    poses that do not converge in ``POSE_ITERATIONS`` raise a DomainError.  A
+    pose whose step is below :data:`POSE_TOL` has converged and keeps its
+    values (the step is below the tolerance, and so the evaluation there is
+    at the returned pose).
+
+    With ``jacobians`` returns ``(V, (f, df/dd, df/dS, df/dV))`` at the returned
+    poses: from the iteration that found a pose converged where it evaluated
+    ``df/dd`` (:data:`FULL_BELOW`; ``warm``: the start values are a prediction,
+    evaluate it from the first iteration), else evaluated once more at the end.
     """
     V = np.array(V, dtype=float, copy=True)
     measured = np.ones(V.shape[1], bool)
     measured[unknown] = False
     active = np.arange(V.shape[0])
+    kept = [None]
+    stale = np.zeros(V.shape[0], bool)          # converged poses without an evaluation at their V
+    full = jacobians and warm
     for _ in range(POSE_ITERATIONS):
-        f, Js, Jv = mechanism.evaluate_poses(d, S[active], V[active])
+        if full:
+            f, Jd, Js, Jv = mechanism.evaluate(d, S[active], V[active])
+        else:
+            f, Js, Jv = mechanism.evaluate_poses(d, S[active], V[active])
         A = Jv[:, :, unknown]
         scale, Linv = _weights(sigma_v, sigma_s, measured, Jv, Js, A)
         fw, Aw = _apply(scale, Linv, f), _apply(scale, Linv, A)
         step = _pose_steps(Aw, fw, what)
-        before = np.einsum("nm,nm->n", fw, fw)
         x = V[active][:, unknown]
-        t = np.ones(len(active))
-        trial = V[active]
-        after = np.empty(len(active))
-        worse = np.ones(len(active), bool)
-        for _ in range(30):                    # backtracking, pose by pose: only the poses still worse
-            rows = np.flatnonzero(worse)
-            trial[np.ix_(rows, unknown)] = x[rows] + t[rows, None] * step[rows]
-            with np.errstate(all="ignore"):
-                ft = mechanism.evaluate_f(d, S[active[rows]], trial[rows])[0]
-            ftw = _apply(None if scale is None else scale[rows], None if Linv is None else Linv[rows], ft)
-            after[rows] = np.einsum("nm,nm->n", ftw, ftw)
-            worse[rows] = ~(after[rows] <= before[rows] * (1 + JITTER) + 1e-300)
-            if not worse.any():
-                break
-            t[worse] *= 0.5
-        V[active[~worse]] = trial[~worse]
         # Converged: the full Gauss-Newton step is below the tolerance (the cost then only
-        # jitters by rounding, so a "worse" trial there is no reason to go on).
+        # jitters by rounding, so a trial there is no reason to go on).
         small = (np.abs(step) <= POSE_TOL * (1.0 + np.abs(x))).all(axis=1)
-        done = small | ((after >= before * (1 - 1e-15)) & ~worse)
+        if jacobians and small.any():
+            if full:
+                _keep(kept, V.shape[0], active[small], (a[small] for a in (f, Jd, Js, Jv)))
+            else:
+                stale[active[small]] = True
+        go = np.flatnonzero(~small)
+        done = small.copy()
+        if go.size:
+            done[go] = _backtrack(mechanism, d, S, V, unknown, active[go], x[go], step[go],
+                                  np.einsum("nm,nm->n", fw[go], fw[go]),
+                                  None if scale is None else scale[go], None if Linv is None else Linv[go])
+            stale[active[go[done[go]]]] = True
+        rel = np.abs(step[go]) / (1.0 + np.abs(x[go]))
         active = active[~done]
         if active.size == 0:
-            return V
-    raise DomainError(f"{len(active)} pose(s): their unmeasured outputs did not converge for "
-                      f"{what or 'these parameters'}: poses {describe_rows(active)}", active)
+            break
+        full = jacobians and float(rel.max(initial=0.0)) < FULL_BELOW
+    else:
+        raise DomainError(f"{len(active)} pose(s): their unmeasured outputs did not converge for "
+                          f"{what or 'these parameters'}: poses {describe_rows(active)}", active)
+    if not jacobians:
+        return V
+    rows = np.flatnonzero(stale)
+    if rows.size:
+        _keep(kept, V.shape[0], rows, mechanism.evaluate(d, S[rows], V[rows]))
+    return V, kept[0]
 
 
-def project(f, Jd, Js, Jv, unknown, sigma_v=None, sigma_s=None, *, what="", whitened=False):
+def _keep(kept, n, rows, arrays):
+    """Store ``arrays`` (each ``(len(rows), ...)``) at ``rows`` of ``kept[0]`` (allocated for ``n`` poses)."""
+    arrays = list(arrays)
+    if kept[0] is None:
+        kept[0] = tuple(np.empty((n,) + a.shape[1:]) for a in arrays)
+    for store, a in zip(kept[0], arrays):
+        store[rows] = a
+
+
+def _backtrack(mechanism, d, S, V, unknown, rows, x, step, before, scale, Linv):
+    """Halve each pose's ``step`` (poses ``rows`` of ``V``) until its whitened cost is no worse than
+    ``before`` (at most 30 times); accepted trials go into ``V``.  Returns which poses are done
+    (accepted, and no decrease: the cost's rounding floor)."""
+    t = np.ones(len(rows))
+    trial = V[rows]
+    after = np.empty(len(rows))
+    worse = np.ones(len(rows), bool)
+    for _ in range(30):                    # backtracking, pose by pose: only the poses still worse
+        w = np.flatnonzero(worse)
+        trial[np.ix_(w, unknown)] = x[w] + t[w, None] * step[w]
+        with np.errstate(all="ignore"):
+            ft = mechanism.evaluate_f(d, S[rows[w]], trial[w])[0]
+        ftw = _apply(None if scale is None else scale[w], None if Linv is None else Linv[w], ft)
+        after[w] = np.einsum("nm,nm->n", ftw, ftw)
+        worse[w] = ~(after[w] <= before[w] * (1 + JITTER) + 1e-300)
+        if not worse.any():
+            break
+        t[worse] *= 0.5
+    V[rows[~worse]] = trial[~worse]
+    return (after >= before * (1 - 1e-15)) & ~worse
+
+
+def project(f, Jd, Js, Jv, unknown, sigma_v=None, sigma_s=None, *, what="", whitened=False,
+            sensitivity=None):
     """Reduced whitened residuals ``(n, m-u)`` and Jacobian ``(n, m-u, p)`` at solved poses.
 
     With ``whitened`` also ``(Aw, Jw, fw)``, for the pose uncertainties (else None: the
     iterations need only ``Q2ᵀ L⁻¹``, applied to ``df/dd`` once, ``m - u`` rows instead of ``m``).
+    With ``sensitivity`` (the columns of ``d`` that move) instead ``G = -A⁺ df/dd[:, :, sensitivity]``
+    ``(n, u, k)`` in single precision: how the solved poses move with those parameters, to first
+    order (the next solve's start values; single precision is plenty for a start).
     """
     measured = np.ones(Jv.shape[2], bool)
     measured[unknown] = False
@@ -228,6 +288,10 @@ def project(f, Jd, Js, Jv, unknown, sigma_v=None, sigma_s=None, *, what="", whit
     elif Linv is not None:
         P = P @ Linv                                         # Q2ᵀ L⁻¹
     r, J = np.einsum("nkm,nm->nk", P, f), P @ Jd
+    if sensitivity is not None:
+        Jw = _apply(scale, Linv, Jd[:, :, sensitivity])
+        G = -np.linalg.solve(R[:, :u, :], Q[:, :, :u].transpose(0, 2, 1) @ Jw)
+        return r, J, G.astype(np.float32)
     if not whitened:
         return r, J, None
     return r, J, (Aw, _apply(scale, Linv, Jd), _apply(scale, Linv, f))

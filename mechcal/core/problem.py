@@ -23,7 +23,6 @@ from .data import Measurements, blank_lost, missing_outputs, report_factors
 from .linearization import Linearization, restrict
 from .parameters import sigma_in_mechanism_units, sigma_vectors
 from .pose_estimates import PoseEstimates
-from .poses import project
 from .priors import stack_prior_rows
 from .robust import Loss
 from .solve_state import SolveState
@@ -173,11 +172,7 @@ class CalibrationProblem(PoseEstimates):
     def _whitened(self, d, sl, unknown, state):
         mech = self.mechanism
         if len(unknown):
-            S, V = self.data.S[sl], self.estimate_outputs(d, sl, unknown, state)
-            f, Jd, Js, Jv = mech.evaluate(d, S, V)
-            mech.raise_domain(mech.poses_outside(f, mech.outside_domain(d, S, V)))
-            r, J, _ = project(f, Jd, Js, Jv, unknown, *self._sigma(), what=mech.name)
-            return f, r, J
+            return self.whitened_poses(d, sl, unknown, state)
         S, V, miss = self.data.S[sl], self.data.V[sl], self._lost(sl)
         V = V if miss is None else np.where(miss, 0.0, V)     # (a lost marker's rows are blanked)
         if self._sigma_v is None:

@@ -32,6 +32,10 @@ class SolveState:
         #: linearisation, where it has them in one piece (:meth:`keep_jacobian`): what the predicted
         #: accuracy at the solution needs of the poses (core/accuracy.py).
         self.jacobian = None
+        #: Self-calibration: per chunk (its first pose) ``(d, columns, G)`` of the last linearisation,
+        #: ``G (n, u, k) = -A⁺ J_d`` over those columns of ``d`` (its free parameters): the next
+        #: solve starts at ``v + G δd`` (used once).
+        self.predictions = {}
 
     def keep_jacobian(self, d, rows: slice, n: int, lost, df_dd, df_dv=None) -> None:
         """Keep the linearisation's ``df/dd`` (and ``df/dv``) of the poses ``rows`` if they are all ``n``
