@@ -53,3 +53,23 @@ def svd_of(A):
         if info != 0:
             raise np.linalg.LinAlgError(f"SVD did not converge (LAPACK info {info})")
     return W, sigma, Vt
+
+
+def lower_solve(L, b):
+    """``x`` with ``L x = b`` for each of a stack: ``L (n, u, u)`` lower triangular, ``b (n, u)``.
+
+    Forward substitution over the whole stack at once: for the small systems of many poses far
+    cheaper than a LAPACK call per system."""
+    x = np.empty(b.shape)
+    for i in range(L.shape[1]):
+        x[:, i] = (b[:, i] - np.einsum("nj,nj->n", L[:, i, :i], x[:, :i])) / L[:, i, i]
+    return x
+
+
+def upper_solve(R, b):
+    """``x`` with ``R x = b`` for each of a stack: ``R (n, u, u)`` upper triangular, ``b (n, u)``
+    (back substitution, as :func:`lower_solve`)."""
+    x = np.empty(b.shape)
+    for i in range(R.shape[1] - 1, -1, -1):
+        x[:, i] = (b[:, i] - np.einsum("nj,nj->n", R[:, i, i + 1:], x[:, i + 1:])) / R[:, i, i]
+    return x

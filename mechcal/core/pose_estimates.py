@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import UserError
+from .pose_prediction import PosePrediction
 from .poses import output_covariance, project, solve_outputs
 from .solve_state import SolveState
 
@@ -38,22 +39,19 @@ class PoseEstimates:
         return (state.outputs[sl], kept) if jacobians else state.outputs[sl]
 
     def _predicted(self, d, sl, unknown, state, V):
-        """``(start values, predicted)``: the last estimates plus ``G δd`` (``G = -A⁺ J_d`` of the last
-        linearisation, kept by :meth:`whitened_poses`), used once; a pose whose predicted start is
-        non-finite or outside the domain keeps its last estimate."""
-        d_last, cols, G = state.predictions.pop(sl.start, (None, None, None))
-        if G is None:
-            return V, False
-        delta = np.asarray(d, dtype=float) - d_last
-        moved = np.zeros(len(delta), bool)
-        moved[cols] = True                  # (the state may pass to a problem with other free parameters)
-        if np.any(delta[~moved]) or not np.isfinite(delta).all():
+        """``(start values, predicted)``: the last estimates moved by the last linearisation's
+        first-order prediction (:class:`~mechcal.core.pose_prediction.PosePrediction`), used once;
+        a pose whose predicted start is non-finite or outside the domain keeps its last estimate."""
+        prediction = state.predictions.pop(sl.start, None)
+        shift = None if prediction is None else prediction.shift(d)
+        if shift is None:
             return V, False
         V = V.copy()
-        if delta.any():
+        if shift.any():
             S = self.data.S[sl]
-            V[:, unknown] += G @ delta[cols]
-            f, outside = self.mechanism.evaluate_f(d, S, V)
+            V[:, unknown] += shift
+            with np.errstate(all="ignore"):
+                f, outside = self.mechanism.evaluate_f(d, S, V)
             bad = ~np.isfinite(f).all(axis=1) | ~np.isfinite(V).all(axis=1)
             if outside is not None:
                 bad |= outside
@@ -68,8 +66,8 @@ class PoseEstimates:
         V, (f, Jd, Js, Jv) = self.estimate_outputs(d, sl, unknown, state, jacobians=True)
         mech.raise_domain(mech.poses_outside(f, mech.outside_domain(d, self.data.S[sl], V)))
         cols = np.flatnonzero(self.free)
-        r, J, G = project(f, Jd, Js, Jv, unknown, *self._sigma(), what=mech.name, sensitivity=cols)
-        state.predictions[sl.start] = (np.array(d, dtype=float), cols, G)
+        r, J, (R1, H) = project(f, Jd, Js, Jv, unknown, *self._sigma(), what=mech.name, sensitivity=cols)
+        state.predictions[sl.start] = PosePrediction(d, cols, R1, H)
         return f, r, J
 
     def _start_outputs(self, d, S):

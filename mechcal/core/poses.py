@@ -38,6 +38,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import DomainError, describe_rows
+from .common import lower_solve, upper_solve
 
 #: A pose's Gauss-Newton stops when every step is below this relative size ...
 POSE_TOL = 1e-10
@@ -80,8 +81,28 @@ def diagonal_scale(cov):
     return 1.0 / np.sqrt(diag)
 
 
+def _diagonal_root(sigma_v, sigma_s, measured, Jv, Js):
+    """``sqrt(diag Σ_j)`` ``(n, m)`` where every ``Σ_j = B Bᵀ`` is diagonal by its structure (no column
+    of ``B``, a channel with a standard deviation, enters more than one constraint of a pose:
+    a hexapod's legs), without forming ``Σ_j``; else None."""
+    sv = np.where(measured, sigma_v, 0.0)
+    ss = np.asarray(sigma_s, dtype=float)
+    parts = [J[:, :, s > 0] * s[s > 0] for J, s in ((Jv, sv), (Js, ss)) if np.any(s > 0)]
+    if not parts:
+        return None
+    B = parts[0] if len(parts) == 1 else np.concatenate(parts, axis=2)
+    if np.count_nonzero(B, axis=1).max(initial=0) > 1:
+        return None
+    return np.sqrt(np.einsum("nmc,nmc->nm", B, B))
+
+
 def _weights(sigma_v, sigma_s, measured, Jv, Js, A):
     """``(row scale, None)`` for diagonal weights, else ``(None, L⁻¹ or None)``."""
+    if sigma_v is None:
+        return None, None
+    root = _diagonal_root(sigma_v, sigma_s, measured, Jv, Js)
+    if root is not None and (root > 0).all():
+        return 1.0 / root, None
     cov = covariance(sigma_v, sigma_s, measured, Jv, Js)
     scale = diagonal_scale(cov)
     if scale is not None:
@@ -108,7 +129,8 @@ def _pose_steps(Aw, fw, what):
     if C is not None:
         diag = np.diagonal(C, axis1=1, axis2=2)
         if (diag > NORMAL_RCOND * diag.max(axis=1, initial=0.0)[:, None]).all() and np.isfinite(diag).all():
-            return -np.linalg.solve(N, (At @ fw[..., None]))[..., 0]
+            b = np.einsum("nmu,nm->nu", Aw, fw)
+            return -upper_solve(C.transpose(0, 2, 1), lower_solve(C, b))
     Q, R = _reduced_qr(Aw, what)
     return -np.linalg.solve(R, np.einsum("nmu,nm->nu", Q, fw)[..., None])[..., 0]
 
@@ -206,7 +228,8 @@ def solve_outputs(mechanism, d, S, V, unknown, sigma_v=None, sigma_s=None, *, wh
         small = (np.abs(step) <= POSE_TOL * (1.0 + np.abs(x))).all(axis=1)
         if jacobians and small.any():
             if full:
-                _keep(kept, V.shape[0], active[small], (a[small] for a in (f, Jd, Js, Jv)))
+                _keep(kept, V.shape[0], active[small],
+                      (f, Jd, Js, Jv) if small.all() else [a[small] for a in (f, Jd, Js, Jv)])
             else:
                 stale[active[small]] = True
         go = np.flatnonzero(~small)
@@ -234,7 +257,9 @@ def solve_outputs(mechanism, d, S, V, unknown, sigma_v=None, sigma_s=None, *, wh
 
 def _keep(kept, n, rows, arrays):
     """Store ``arrays`` (each ``(len(rows), ...)``) at ``rows`` of ``kept[0]`` (allocated for ``n`` poses)."""
-    arrays = list(arrays)
+    if kept[0] is None and len(rows) == n:      # every pose at once (rows ascending): no copy
+        kept[0] = tuple(arrays)
+        return
     if kept[0] is None:
         kept[0] = tuple(np.empty((n,) + a.shape[1:]) for a in arrays)
     for store, a in zip(kept[0], arrays):
@@ -270,9 +295,8 @@ def project(f, Jd, Js, Jv, unknown, sigma_v=None, sigma_s=None, *, what="", whit
 
     With ``whitened`` also ``(Aw, Jw, fw)``, for the pose uncertainties (else None: the
     iterations need only ``Q2ᵀ L⁻¹``, applied to ``df/dd`` once, ``m - u`` rows instead of ``m``).
-    With ``sensitivity`` (the columns of ``d`` that move) instead ``G = -A⁺ df/dd[:, :, sensitivity]``
-    ``(n, u, k)`` in single precision: how the solved poses move with those parameters, to first
-    order (the next solve's start values; single precision is plenty for a start).
+    With ``sensitivity`` (the columns of ``d`` that move) instead ``(R1, Q1ᵀ L⁻¹ df/dd[:, :, sensitivity])``
+    (:class:`~mechcal.core.pose_prediction.PosePrediction`: how the solved poses move with them).
     """
     measured = np.ones(Jv.shape[2], bool)
     measured[unknown] = False
@@ -282,16 +306,18 @@ def project(f, Jd, Js, Jv, unknown, sigma_v=None, sigma_s=None, *, what="", whit
     Aw = _apply(scale, Linv, A)
     Q, R = np.linalg.qr(Aw, mode="complete")
     _check_rank(R[:, :u, :], what)
-    P = Q[:, :, u:].transpose(0, 2, 1)                       # Q2ᵀ (n, m-u, m)
+    # Qᵀ L⁻¹ (n, m, m): its last m - u rows (Q2ᵀ L⁻¹) give the reduced rows; the first u, with
+    # ``sensitivity``, the prediction's Q1ᵀ L⁻¹ df/dd (one product for both).
+    Qt = Q.transpose(0, 2, 1) if sensitivity is not None else Q[:, :, u:].transpose(0, 2, 1)
     if scale is not None:
-        P = P * scale[:, None, :]                            # Q2ᵀ L⁻¹, L⁻¹ a row scaling
+        Qt = Qt * scale[:, None, :]                          # L⁻¹ a row scaling
     elif Linv is not None:
-        P = P @ Linv                                         # Q2ᵀ L⁻¹
-    r, J = np.einsum("nkm,nm->nk", P, f), P @ Jd
+        Qt = Qt @ Linv
+    QJ = Qt @ Jd
+    k = u if sensitivity is not None else 0
+    r, J = np.einsum("nkm,nm->nk", Qt[:, k:], f), QJ[:, k:]
     if sensitivity is not None:
-        Jw = _apply(scale, Linv, Jd[:, :, sensitivity])
-        G = -np.linalg.solve(R[:, :u, :], Q[:, :, :u].transpose(0, 2, 1) @ Jw)
-        return r, J, G.astype(np.float32)
+        return r, J, (R[:, :u, :], QJ[:, :u][:, :, sensitivity])
     if not whitened:
         return r, J, None
     return r, J, (Aw, _apply(scale, Linv, Jd), _apply(scale, Linv, f))

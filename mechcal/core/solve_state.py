@@ -32,9 +32,8 @@ class SolveState:
         #: linearisation, where it has them in one piece (:meth:`keep_jacobian`): what the predicted
         #: accuracy at the solution needs of the poses (core/accuracy.py).
         self.jacobian = None
-        #: Self-calibration: per chunk (its first pose) ``(d, columns, G)`` of the last linearisation,
-        #: ``G (n, u, k) = -A⁺ J_d`` over those columns of ``d`` (its free parameters): the next
-        #: solve starts at ``v + G δd`` (used once).
+        #: Self-calibration: per chunk (its first pose) the last linearisation's
+        #: :class:`~mechcal.core.pose_prediction.PosePrediction`: the next solve's start (used once).
         self.predictions = {}
 
     def keep_jacobian(self, d, rows: slice, n: int, lost, df_dd, df_dv=None) -> None:
