@@ -55,21 +55,41 @@ def svd_of(A):
     return W, sigma, Vt
 
 
-def lower_solve(L, b):
-    """``x`` with ``L x = b`` for each of a stack: ``L (n, u, u)`` lower triangular, ``b (n, u)``.
-
-    Forward substitution over the whole stack at once: for the small systems of many poses far
-    cheaper than a LAPACK call per system."""
-    x = np.empty(b.shape)
-    for i in range(L.shape[1]):
-        x[:, i] = (b[:, i] - np.einsum("nj,nj->n", L[:, i, :i], x[:, :i])) / L[:, i, i]
-    return x
-
-
 def upper_solve(R, b):
-    """``x`` with ``R x = b`` for each of a stack: ``R (n, u, u)`` upper triangular, ``b (n, u)``
-    (back substitution, as :func:`lower_solve`)."""
+    """``x`` with ``R x = b`` for each of a stack: ``R (n, u, u)`` upper triangular, ``b (n, u)``.
+
+    Back substitution over the whole stack at once: for the small systems of many poses far
+    cheaper than a LAPACK call per system."""
     x = np.empty(b.shape)
     for i in range(R.shape[1] - 1, -1, -1):
         x[:, i] = (b[:, i] - np.einsum("nj,nj->n", R[:, i, i + 1:], x[:, i + 1:])) / R[:, i, i]
+    return x
+
+
+def cholesky_last(N):
+    """Lower Cholesky factors ``L (u, u, n)`` of a stack of symmetric ``N (u, u, n)`` stored poses-last.
+
+    Column by column over every system at once (each operation runs along the contiguous last axis:
+    several times faster than a LAPACK call per small system).  Where a system is not positive
+    definite its factor has a NaN or zero on the diagonal (no exception): the caller checks."""
+    u = N.shape[0]
+    L = np.zeros_like(N)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for j in range(u):
+            L[j, j] = np.sqrt(N[j, j] - np.einsum("kn,kn->n", L[j, :j], L[j, :j]))
+            if j + 1 < u:
+                L[j + 1:, j] = (N[j + 1:, j] - np.einsum("ikn,kn->in", L[j + 1:, :j], L[j, :j])) / L[j, j]
+    return L
+
+
+def cholesky_solve_last(L, b):
+    """``x`` with ``L Lᵀ x = b`` for a stack stored poses-last: ``L (u, u, n)`` from
+    :func:`cholesky_last`, ``b (u, n)``."""
+    u = L.shape[0]
+    y = np.empty(b.shape)
+    for i in range(u):
+        y[i] = (b[i] - np.einsum("kn,kn->n", L[i, :i], y[:i])) / L[i, i]
+    x = np.empty(b.shape)
+    for i in range(u - 1, -1, -1):
+        x[i] = (y[i] - np.einsum("kn,kn->n", L[i + 1:, i], x[i + 1:])) / L[i, i]
     return x

@@ -46,4 +46,5 @@ class PosePrediction:
         moved[self.cols] = True
         if np.any(delta[~moved]) or not np.isfinite(delta).all():
             return None
-        return -upper_solve(self.R1.astype(float), self.H @ delta[self.cols])
+        # (single precision throughout: a start value)
+        return -upper_solve(self.R1, self.H @ delta[self.cols].astype(np.float32))

@@ -38,7 +38,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import DomainError, describe_rows
-from .common import lower_solve, upper_solve
+from .common import cholesky_last, cholesky_solve_last
 
 #: A pose's Gauss-Newton stops when every step is below this relative size ...
 POSE_TOL = 1e-10
@@ -87,11 +87,16 @@ def _diagonal_root(sigma_v, sigma_s, measured, Jv, Js):
     a hexapod's legs), without forming ``Σ_j``; else None."""
     sv = np.where(measured, sigma_v, 0.0)
     ss = np.asarray(sigma_s, dtype=float)
-    parts = [J[:, :, s > 0] * s[s > 0] for J, s in ((Jv, sv), (Js, ss)) if np.any(s > 0)]
+    parts = [(J * s) if (s > 0).all() else J[:, :, s > 0] * s[s > 0]
+             for J, s in ((Jv, sv), (Js, ss)) if np.any(s > 0)]
     if not parts:
         return None
     B = parts[0] if len(parts) == 1 else np.concatenate(parts, axis=2)
-    if np.count_nonzero(B, axis=1).max(initial=0) > 1:
+    nonzero = B != 0
+    # Where no channel enters two constraints of any pose (the poses' pattern together), none does
+    # for one pose; only else the count pose by pose.
+    if (np.count_nonzero(nonzero.any(axis=0), axis=0) > 1).any() and \
+            np.count_nonzero(nonzero, axis=1).max(initial=0) > 1:
         return None
     return np.sqrt(np.einsum("nmc,nmc->nm", B, B))
 
@@ -119,18 +124,13 @@ def _apply(scale, Linv, x):
 
 def _pose_steps(Aw, fw, what):
     """Each pose's Gauss-Newton step ``-Aw⁺ fw`` ``(n, u)``: from the Cholesky factor of ``AwᵀAw`` where
-    every pose's is well conditioned (:data:`NORMAL_RCOND`), else from the QR of ``Aw``."""
-    At = Aw.transpose(0, 2, 1)
-    N = At @ Aw
-    try:
-        C = np.linalg.cholesky(N)
-    except np.linalg.LinAlgError:
-        C = None
-    if C is not None:
-        diag = np.diagonal(C, axis1=1, axis2=2)
-        if (diag > NORMAL_RCOND * diag.max(axis=1, initial=0.0)[:, None]).all() and np.isfinite(diag).all():
-            b = np.einsum("nmu,nm->nu", Aw, fw)
-            return -upper_solve(C.transpose(0, 2, 1), lower_solve(C, b))
+    every pose's is well conditioned (:data:`NORMAL_RCOND`), else from the QR of ``Aw``.  The normal
+    equations are formed and solved with the poses on the last axis (:func:`~.common.cholesky_last`)."""
+    At = np.ascontiguousarray(Aw.transpose(1, 2, 0))           # (m, u, n)
+    C = cholesky_last(np.einsum("min,mjn->ijn", At, At))
+    diag = np.diagonal(C).T                                     # (n, u)
+    if (diag > NORMAL_RCOND * diag.max(axis=1, initial=0.0)[:, None]).all() and np.isfinite(diag).all():
+        return -cholesky_solve_last(C, np.einsum("min,nm->in", At, fw)).T
     Q, R = _reduced_qr(Aw, what)
     return -np.linalg.solve(R, np.einsum("nmu,nm->nu", Q, fw)[..., None])[..., 0]
 
@@ -187,7 +187,7 @@ def _reduced_qr(A, what):
 #: Where a caller wants the Jacobians at the solved poses, an iteration evaluates ``df/dd`` with the
 #: rest once the last step was below this (relative) or the start was predicted: the next step is
 #: then likely the last (below :data:`POSE_TOL`), and its evaluation is the one the projection needs.
-FULL_BELOW = 1e-5
+FULL_BELOW = 1e-3
 
 
 def solve_outputs(mechanism, d, S, V, unknown, sigma_v=None, sigma_s=None, *, what="",
@@ -197,9 +197,9 @@ def solve_outputs(mechanism, d, S, V, unknown, sigma_v=None, sigma_s=None, *, wh
     ``V[:, unknown]`` holds the start values.  Each pose's Gauss-Newton step is
     halved until the whitened constraint norm decreases (at most 30 times);
     poses that do not converge in ``POSE_ITERATIONS`` raise a DomainError.  A
-    pose whose step is below :data:`POSE_TOL` has converged and keeps its
-    values (the step is below the tolerance, and so the evaluation there is
-    at the returned pose).
+    pose whose step is below :data:`POSE_TOL` has converged (the step is taken),
+    as has one whose trial step is no better (the cost's rounding floor: it
+    keeps its values).
 
     With ``jacobians`` returns ``(V, (f, df/dd, df/dS, df/dV))`` at the returned
     poses: from the iteration that found a pose converged where it evaluated
@@ -223,22 +223,25 @@ def solve_outputs(mechanism, d, S, V, unknown, sigma_v=None, sigma_s=None, *, wh
         fw, Aw = _apply(scale, Linv, f), _apply(scale, Linv, A)
         step = _pose_steps(Aw, fw, what)
         x = V[active][:, unknown]
-        # Converged: the full Gauss-Newton step is below the tolerance (the cost then only
-        # jitters by rounding, so a trial there is no reason to go on).
+        # Converged: the full Gauss-Newton step is below the tolerance (taken without a trial: the
+        # cost there only jitters by rounding; the constraints follow it to first order, exact to
+        # the square of the tolerance), or a trial no worse is no better either (the cost's rounding
+        # floor: the pose keeps its values).  Either way the evaluation serves the returned pose.
         small = (np.abs(step) <= POSE_TOL * (1.0 + np.abs(x))).all(axis=1)
-        if jacobians and small.any():
-            if full:
-                _keep(kept, V.shape[0], active[small],
-                      (f, Jd, Js, Jv) if small.all() else [a[small] for a in (f, Jd, Js, Jv)])
-            else:
-                stale[active[small]] = True
-        go = np.flatnonzero(~small)
+        V[np.ix_(active[small], unknown)] = x[small] + step[small]
         done = small.copy()
+        go = np.flatnonzero(~small)
         if go.size:
             done[go] = _backtrack(mechanism, d, S, V, unknown, active[go], x[go], step[go],
                                   np.einsum("nm,nm->n", fw[go], fw[go]),
                                   None if scale is None else scale[go], None if Linv is None else Linv[go])
-            stale[active[go[done[go]]]] = True
+        if jacobians and done.any():
+            if full:
+                f = f + np.where(small[:, None], np.einsum("nmu,nu->nm", A, step), 0.0)
+                _keep(kept, V.shape[0], active[done],
+                      (f, Jd, Js, Jv) if done.all() else [a[done] for a in (f, Jd, Js, Jv)])
+            else:
+                stale[active[done]] = True
         rel = np.abs(step[go]) / (1.0 + np.abs(x[go]))
         active = active[~done]
         if active.size == 0:
@@ -268,8 +271,8 @@ def _keep(kept, n, rows, arrays):
 
 def _backtrack(mechanism, d, S, V, unknown, rows, x, step, before, scale, Linv):
     """Halve each pose's ``step`` (poses ``rows`` of ``V``) until its whitened cost is no worse than
-    ``before`` (at most 30 times); accepted trials go into ``V``.  Returns which poses are done
-    (accepted, and no decrease: the cost's rounding floor)."""
+    ``before`` (at most 30 times); trials that lower it go into ``V``.  Returns which poses are done:
+    a trial no worse but no better either (the cost's rounding floor; the pose keeps its values)."""
     t = np.ones(len(rows))
     trial = V[rows]
     after = np.empty(len(rows))
@@ -285,8 +288,10 @@ def _backtrack(mechanism, d, S, V, unknown, rows, x, step, before, scale, Linv):
         if not worse.any():
             break
         t[worse] *= 0.5
-    V[rows[~worse]] = trial[~worse]
-    return (after >= before * (1 - 1e-15)) & ~worse
+    flat = (after >= before * (1 - 1e-15)) & ~worse
+    better = ~worse & ~flat
+    V[rows[better]] = trial[better]
+    return flat
 
 
 def project(f, Jd, Js, Jv, unknown, sigma_v=None, sigma_s=None, *, what="", whitened=False,
