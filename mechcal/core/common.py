@@ -93,3 +93,24 @@ def cholesky_solve_last(L, b):
     for i in range(u - 1, -1, -1):
         x[i] = (y[i] - np.einsum("kn,kn->n", L[i + 1:, i], x[i + 1:])) / L[i, i]
     return x
+
+
+def householder_last(A):
+    """QR factors of a stack of tall ``A (m, u, n)`` stored poses-last: ``(Qᵀ (m, m, n), R (u, u, n))``.
+
+    ``A = Q [R; 0]`` per system, by ``u`` Householder reflections applied to ``[A | I]`` over all
+    systems at once (LAPACK's convention: ``R``'s diagonal has the sign opposite to the pivot's).
+    A zero column leaves its reflection out (``R`` then has a zero on its diagonal: the caller's
+    rank check)."""
+    m, u, n = A.shape
+    M = np.concatenate([A, np.broadcast_to(np.eye(m)[:, :, None], (m, m, n))], axis=1)
+    for k in range(u):
+        x = M[k:, k]
+        alpha = np.sqrt(np.einsum("in,in->n", x, x))
+        v = x.copy()
+        v[0] += np.where(x[0] >= 0, alpha, -alpha)
+        denom = alpha * (alpha + np.abs(x[0]))
+        beta = np.divide(1.0, denom, out=np.zeros(n), where=denom > 0)
+        w = np.einsum("in,icn->cn", v, M[k:, k:]) * beta
+        M[k:, k:] -= v[:, None, :] * w[None]
+    return M[:, u:], np.triu(M[:u, :u].transpose(2, 0, 1)).transpose(1, 2, 0)

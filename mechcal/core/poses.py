@@ -38,7 +38,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import DomainError, describe_rows
-from .common import cholesky_last, cholesky_solve_last
+from .common import cholesky_last, cholesky_solve_last, householder_last
 
 #: A pose's Gauss-Newton stops when every step is below this relative size ...
 POSE_TOL = 1e-10
@@ -309,11 +309,12 @@ def project(f, Jd, Js, Jv, unknown, sigma_v=None, sigma_s=None, *, what="", whit
     A = Jv[:, :, unknown]
     scale, Linv = _weights(sigma_v, sigma_s, measured, Jv, Js, A)
     Aw = _apply(scale, Linv, A)
-    Q, R = np.linalg.qr(Aw, mode="complete")
-    _check_rank(R[:, :u, :], what)
+    # Householder with the poses on the last axis (several times faster than LAPACK per pose).
+    Qt, R = (a.transpose(2, 0, 1) for a in householder_last(np.ascontiguousarray(Aw.transpose(1, 2, 0))))
+    _check_rank(R, what)
     # Qᵀ L⁻¹ (n, m, m): its last m - u rows (Q2ᵀ L⁻¹) give the reduced rows; the first u, with
     # ``sensitivity``, the prediction's Q1ᵀ L⁻¹ df/dd (one product for both).
-    Qt = Q.transpose(0, 2, 1) if sensitivity is not None else Q[:, :, u:].transpose(0, 2, 1)
+    Qt = Qt if sensitivity is not None else Qt[:, u:]
     if scale is not None:
         Qt = Qt * scale[:, None, :]                          # L⁻¹ a row scaling
     elif Linv is not None:
@@ -322,7 +323,7 @@ def project(f, Jd, Js, Jv, unknown, sigma_v=None, sigma_s=None, *, what="", whit
     k = u if sensitivity is not None else 0
     r, J = np.einsum("nkm,nm->nk", Qt[:, k:], f), QJ[:, k:]
     if sensitivity is not None:
-        return r, J, (R[:, :u, :], QJ[:, :u][:, :, sensitivity])
+        return r, J, (R, QJ[:, :u][:, :, sensitivity])
     if not whitened:
         return r, J, None
     return r, J, (Aw, _apply(scale, Linv, Jd), _apply(scale, Linv, f))
