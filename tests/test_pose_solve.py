@@ -45,6 +45,7 @@ def test_diagonal_weights_as_the_general_whitener(case, monkeypatch):
     assert poses.diagonal_scale(poses.covariance(SIGMA_V, SIGMA_S, np.zeros(6, bool), Jv, Js)) is not None
     fast = _solve_and_project(mech, d, S, V0)
     monkeypatch.setattr(poses, "diagonal_scale", lambda cov: None)
+    monkeypatch.setattr(poses, "_diagonal_root", lambda *a: None)
     general = _solve_and_project(mech, d, S, V0)
     np.testing.assert_allclose(fast[0], general[0], rtol=0, atol=1e-9)
     for a, b in zip(fast[1:], general[1:]):

@@ -128,9 +128,9 @@ def _pose_steps(Aw, fw, what):
     equations are formed and solved with the poses on the last axis (:func:`~.common.cholesky_last`)."""
     At = np.ascontiguousarray(Aw.transpose(1, 2, 0))           # (m, u, n)
     C = cholesky_last(np.einsum("min,mjn->ijn", At, At))
-    diag = np.diagonal(C).T                                     # (n, u)
+    diag = np.diagonal(C)                                       # (n, u)
     if (diag > NORMAL_RCOND * diag.max(axis=1, initial=0.0)[:, None]).all() and np.isfinite(diag).all():
-        return -cholesky_solve_last(C, np.einsum("min,nm->in", At, fw)).T
+        return -cholesky_solve_last(C, np.einsum("min,mn->in", At, np.ascontiguousarray(fw.T))).T
     Q, R = _reduced_qr(Aw, what)
     return -np.linalg.solve(R, np.einsum("nmu,nm->nu", Q, fw)[..., None])[..., 0]
 
@@ -197,9 +197,9 @@ def solve_outputs(mechanism, d, S, V, unknown, sigma_v=None, sigma_s=None, *, wh
     ``V[:, unknown]`` holds the start values.  Each pose's Gauss-Newton step is
     halved until the whitened constraint norm decreases (at most 30 times);
     poses that do not converge in ``POSE_ITERATIONS`` raise a DomainError.  A
-    pose whose step is below :data:`POSE_TOL` has converged (the step is taken),
-    as has one whose trial step is no better (the cost's rounding floor: it
-    keeps its values).
+    pose whose step is below :data:`POSE_TOL` has converged (the step is taken
+    without a trial), as has one whose accepted trial brought no decrease (the
+    cost's rounding floor).
 
     With ``jacobians`` returns ``(V, (f, df/dd, df/dS, df/dV))`` at the returned
     poses: from the iteration that found a pose converged where it evaluated
@@ -225,8 +225,8 @@ def solve_outputs(mechanism, d, S, V, unknown, sigma_v=None, sigma_s=None, *, wh
         x = V[active][:, unknown]
         # Converged: the full Gauss-Newton step is below the tolerance (taken without a trial: the
         # cost there only jitters by rounding; the constraints follow it to first order, exact to
-        # the square of the tolerance), or a trial no worse is no better either (the cost's rounding
-        # floor: the pose keeps its values).  Either way the evaluation serves the returned pose.
+        # the square of the tolerance: this evaluation serves the returned pose), or an accepted
+        # trial brought no decrease (the cost's rounding floor: the pose moved, evaluated at the end).
         small = (np.abs(step) <= POSE_TOL * (1.0 + np.abs(x))).all(axis=1)
         V[np.ix_(active[small], unknown)] = x[small] + step[small]
         done = small.copy()
@@ -235,13 +235,14 @@ def solve_outputs(mechanism, d, S, V, unknown, sigma_v=None, sigma_s=None, *, wh
             done[go] = _backtrack(mechanism, d, S, V, unknown, active[go], x[go], step[go],
                                   np.einsum("nm,nm->n", fw[go], fw[go]),
                                   None if scale is None else scale[go], None if Linv is None else Linv[go])
-        if jacobians and done.any():
+            stale[active[go[done[go]]]] = True
+        if jacobians and small.any():
             if full:
-                f = f + np.where(small[:, None], np.einsum("nmu,nu->nm", A, step), 0.0)
-                _keep(kept, V.shape[0], active[done],
-                      (f, Jd, Js, Jv) if done.all() else [a[done] for a in (f, Jd, Js, Jv)])
+                f = f + np.einsum("nmu,nu->nm", A, np.where(small[:, None], step, 0.0))
+                _keep(kept, V.shape[0], active[small],
+                      (f, Jd, Js, Jv) if small.all() else [a[small] for a in (f, Jd, Js, Jv)])
             else:
-                stale[active[done]] = True
+                stale[active[small]] = True
         rel = np.abs(step[go]) / (1.0 + np.abs(x[go]))
         active = active[~done]
         if active.size == 0:
@@ -271,8 +272,8 @@ def _keep(kept, n, rows, arrays):
 
 def _backtrack(mechanism, d, S, V, unknown, rows, x, step, before, scale, Linv):
     """Halve each pose's ``step`` (poses ``rows`` of ``V``) until its whitened cost is no worse than
-    ``before`` (at most 30 times); trials that lower it go into ``V``.  Returns which poses are done:
-    a trial no worse but no better either (the cost's rounding floor; the pose keeps its values)."""
+    ``before`` (at most 30 times); accepted trials go into ``V``.  Returns which poses are done
+    (accepted, and no decrease: the cost's rounding floor)."""
     t = np.ones(len(rows))
     trial = V[rows]
     after = np.empty(len(rows))
@@ -288,10 +289,8 @@ def _backtrack(mechanism, d, S, V, unknown, rows, x, step, before, scale, Linv):
         if not worse.any():
             break
         t[worse] *= 0.5
-    flat = (after >= before * (1 - 1e-15)) & ~worse
-    better = ~worse & ~flat
-    V[rows[better]] = trial[better]
-    return flat
+    V[rows[~worse]] = trial[~worse]
+    return (after >= before * (1 - 1e-15)) & ~worse
 
 
 def project(f, Jd, Js, Jv, unknown, sigma_v=None, sigma_s=None, *, what="", whitened=False,
