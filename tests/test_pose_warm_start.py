@@ -110,7 +110,7 @@ def test_later_linearisations_evaluate_each_pose_about_once(hexapod7, data, monk
     counts = list(rows)
     assert len(counts) >= 3
     assert counts[-1] == n                                   # the converged d: one evaluation per pose
-    assert all(c <= 3 * n for c in counts[1:])
+    assert all(c <= 4 * n for c in counts[1:])
     # Without the prediction, and every converged pose evaluated once more at its values:
     monkeypatch.setattr(PosePrediction, "shift", lambda self, d: None)
     monkeypatch.setattr(poses, "FULL_BELOW", 0.0)

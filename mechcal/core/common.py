@@ -56,16 +56,13 @@ def svd_of(A):
 
 
 def upper_solve(R, b):
-    """``x`` with ``R x = b`` for each of a stack: ``R (n, u, u)`` upper triangular, ``b (n, u)`` or
-    ``(n, u, k)``.
+    """``x`` with ``R x = b`` for each of a stack: ``R (n, u, u)`` upper triangular, ``b (n, u)``.
 
     Back substitution over the whole stack at once: for the small systems of many poses far
     cheaper than a LAPACK call per system."""
     x = np.empty(b.shape)
-    tail = (1,) * (b.ndim - 2)
     for i in range(R.shape[1] - 1, -1, -1):
-        x[:, i] = (b[:, i] - np.einsum("nj,nj...->n...", R[:, i, i + 1:], x[:, i + 1:])) \
-            / R[:, i, i].reshape(-1, *tail)
+        x[:, i] = (b[:, i] - np.einsum("nj,nj->n", R[:, i, i + 1:], x[:, i + 1:])) / R[:, i, i]
     return x
 
 

@@ -188,6 +188,9 @@ def _reduced_qr(A, what):
 #: rest once the last step was below this (relative) or the start was predicted: the next step is
 #: then likely the last (below :data:`POSE_TOL`), and its evaluation is the one the projection needs.
 FULL_BELOW = 1e-3
+#: Poses per block where converged poses are evaluated afresh and of the prediction's product
+#: (bounds the temporary arrays beside the kept Jacobians to a few MB).
+BLOCK = 4096
 
 
 def solve_outputs(mechanism, d, S, V, unknown, sigma_v=None, sigma_s=None, *, what="",
@@ -203,8 +206,9 @@ def solve_outputs(mechanism, d, S, V, unknown, sigma_v=None, sigma_s=None, *, wh
 
     With ``jacobians`` returns ``(V, (f, df/dd, df/dS, df/dV))`` at the returned
     poses: from the iteration that found a pose converged where it evaluated
-    ``df/dd`` (:data:`FULL_BELOW`; ``warm``: the start values are a prediction,
-    evaluate it from the first iteration), else evaluated once more at the end.
+    ``df/dd`` (:data:`FULL_BELOW`, and only while every pose is active; ``warm``:
+    the start values are a prediction, evaluate it from the first iteration), else
+    evaluated once more at the end (in blocks of :data:`BLOCK`).
     """
     V = np.array(V, dtype=float, copy=True)
     measured = np.ones(V.shape[1], bool)
@@ -213,6 +217,7 @@ def solve_outputs(mechanism, d, S, V, unknown, sigma_v=None, sigma_s=None, *, wh
     kept = [None]
     stale = np.zeros(V.shape[0], bool)          # converged poses without an evaluation at their V
     full = jacobians and warm
+    Jd = None
     for _ in range(POSE_ITERATIONS):
         if full:
             f, Jd, Js, Jv = mechanism.evaluate(d, S[active], V[active])
@@ -239,30 +244,41 @@ def solve_outputs(mechanism, d, S, V, unknown, sigma_v=None, sigma_s=None, *, wh
         if jacobians and small.any():
             if full:
                 f = f + np.einsum("nmu,nu->nm", A, np.where(small[:, None], step, 0.0))
-                _keep(kept, V.shape[0], active[small],
-                      (f, Jd, Js, Jv) if small.all() else [a[small] for a in (f, Jd, Js, Jv)])
+                _keep(kept, V.shape[0], active[small], (f, Jd, Js, Jv) if small.all() else
+                      [a[small] for a in (f, Jd, Js, Jv)], adopt=(f, Jd, Js, Jv))
             else:
                 stale[active[small]] = True
         rel = np.abs(step[go]) / (1.0 + np.abs(x[go]))
         active = active[~done]
         if active.size == 0:
             break
-        full = jacobians and float(rel.max(initial=0.0)) < FULL_BELOW
+        Jd = None                               # (not alive beside the next evaluation's)
+        # df/dd with the rest only while every pose is active: then this evaluation is the store
+        # (:func:`_keep`), never a second array of its size beside it.
+        full = jacobians and active.size == V.shape[0] and float(rel.max(initial=0.0)) < FULL_BELOW
     else:
         raise DomainError(f"{len(active)} pose(s): their unmeasured outputs did not converge for "
                           f"{what or 'these parameters'}: poses {describe_rows(active)}", active)
     if not jacobians:
         return V
     rows = np.flatnonzero(stale)
-    if rows.size:
-        _keep(kept, V.shape[0], rows, mechanism.evaluate(d, S[rows], V[rows]))
+    for start in range(0, rows.size, BLOCK):    # in blocks: small temporaries beside the store
+        block = rows[start:start + BLOCK]
+        _keep(kept, V.shape[0], block, mechanism.evaluate(d, S[block], V[block]))
     return V, kept[0]
 
 
-def _keep(kept, n, rows, arrays):
-    """Store ``arrays`` (each ``(len(rows), ...)``) at ``rows`` of ``kept[0]`` (allocated for ``n`` poses)."""
+def _keep(kept, n, rows, arrays, adopt=None):
+    """Store ``arrays`` (each ``(len(rows), ...)``) at ``rows`` of ``kept[0]`` (allocated for ``n`` poses).
+
+    ``adopt``: the same evaluation of all ``n`` poses; if nothing is kept yet it becomes the store
+    (its ``rows`` are these values already; the other poses are overwritten when they converge): no
+    second array of the Jacobians' size while the next iterations evaluate theirs."""
     if kept[0] is None and len(rows) == n:      # every pose at once (rows ascending): no copy
         kept[0] = tuple(arrays)
+        return
+    if kept[0] is None and adopt is not None:   # this evaluation of every pose becomes the store
+        kept[0] = tuple(adopt)
         return
     if kept[0] is None:
         kept[0] = tuple(np.empty((n,) + a.shape[1:]) for a in arrays)
@@ -312,20 +328,30 @@ def project(f, Jd, Js, Jv, unknown, sigma_v=None, sigma_s=None, *, what="", whit
     Qt, R = (a.transpose(2, 0, 1) for a in householder_last(np.ascontiguousarray(Aw.transpose(1, 2, 0))))
     _check_rank(R, what)
     # Qᵀ L⁻¹ (n, m, m): its last m - u rows (Q2ᵀ L⁻¹) give the reduced rows; the first u, with
-    # ``sensitivity``, the prediction's Q1ᵀ L⁻¹ df/dd (one product for both).
+    # ``sensitivity``, the prediction's Q1ᵀ L⁻¹ df/dd.
     Qt = Qt if sensitivity is not None else Qt[:, u:]
     if scale is not None:
         Qt = Qt * scale[:, None, :]                          # L⁻¹ a row scaling
     elif Linv is not None:
         Qt = Qt @ Linv
-    QJ = Qt @ Jd
     k = u if sensitivity is not None else 0
-    r, J = np.einsum("nkm,nm->nk", Qt[:, k:], f), QJ[:, k:]
+    r, J = np.einsum("nkm,nm->nk", Qt[:, k:], f), Qt[:, k:] @ Jd
     if sensitivity is not None:
-        return r, J, (R, QJ[:, :u][:, :, sensitivity])
+        return r, J, (R, _sensitivity_rows(Qt[:, :u], Jd, sensitivity))
     if not whitened:
         return r, J, None
     return r, J, (Aw, _apply(scale, Linv, Jd), _apply(scale, Linv, f))
+
+
+def _sensitivity_rows(Q1t, Jd, cols):
+    """``Q1ᵀ L⁻¹ df/dd[:, :, cols]`` ``(n, u, k)`` in single precision (the prediction's ``H``), block by
+    block of poses: no temporary copy of ``df/dd``'s size."""
+    n = len(Jd)
+    H = np.empty((n, Q1t.shape[1], len(cols)), dtype=np.float32)
+    for start in range(0, n, BLOCK):
+        b = slice(start, min(start + BLOCK, n))
+        H[b] = Q1t[b] @ Jd[b][:, :, cols]
+    return H
 
 
 def output_covariance(Aw, Jw, free, cov_free, s2):
