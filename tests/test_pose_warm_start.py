@@ -1,8 +1,9 @@
 """Self-calibration's pose solves between linearisations: a first-order warm start, the same optimum.
 
-* The last linearisation's ``G = -A⁺ J_d`` predicts the solved poses at other
-  parameters to first order: the prediction's error falls with the square of
-  the parameter step (against poses solved from scratch).
+* One Gauss-Newton step with the last linearisation's ``A`` predicts the solved
+  poses at other parameters: to first order ``G δd``, ``G = -A⁺ J_d`` (against
+  per-pose least squares), its error falling with the square of the parameter
+  step (against poses solved from scratch).
 * With it each linearisation after the first evaluates far fewer poses (counted
   by a spy on the mechanism): the last one, at the converged parameters, each
   pose once (it used to run two to four pose iterations there, then evaluate
@@ -63,20 +64,22 @@ def test_prediction_error_is_second_order(hexapod7):
     S = mech.inverse(d0, V) + rng.normal(0, 1e-3, (200, 7))   # d0 fits: the Gauss-Newton G is the exact one
     V0 = poses.solve_outputs(mech, d0, S, V, UNKNOWN, SIGMA_V, SIGMA_S)
     f, Jd, Js, Jv = mech.evaluate(d0, S, V0)
-    cols = np.arange(d0.size)
-    _, _, (R1, H) = poses.project(f, Jd, Js, Jv, UNKNOWN, SIGMA_V, SIGMA_S, sensitivity=cols)
-    prediction = PosePrediction(d0, cols, R1, H)
+    _, _, kept = poses.project(f, Jd, Js, Jv, UNKNOWN, SIGMA_V, SIGMA_S, prediction=True)
+    prediction = PosePrediction(d0, *kept)
     direction = rng.uniform(-0.05, 0.05, d0.size)
     errors = []
     for h in (1.0, 0.1):
         d = d0 + h * direction
         solved = poses.solve_outputs(mech, d, S, V0, UNKNOWN, SIGMA_V, SIGMA_S)
-        errors.append(np.abs(V0 + prediction.shift(d) - solved).max() / np.abs(solved - V0).max())
+        predicted = V0 + prediction.shift(mech.f(d, S, V0))
+        errors.append(np.abs(predicted - solved).max() / np.abs(solved - V0).max())
     # relative to the motion: a first-order error would stay put, a second-order one falls tenfold
     assert errors[0] < 0.01 and errors[1] < errors[0] / 5
-    other = d0.copy()
-    other[0] += 1e-3
-    assert PosePrediction(d0, cols[1:], R1, H[:, :, 1:]).shift(other) is None   # moved a column it lacks
+    # and to first order it is G (d - d0), G = -A⁺ J_d: against the stacked least squares
+    G = np.stack([-np.linalg.lstsq(Jv[i] / 1e-3, Jd[i] / 1e-3, rcond=None)[0] for i in range(len(S))])
+    d = d0 + 1e-4 * direction
+    np.testing.assert_allclose(prediction.shift(mech.f(d, S, V0)), G @ (d - d0), rtol=0,
+                               atol=1e-3 * np.abs(G @ (d - d0)).max())
 
 
 def test_later_linearisations_evaluate_each_pose_about_once(hexapod7, data, monkeypatch):
@@ -112,7 +115,8 @@ def test_later_linearisations_evaluate_each_pose_about_once(hexapod7, data, monk
     assert counts[-1] == n                                   # the converged d: one evaluation per pose
     assert all(c <= 4 * n for c in counts[1:])
     # Without the prediction, and every converged pose evaluated once more at its values:
-    monkeypatch.setattr(PosePrediction, "shift", lambda self, d: None)
+    monkeypatch.setattr(pose_estimates.PoseEstimates, "_predicted",
+                        lambda self, d, sl, unknown, state, V: (V, False))
     monkeypatch.setattr(poses, "FULL_BELOW", 0.0)
     rows.clear()
     cold = _calibrate(hexapod7, data)

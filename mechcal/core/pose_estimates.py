@@ -40,22 +40,25 @@ class PoseEstimates:
 
     def _predicted(self, d, sl, unknown, state, V):
         """``(start values, predicted)``: the last estimates moved by the last linearisation's
-        first-order prediction (:class:`~mechcal.core.pose_prediction.PosePrediction`), used once;
-        a pose whose predicted start is non-finite or outside the domain keeps its last estimate."""
+        prediction (:class:`~mechcal.core.pose_prediction.PosePrediction`), used once; a pose whose
+        constraints or predicted start are non-finite or outside the domain keeps its last estimate."""
         prediction = state.predictions.pop(sl.start, None)
-        shift = None if prediction is None else prediction.shift(d)
-        if shift is None:
+        if prediction is None:
             return V, False
+        S = self.data.S[sl]
         V = V.copy()
-        if shift.any():
-            S = self.data.S[sl]
-            V[:, unknown] += shift
-            with np.errstate(all="ignore"):
-                f, outside = self.mechanism.evaluate_f(d, S, V)
-            bad = ~np.isfinite(f).all(axis=1) | ~np.isfinite(V).all(axis=1)
-            if outside is not None:
-                bad |= outside
-            V[bad] = state.outputs[sl][bad]
+        if np.array_equal(prediction.d, np.asarray(d, dtype=float)):
+            return V, True
+        start = V.copy()
+        with np.errstate(all="ignore"):
+            f, outside = self.mechanism.evaluate_f(d, S, V)
+            V[:, unknown] += prediction.shift(f)
+            f2, outside2 = self.mechanism.evaluate_f(d, S, V)
+        bad = ~np.isfinite(f).all(axis=1) | ~np.isfinite(f2).all(axis=1) | ~np.isfinite(V).all(axis=1)
+        for o in (outside, outside2):
+            if o is not None:
+                bad |= o
+        V[bad] = start[bad]
         return V, True
 
     def whitened_poses(self, d, sl, unknown, state: SolveState):
@@ -65,9 +68,8 @@ class PoseEstimates:
         mech = self.mechanism
         V, (f, Jd, Js, Jv) = self.estimate_outputs(d, sl, unknown, state, jacobians=True)
         mech.raise_domain(mech.poses_outside(f, mech.outside_domain(d, self.data.S[sl], V)))
-        cols = np.flatnonzero(self.free)
-        r, J, (R1, H) = project(f, Jd, Js, Jv, unknown, *self._sigma(), what=mech.name, sensitivity=cols)
-        state.predictions[sl.start] = PosePrediction(d, cols, R1, H)
+        r, J, kept = project(f, Jd, Js, Jv, unknown, *self._sigma(), what=mech.name, prediction=True)
+        state.predictions[sl.start] = PosePrediction(d, *kept)
         return f, r, J
 
     def _start_outputs(self, d, S):

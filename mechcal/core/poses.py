@@ -188,8 +188,8 @@ def _reduced_qr(A, what):
 #: rest once the last step was below this (relative) or the start was predicted: the next step is
 #: then likely the last (below :data:`POSE_TOL`), and its evaluation is the one the projection needs.
 FULL_BELOW = 1e-3
-#: Poses per block where converged poses are evaluated afresh and of the prediction's product
-#: (bounds the temporary arrays beside the kept Jacobians to a few MB).
+#: Poses per block where converged poses are evaluated afresh (bounds the temporary arrays
+#: beside the kept Jacobians to a few MB).
 BLOCK = 4096
 
 
@@ -310,12 +310,12 @@ def _backtrack(mechanism, d, S, V, unknown, rows, x, step, before, scale, Linv):
 
 
 def project(f, Jd, Js, Jv, unknown, sigma_v=None, sigma_s=None, *, what="", whitened=False,
-            sensitivity=None):
+            prediction=False):
     """Reduced whitened residuals ``(n, m-u)`` and Jacobian ``(n, m-u, p)`` at solved poses.
 
     With ``whitened`` also ``(Aw, Jw, fw)``, for the pose uncertainties (else None: the
     iterations need only ``Q2ᵀ L⁻¹``, applied to ``df/dd`` once, ``m - u`` rows instead of ``m``).
-    With ``sensitivity`` (the columns of ``d`` that move) instead ``(R1, Q1ᵀ L⁻¹ df/dd[:, :, sensitivity])``
+    With ``prediction`` instead ``(R1, Q1ᵀ L⁻¹, Q1ᵀ L⁻¹ f)``
     (:class:`~mechcal.core.pose_prediction.PosePrediction`: how the solved poses move with them).
     """
     measured = np.ones(Jv.shape[2], bool)
@@ -328,30 +328,20 @@ def project(f, Jd, Js, Jv, unknown, sigma_v=None, sigma_s=None, *, what="", whit
     Qt, R = (a.transpose(2, 0, 1) for a in householder_last(np.ascontiguousarray(Aw.transpose(1, 2, 0))))
     _check_rank(R, what)
     # Qᵀ L⁻¹ (n, m, m): its last m - u rows (Q2ᵀ L⁻¹) give the reduced rows; the first u, with
-    # ``sensitivity``, the prediction's Q1ᵀ L⁻¹ df/dd.
-    Qt = Qt if sensitivity is not None else Qt[:, u:]
+    # ``prediction``, the prediction's.
+    Qt = Qt if prediction else Qt[:, u:]
     if scale is not None:
         Qt = Qt * scale[:, None, :]                          # L⁻¹ a row scaling
     elif Linv is not None:
         Qt = Qt @ Linv
-    k = u if sensitivity is not None else 0
+    k = u if prediction else 0
     r, J = np.einsum("nkm,nm->nk", Qt[:, k:], f), Qt[:, k:] @ Jd
-    if sensitivity is not None:
-        return r, J, (R, _sensitivity_rows(Qt[:, :u], Jd, sensitivity))
+    if prediction:
+        Q1t = Qt[:, :u]
+        return r, J, (R, Q1t, np.einsum("nkm,nm->nk", Q1t, f))
     if not whitened:
         return r, J, None
     return r, J, (Aw, _apply(scale, Linv, Jd), _apply(scale, Linv, f))
-
-
-def _sensitivity_rows(Q1t, Jd, cols):
-    """``Q1ᵀ L⁻¹ df/dd[:, :, cols]`` ``(n, u, k)`` in single precision (the prediction's ``H``), block by
-    block of poses: no temporary copy of ``df/dd``'s size."""
-    n = len(Jd)
-    H = np.empty((n, Q1t.shape[1], len(cols)), dtype=np.float32)
-    for start in range(0, n, BLOCK):
-        b = slice(start, min(start + BLOCK, n))
-        H[b] = Q1t[b] @ Jd[b][:, :, cols]
-    return H
 
 
 def output_covariance(Aw, Jw, free, cov_free, s2):
