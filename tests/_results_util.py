@@ -6,6 +6,7 @@ Not a test module: the session fixtures here are imported by tests/conftest.py
 
 from __future__ import annotations
 
+import os
 import shutil
 
 import numpy as np
@@ -39,13 +40,38 @@ output: {{directory: results}}
 """
 
 
+def built_once(tmp_path_factory, name, build):
+    """A folder ``build(folder)`` fills once per test run: under pytest-xdist once for every worker
+    (the first takes a lock and builds, the others wait and read what it built; the folders are
+    only read).  Returns the folder."""
+    try:
+        import fcntl
+    except ImportError:             # (no advisory locks: each worker builds its own)
+        fcntl = None
+    if not os.environ.get("PYTEST_XDIST_WORKER") or fcntl is None:
+        folder = tmp_path_factory.mktemp(name)
+        build(folder)
+        return folder
+    root = tmp_path_factory.getbasetemp().parent
+    folder = root / name
+    with open(root / f"{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (root / f"{name}.built").exists():
+            shutil.rmtree(folder, ignore_errors=True)       # (a worker that failed half-way)
+            folder.mkdir()
+            build(folder)
+            (root / f"{name}.built").touch()
+    return folder
+
+
 @pytest.fixture(scope="session")
 def example_results(tmp_path_factory, cli):
-    """``mechcal run examples/trijoint_900h/pipeline.yaml -o DIR``, once per session: DIR."""
-    out = tmp_path_factory.mktemp("example") / "results"
-    proc = cli("run", EXAMPLE / "pipeline.yaml", "-o", out, "-q", cwd=out.parent, timeout=600)
-    assert proc.returncode == 0, proc.stderr
-    return out
+    """``mechcal run examples/trijoint_900h/pipeline.yaml -o DIR``, once per test run: DIR."""
+    def build(folder):
+        proc = cli("run", EXAMPLE / "pipeline.yaml", "-o", folder / "results", "-q", cwd=folder, timeout=600)
+        assert proc.returncode == 0, proc.stderr
+
+    return built_once(tmp_path_factory, "example", build) / "results"
 
 
 def copy_results(src, dst):
@@ -86,12 +112,14 @@ def serial_results(tmp_path_factory):
     """A UR10-like arm measured in position (6 joints, 3 outputs), calibrated: (dir, truth inputs)."""
     import mechcal
 
-    folder = tmp_path_factory.mktemp("serial")
-    mech = mechcal.load_mechanism("serial_mdh")
     Q = np.random.default_rng(3).uniform(-1.2, 1.2, (60, 6))
-    sim = mechcal.simulate(mech, None, inputs=Q, noise=0.005, machine_seed=4, seed=5)
-    res, _ = _pipeline_results(folder, mech, sim.data, "{name: serial_mdh}", free="identifiable")
-    return res, Q
+
+    def build(folder):
+        mech = mechcal.load_mechanism("serial_mdh")
+        sim = mechcal.simulate(mech, None, inputs=Q, noise=0.005, machine_seed=4, seed=5)
+        _pipeline_results(folder, mech, sim.data, "{name: serial_mdh}", free="identifiable")
+
+    return built_once(tmp_path_factory, "serial", build) / "results", Q
 
 
 @pytest.fixture(scope="session")
@@ -100,16 +128,17 @@ def compensated_results(tmp_path_factory):
     import mechcal
     from mechcal.io.results import write_results
 
-    mech = mechcal.load_mechanism("trijoint_900h")
-    data = mechcal.read_measurements(str(EXAMPLE / "unmodelled_calibration.csv"), mech)
-    sigma = {"xV": 0.002, "yV": 0.002}
-    with pytest.warns(mechcal.FitWarning):
-        result = mechcal.calibrate(mech, data, sigma=sigma)
-    result = mechcal.compensate(mech, data, result, method="residual_map", folds=2,
-                                residual_map={"smoothing": 1e-3}, sigma=sigma)
-    folder = tmp_path_factory.mktemp("compensated") / "results"
-    write_results(result, folder)
-    return folder
+    def build(folder):
+        mech = mechcal.load_mechanism("trijoint_900h")
+        data = mechcal.read_measurements(str(EXAMPLE / "unmodelled_calibration.csv"), mech)
+        sigma = {"xV": 0.002, "yV": 0.002}
+        with pytest.warns(mechcal.FitWarning):
+            result = mechcal.calibrate(mech, data, sigma=sigma)
+        result = mechcal.compensate(mech, data, result, method="residual_map", folds=2,
+                                    residual_map={"smoothing": 1e-3}, sigma=sigma)
+        write_results(result, folder / "results")
+
+    return built_once(tmp_path_factory, "compensated", build) / "results"
 
 
 def stored_map(loaded, T):

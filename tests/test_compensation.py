@@ -295,6 +295,7 @@ def test_on_model_consistent_data_auto_keeps_the_plain_model(trijoint, plate, se
     assert "Compensation does not help on these data" in lines
 
 
+@pytest.mark.slow          # two pipelines with their compensation's cross-validation (10 s)
 @pytest.mark.filterwarnings("ignore::mechcal.errors.FitWarning")
 def test_results_round_trip_commands_the_same_inputs(trijoint, unmodelled, tmp_path):
     sim, r, val = unmodelled

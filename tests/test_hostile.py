@@ -1124,7 +1124,12 @@ K = "8-code-cache"
 
 
 class Reference:
-    """A clean run in a fresh cache: its parameters.csv and the cache it filled (computed once)."""
+    """A clean run in a fresh cache: its parameters.csv and the cache entry it uses (computed once).
+
+    The cache starts with the session's entry of the Trijoint (made by the warm-up's validate;
+    generation is deterministic, tests/test_symbolic_cache.py): the run then reads it instead of
+    generating it once more, and the cache holds that one entry.
+    """
 
     def __init__(self):
         self.lock = threading.Lock()
@@ -1136,6 +1141,14 @@ class Reference:
                 base = ctx.base / "cache-reference"
                 cache = base / "cache"
                 work(base / "work")
+                import mechcal
+                from mechcal.mechanisms import symbolic
+
+                name = f"trijoint_900h_{symbolic.cache_key(mechcal.load_mechanism('trijoint_900h'))}.py"
+                session = Path(ctx.env["MECHCAL_CACHE_DIR"]) / name
+                if session.is_file():
+                    cache.mkdir(parents=True)
+                    shutil.copy2(session, cache / name)
                 proc = ctx.cli(["run", "pipeline.yaml", "-q", "--output", "out"], cwd=base / "work",
                                env={"MECHCAL_CACHE_DIR": str(cache)})
                 assert proc.returncode == 0 and proc.stderr == "", proc.stderr
@@ -2113,14 +2126,17 @@ def outcomes(request, tmp_path_factory, cli_env, cli_runner):
     ctx = Context(tmp_path_factory.mktemp("hostile"), dict(cli_env), cli_runner)
     # Generate the code that many cases need once, before many processes would each generate it:
     # the Trijoint and the variants that a failed fit tries as likely causes (its other assembly
-    # mode, ...), all made by one validate of data with swapped columns.
+    # mode, ...), all made by one validate of data with swapped columns.  A few cases (the quick
+    # subset): the Trijoint's alone (a plain validate); a case that needs a variant makes it.
+    workers = (os.cpu_count() or 2) + 1
     warm = ctx.base / "warm-up"
     work(warm)
-    _swap_header(warm)
+    many = len(selected) > 4 * workers
+    if many:
+        _swap_header(warm)
     proc = ctx.cli(["validate", "pipeline.yaml"], cwd=warm)
-    assert proc.returncode == 2 and "swapped" in proc.stderr, proc.stderr
+    assert proc.returncode == (2 if many else 0) and (not many or "swapped" in proc.stderr), proc.stderr
     results = {}
-    workers = (os.cpu_count() or 2) + 1
     with concurrent.futures.ThreadPoolExecutor(workers) as pool:
         if any(c.category == K for c in selected):
             pool.submit(REFERENCE.get, ctx)
