@@ -131,6 +131,19 @@ def test_compiled_population_and_layouts(case):
 
 
 @needs_numba
+def test_compiled_fast_path_after_the_first_call(case):
+    """Once a function has compiled, the solver's own arrays go straight to the machine code: the same
+    numbers as the first (converting) call; other layouts and dtypes are still converted."""
+    _, module, d, S, V = case
+    fast = evaluator(module, "compiled")
+    first = fast.f_dd(list(d), np.asfortranarray(S), V)
+    agree(fast.f_dd(np.ascontiguousarray(d), np.ascontiguousarray(S), np.ascontiguousarray(V)), first,
+          rtol=0.0)
+    agree(fast.f_dd(tuple(d), S.tolist(), V), first, rtol=0.0)
+    agree(fast.f_dd(d, np.asfortranarray(S), np.asfortranarray(V)), first, rtol=0.0)
+
+
+@needs_numba
 def test_compiled_shapes_checked(case):
     """Too few columns fail (as numpy's S[:, j] does) instead of reading past the array."""
     _, module, d, S, V = case

@@ -120,7 +120,7 @@ def predicted_accuracy(mechanism, d, S, V, covariance, free, null_directions=Non
     """
     if not any(k == "length" for k in mechanism.output_kinds) or S.shape[0] == 0:
         return None
-    C = covariance[np.ix_(free, free)]
+    C = covariance if free.all() else covariance[np.ix_(free, free)]
     if normal is None and df_dd is not None and df_dd.shape[0] == S.shape[0] <= MAX_POSES:
         lengths = [j for j, k in enumerate(mechanism.output_kinds) if k == "length"]
         if df_dv is None and mechanism.explicit:          # f = v - g(d, s): ∂f/∂v = I, G = -∂f/∂d

@@ -95,9 +95,10 @@ def solve(mechanism, data: Measurements, *, free=None, fixed=None, sigma=None, d
         structural = start.initial != "given"
         lin_structure = lin0 if structural else lins.get(mechanism.nominal.tobytes())
         # With a robust loss the poses far off are what it fits around: only the check that
-        # every pose is off stays.
-        check_gross_errors(problem.residuals(start.d, state) if raw0 is None else raw0, data,
-                           0.0 if robust else options.outlier_factor, data.length_unit)
+        # every pose is off stays.  The caller's checks include this one (check_data).
+        if check is None:
+            check_gross_errors(problem.residuals(start.d, state) if raw0 is None else raw0, data,
+                               0.0 if robust else options.outlier_factor, data.length_unit)
         svd0 = structure = None
         if identifiable:
             # The start's linearisation serves the analysis and the solve alike.
@@ -334,7 +335,10 @@ def _judge_accuracy(problem, state, result):
             f"parameters' covariance and the design's manufacturing tolerances; this machine may well be "
             f"worse): the data do not determine the parameters well enough (more poses, a larger "
             f"workspace; for self-calibration, larger rotations)"))
-    return replace(result, accuracy=acc, verdict=verdict)
+    # The result is still the solve's own (as in Result.__post_init__): completed in place.
+    object.__setattr__(result, "accuracy", acc)
+    object.__setattr__(result, "verdict", verdict)
+    return result
 
 
 def _gauge(mechanism, history, structure):
@@ -370,5 +374,6 @@ def _invariants(mechanism, d, result):
 
 
 def _ls_cost(white) -> float:
-    """The least-squares cost of whitened residuals (the same yardstick for every loss)."""
-    return float(np.nansum(white * white))
+    """The least-squares cost of whitened residuals (the same yardstick for every loss; NaN: no row)."""
+    sq = white * white
+    return float(sq.sum() if np.isfinite(sq).all() else np.nansum(sq))

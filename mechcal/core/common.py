@@ -45,6 +45,24 @@ def upper_mask(k, n):
     return np.triu(np.ones((k, n)))
 
 
+def median(a) -> float:
+    """The median of ``a`` (flattened), as :func:`numpy.median` gives it (NaN if any value is NaN).
+
+    One partition: ``numpy.median``'s argument handling costs ten times the work for the
+    hundred-odd values of a calibration's checks and verdict, which every Monte Carlo draw,
+    study case and fold pays several times.
+    """
+    a = np.asarray(a, dtype=float).ravel()
+    n = a.size
+    if n == 0 or np.isnan(a).any():
+        return float("nan")
+    k = n // 2
+    if n % 2:
+        return float(np.partition(a, k)[k])
+    part = np.partition(a, (k - 1, k))
+    return float((part[k - 1] + part[k]) / 2.0)
+
+
 def svd_of(A):
     """``W, sigma, Vt`` of ``A`` by LAPACK: divide and conquer, the QR-iteration driver as fallback."""
     W, sigma, Vt, info = lapack().dgesdd(A)

@@ -9,6 +9,7 @@ import numpy as np
 
 from ..errors import GrossError, UserError, describe_rows
 from . import units as _units
+from .common import median
 
 
 @dataclass(frozen=True, eq=False)
@@ -70,8 +71,11 @@ class Measurements:
     def source_file(self) -> np.ndarray:
         """The source of each pose ``(n,)`` (str): a pose is identified by its file and its label, so
         that files combined by :func:`combine` may use the same labels."""
+        parts = self.parts
+        if len(parts) == 1 and (parts[0].start, parts[0].stop) == (0, self.n):
+            return np.full(self.n, str(parts[0].source))       # (the loop's result, without its copies)
         out = np.empty(self.n, dtype=object)
-        for b in self.parts:
+        for b in parts:
             out[b.start:b.stop] = b.source
         return out.astype(str)
 
@@ -224,16 +228,23 @@ def extent(mechanism, data, kind="length", data_units=True) -> float:
     The size of the workspace the data cover: a yardstick for residuals; in
     the data's units (else the mechanism's).
     """
-    for names, kinds, values in ((mechanism.output_names, mechanism.output_kinds, data.V),
-                                 (mechanism.input_names, mechanism.input_kinds, data.S)):
-        cols = [j for j, (n, k) in enumerate(zip(names, kinds))
-                if k == kind and np.isfinite(values[:, j]).sum() > 1]
-        if cols:
-            v = values[:, cols]
-            if data_units:
-                v = v * report_factors([kinds[j] for j in cols], mechanism, data.length_unit,
-                                       data.angle_unit)
-            return float((np.nanmax(v, axis=0) - np.nanmin(v, axis=0)).max())
+    for kinds, values in ((mechanism.output_kinds, data.V), (mechanism.input_kinds, data.S)):
+        cols = [j for j, k in enumerate(kinds) if k == kind]
+        if not cols:
+            continue
+        v = values[:, cols]
+        finite = np.isfinite(v)
+        counted = finite.sum(axis=0) > 1       # a column with fewer than two values spans nothing
+        if not counted.any():
+            continue
+        if not counted.all():
+            cols = [j for j, c in zip(cols, counted) if c]
+            v, finite = v[:, counted], finite[:, counted]
+        if data_units:
+            v = v * report_factors([kinds[j] for j in cols], mechanism, data.length_unit, data.angle_unit)
+        if finite.all():
+            return float((v.max(axis=0) - v.min(axis=0)).max())
+        return float((np.nanmax(v, axis=0) - np.nanmin(v, axis=0)).max())
     return float("inf")
 
 
@@ -255,7 +266,7 @@ def check_gross_errors(residual, data: Measurements, factor: float, unit: str) -
     typical = np.zeros(per_pose.size)
     for b in data.parts:
         if b.stop > b.start:
-            typical[b.start:b.stop] = np.median(per_pose[b.start:b.stop])
+            typical[b.start:b.stop] = median(per_pose[b.start:b.stop])
     bad = np.flatnonzero((typical > 0) & (per_pose > factor * typical))
     if bad.size:
         typical = float(typical[bad[0]])

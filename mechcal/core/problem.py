@@ -178,7 +178,8 @@ class CalibrationProblem(PoseEstimates):
         if self._sigma_v is None:
             # Shapes were checked when the mechanism was built: call the implementation.
             f, Jd, outside = mech.evaluate_f_dd(d, S, V)
-            mech.raise_domain(mech.poses_outside(f, outside))
+            if (outside is not None and outside.any()) or not np.isfinite(f).all():
+                mech.raise_domain(mech.poses_outside(f, outside))
             state.keep_jacobian(d, sl, self.data.n, miss, Jd)      # the accuracy's, at the solution
             f, Jd = blank_lost(miss, f, Jd)
             if self._diag_weight is not None:
@@ -346,8 +347,9 @@ class CalibrationProblem(PoseEstimates):
         factor ``R`` of the whitened Jacobian, where it is that (explicit, every output a length of one
         stated weight, every output measured, no prior, least squares); else None."""
         mech = self.mechanism
-        w = self._diag_weight
-        if (w is None or self.self_calibration or self._prior_local.size or not self.loss.linear
+        w = np.ones(1) if self._diag_weight is None else self._diag_weight      # (None: unit weights)
+        if (not mech.explicit or self._sigma_v is not None or self.self_calibration
+                or self._prior_local.size or not self.loss.linear
                 or any(k != "length" for k in mech.output_kinds) or not np.all(w == w[0])
                 or np.isnan(self.data.V).any()):
             return None

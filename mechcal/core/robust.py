@@ -31,6 +31,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .common import median
+
 LOSSES = ("linear", "huber", "soft_l1", "cauchy", "tukey")
 DEFAULT_K = {"huber": 1.345, "soft_l1": 1.0, "cauchy": 2.385, "tukey": 4.685}
 #: 1 / Φ⁻¹(3/4): the MAD of standard normal values times this is 1.
@@ -92,7 +94,7 @@ def robust_scale(r) -> float:
     """``1.4826 · median |r|``: the standard deviation of Gaussian residuals, untouched by outliers."""
     r = np.asarray(r, float).ravel()
     r = r[np.isfinite(r)]          # NaN: no residual there (a pose's reduced equations are fewer)
-    return float(MAD_TO_SIGMA * np.median(np.abs(r))) if r.size else float("nan")
+    return float(MAD_TO_SIGMA * median(np.abs(r))) if r.size else float("nan")
 
 
 @dataclass(frozen=True)

@@ -255,7 +255,7 @@ class _Solve:
     def step(self, d, lin, svd):
         """``(d_new, lin_new, step, damping used)`` of an accepted step, or the Status that ends the solve."""
         s, h, keep = svd.rotated()
-        _, try_undamped = self.damping.undamped_first(s, h, keep)
+        try_undamped = self.damping.undamped_first(s, h, keep)
         self.domain, self.domain_only = None, True
         if try_undamped[0]:
             try:

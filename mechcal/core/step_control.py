@@ -174,11 +174,11 @@ class Damping:
         self.value[rows], self.nu[rows] = other.value, other.nu
 
     def undamped_first(self, s, h, keep):
-        """The step tried first in an iteration: Gauss-Newton, unless a trust radius excludes it."""
-        gn = gauss_newton_step(s, h, keep)
+        """Whether the first step tried in an iteration is Gauss-Newton's ``(B,)``: always with λ,
+        unless the trust radius excludes it with dogleg."""
         if self.kind == "lm":
-            return gn, np.ones(len(gn), bool)
-        return gn, _norm(gn) <= self.value
+            return np.ones(len(s), bool)
+        return _norm(gauss_newton_step(s, h, keep)) <= self.value
 
     def engage(self, s, h, keep) -> None:
         """Damp where the undamped step failed: the remembered damping, or a first one."""

@@ -29,6 +29,7 @@ one fit in a hundred over all N residuals of Gaussian noise.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -97,8 +98,9 @@ def with_warning(verdict: Verdict, reason: str) -> Verdict:
     return replace(verdict, code=code, reasons=verdict.reasons + (reason,))
 
 
+@functools.lru_cache(maxsize=256)
 def outlier_threshold(n_residuals: int) -> float:
-    """``Φ⁻¹(1 - 0.01 / (2N))``, at least 3.5."""
+    """``Φ⁻¹(1 - 0.01 / (2N))``, at least 3.5 (cached: every fit of a study asks for the same ``N``)."""
     from scipy.special import ndtri
 
     return max(3.5, float(ndtri(1.0 - 0.01 / (2.0 * max(n_residuals, 1)))))
@@ -165,12 +167,16 @@ def judge(white, pose, *, weighted: bool, rank: int, n_free: int, cost, cost_nom
     """
     white = np.asarray(white, float)
     # NaN pads poses with fewer (projected) equations; priors are equations too.
-    N = int(np.isfinite(white).sum()) + int(priors)
+    finite = np.isfinite(white)
+    N = int(finite.sum()) + int(priors)
     dof = N - rank
     s_raw = robust_scale(white)
     s = s_raw * math.sqrt(N / dof) if dof > 0 else float("inf")
     t = outlier_threshold(N)
-    per_pose = np.abs(np.nan_to_num(white)).max(axis=1) if white.size else np.zeros(0)
+    if not white.size:
+        per_pose = np.zeros(0)
+    else:
+        per_pose = np.abs(white if N - int(priors) == white.size else np.nan_to_num(white)).max(axis=1)
     outliers = per_pose > t * s if np.isfinite(s) and s > 0 else np.zeros(per_pose.shape, bool)
     reasons, code = [], "explains"
     scale_text = (f"residuals {s:.3g} times the stated sigma (robust scale)" if weighted

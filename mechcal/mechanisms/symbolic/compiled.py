@@ -109,7 +109,11 @@ class Evaluator:
     def _dispatch(self, vectorised, jit):
         from numba.core.errors import NumbaError
 
+        compiled = [False]      # the fast path only once this function has compiled without error
+
         def call(d, *arrays):
+            if compiled[0] and not self._failed and _as_compiled_takes(d, arrays):
+                return jit(d, *arrays)        # the solver's own arrays: straight to the machine code
             d = np.asarray(d, dtype=float)
             arrays = [np.asarray(a) for a in arrays]
             # One design, a row of V per row of S; anything else (a population, broadcasting) on numpy.
@@ -118,7 +122,9 @@ class Evaluator:
                 return vectorised(d, *arrays)
             arrays = [np.ascontiguousarray(a, dtype=float) for a in arrays]
             try:
-                return jit(np.ascontiguousarray(d), *arrays)
+                out = jit(np.ascontiguousarray(d), *arrays)
+                compiled[0] = True
+                return out
             except NumbaError as exc:       # a function numba lacks: numpy from now on
                 self._failed = True
                 first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
@@ -130,6 +136,20 @@ class Evaluator:
 
         call.__name__ = call.__qualname__ = getattr(vectorised, "__name__", "call")
         return call
+
+
+def _as_compiled_takes(d, arrays) -> bool:
+    """Whether ``d`` and ``arrays`` are as a compiled loop takes them, unconverted: one C-contiguous
+    float design ``(p,)`` and 2-D C-contiguous float arrays of one length."""
+    if type(d) is not np.ndarray or d.ndim != 1 or d.dtype != np.float64 or not d.flags.c_contiguous:
+        return False
+    n = None
+    for a in arrays:
+        if (type(a) is not np.ndarray or a.ndim != 2 or a.dtype != np.float64
+                or not a.flags.c_contiguous or (n is not None and len(a) != n)):
+            return False
+        n = len(a)
+    return True
 
 
 def loop_functions(module: types.ModuleType, wrap) -> dict:

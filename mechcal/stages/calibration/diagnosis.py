@@ -24,6 +24,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from ...core.common import median
 from ...core.data import extent
 from ...core.verdict import FAIL_SCALE
 from ...errors import GrossError, UserError, describe_rows
@@ -183,7 +184,7 @@ def every_pose_off(mechanism, data, residual, d=None) -> None:
     size = extent(mechanism, data, data_units=False)     # the residual is in the mechanism's units
     if not lengths or residual.shape[0] < 3 or not (np.isfinite(size) and size > 0):
         return
-    med = float(np.median(np.abs(residual[:, lengths]).max(axis=1)))
+    med = median(np.abs(residual[:, lengths]).max(axis=1))
     if med <= ALL_OFF_FRACTION * size:
         return
     causes = likely_causes(mechanism, data, d=d)
