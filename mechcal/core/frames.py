@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .common import svd_of
 from .rotations import frame_jacobian, matrix_to_rpy, rotvec_to_matrix, rpy_to_matrix
 
 #: The only base-frame convention so far: translation, then rotations about z, y and x.
@@ -125,15 +126,22 @@ class Frames:
 # ---------------------------------------------------------------------- the closed-form estimate
 def nearest_rotation(M) -> np.ndarray:
     """The rotation nearest to ``M (3, 3)`` in the Frobenius norm (its polar factor, det +1)."""
-    U, _, Vt = np.linalg.svd(M)
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt)) or 1.0])
-    return U @ D @ Vt
+    # LAPACK directly and the determinant by hand: numpy's wrappers cost more than a 3x3 SVD, and the
+    # closed-form start calls this once per alternation.
+    U, _, Vt = svd_of(np.asarray(M, float))
+    (a, b, c), (d, e, f), (g, h, i) = (U @ Vt).tolist()
+    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)     # +-1: orthogonal
+    return (U * np.array([1.0, 1.0, 1.0 if det >= 0 else -1.0])) @ Vt
 
 
-def kabsch(P, Y):
-    """``(R, p)`` minimising ``Σ |R P_i + p - Y_i|²`` over rotations (Kabsch; Horn's closed form)."""
-    cp, cy = P.mean(axis=0), Y.mean(axis=0)
-    return (R := nearest_rotation((Y - cy).T @ (P - cp))), cy - R @ cp
+def kabsch(P, Y, centred=None):
+    """``(R, p)`` minimising ``Σ |R P_i + p - Y_i|²`` over rotations (Kabsch; Horn's closed form).
+
+    ``centred``: ``(Y - mean, mean)`` of ``Y`` where the caller has them (an alternation fitting
+    to the same points again and again)."""
+    cp = P.mean(axis=0)
+    Yc, cy = (Y - (m := Y.mean(axis=0)), m) if centred is None else centred
+    return (R := nearest_rotation(Yc.T @ (P - cp))), cy - R @ cp
 
 
 @dataclass(frozen=True)
@@ -221,18 +229,22 @@ def estimate_frames(mechanism, d, S, V, free=None) -> FrameEstimate:
     pb = d[base[:3]].copy()
     held_base = (np.concatenate([pb, d[base[3:]] * ang]), ~base_free) if not base_free.all() else None
     base_values = None          # with some held: the fitted (x, y, z, rz, ry, rx), m and rad
+    # What every alternation reads the same: the measured points used, centred; each point's poses.
+    Y_ok = Y[ok]
+    centred = (Y_ok - (mean := Y_ok.mean(axis=0)), mean)
+    R_ok = [R[ok[:, k], k] for k in range(len(pts))]
     for _ in range(FRAME_ITERATIONS):
         Q = Og + np.einsum("nkij,kj->nki", R, t)
         if fit_base and held_base is None:
-            Rb, pb = kabsch(Q[ok], Y[ok])
+            Rb, pb = kabsch(Q[ok], Y_ok, centred)
         elif fit_base:
-            base_values = _base_with_held(Q[ok], Y[ok], held_base, base_values)
+            base_values = _base_with_held(Q[ok], Y_ok, held_base, base_values)
             Rb, pb = rpy_to_matrix(*base_values[3:][::-1]), base_values[:3]
         Z = np.einsum("ji,nkj->nki", Rb, Y - pb) - Og            # R_bᵀ (y - p_b) - o
         t_new = t.copy()
         for k, fit in enumerate(fit_point):
             if fit:
-                t_new[k] = _point(R[ok[:, k], k], Z[ok[:, k], k], t[k], point_free[k])
+                t_new[k] = _point(R_ok[k], Z[ok[:, k], k], t[k], point_free[k])
         moved = float(np.abs(t_new - t).max())
         t = t_new
         if moved <= 1e-12 * scale:

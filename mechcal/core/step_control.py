@@ -176,7 +176,7 @@ class Damping:
     def undamped_first(self, s, h, keep):
         """Whether the first step tried in an iteration is Gauss-Newton's ``(B,)``: always with λ,
         unless the trust radius excludes it with dogleg."""
-        if self.kind == "lm":
+        if self.kind == "lm" or np.isposinf(self.value).all():    # (no radius yet: any finite step)
             return np.ones(len(s), bool)
         return _norm(gauss_newton_step(s, h, keep)) <= self.value
 
