@@ -9,6 +9,7 @@ stage reads the calibration's settings back from the raw pipeline.
 
 from __future__ import annotations
 
+import functools
 import warnings
 from dataclasses import dataclass
 
@@ -43,8 +44,9 @@ class CalibrationSettings:
         """Sigma as stated (the data's units), or None."""
         return None if self.weights is None or not self.weights.sigma else dict(self.weights.sigma)
 
-    @property
+    @functools.cached_property
     def options(self) -> SolverOptions:
+        """The solver's options (built once: the settings are frozen, the options immutable)."""
         return self.solver.options()
 
 
