@@ -104,6 +104,21 @@ def test_gross_error_still_refused(trijoint, data):
         mechcal.calibrate(trijoint, bad)
 
 
+def test_gross_error_refused_in_self_measured_poses():
+    """A self-calibration pose whose redundant encoder is far off is refused before the fit, as a measured
+    pose is (the solve's own check: the caller's data checks cover the measured poses only)."""
+    te = mechcal.load_mechanism("trijoint_900h", encoder="O54")
+    from mechcal.simulation import pin_plate
+
+    s = mechcal.simulate(te, pin_plate(te), noise=0.002, encoder_noise=5e-6, machine_seed=3, seed=4,
+                         unmeasured=["xV", "yV"])
+    V = s.data.V.copy()
+    V[17, 2] += 0.5                      # rad, on the redundant encoder of pose 17
+    # (said in rad: the residual is the encoder's)
+    with pytest.raises(mechcal.errors.UserError, match=r"gross error: 1 pose\(s\).* rad\) .*0\.49\d rad at pose 17"):
+        mechcal.calibrate(te, replace(s.data, V=V))
+
+
 @pytest.mark.parametrize("sigma", [None, {"xV": 0.002, "yV": 0.002}])
 def test_accuracy_from_the_last_linearisation(monkeypatch, trijoint, data, sigma):
     """The verdict's accuracy evaluates no pose again (df/dd from the last linearisation; df/dv from
@@ -117,8 +132,10 @@ def test_accuracy_from_the_last_linearisation(monkeypatch, trijoint, data, sigma
     assert r.accuracy is not None
     full = accuracy.predicted_accuracy(trijoint, r.d, data.S, data.V, r.covariance, r.free)
     assert len(calls) == 1                 # the independent path does evaluate them
-    assert r.accuracy.calibrated == pytest.approx(full.calibrated, rel=1e-12)
-    assert r.accuracy.nominal == pytest.approx(full.nominal, rel=1e-12, nan_ok=True)
+    # From the solve's RᵀR (outputs all lengths of one weight) against GᵀG summed pose by pose: equal to
+    # the rounding of a system of condition ~1e11 in mm (measured 3e-12).
+    assert r.accuracy.calibrated == pytest.approx(full.calibrated, rel=1e-10)
+    assert r.accuracy.nominal == pytest.approx(full.nominal, rel=1e-10, nan_ok=True)
 
 
 def test_self_calibration_outputs_on_first_read(monkeypatch):

@@ -95,10 +95,11 @@ def solve(mechanism, data: Measurements, *, free=None, fixed=None, sigma=None, d
         structural = start.initial != "given"
         lin_structure = lin0 if structural else lins.get(mechanism.nominal.tobytes())
         # With a robust loss the poses far off are what it fits around: only the check that
-        # every pose is off stays.  The caller's checks include this one (check_data).
-        if check is None:
-            check_gross_errors(problem.residuals(start.d, state) if raw0 is None else raw0, data,
-                               0.0 if robust else options.outlier_factor, data.length_unit)
+        # every pose is off stays.
+        check_gross_errors(problem.residuals(start.d, state) if raw0 is None else raw0, data,
+                           0.0 if robust else options.outlier_factor,
+                           [data.angle_unit if k == "angle" else data.length_unit
+                            for k in mechanism.constraint_kinds])
         svd0 = structure = None
         if identifiable:
             # The start's linearisation serves the analysis and the solve alike.

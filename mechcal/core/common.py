@@ -65,6 +65,8 @@ def median(a) -> float:
 
 def svd_of(A):
     """``W, sigma, Vt`` of ``A`` by LAPACK: divide and conquer, the QR-iteration driver as fallback."""
+    if not np.isfinite(A).all():        # (LAPACK's QR-iteration driver does not return on a NaN)
+        raise np.linalg.LinAlgError("SVD of a matrix with non-finite entries")
     W, sigma, Vt, info = lapack().dgesdd(A)
     if info != 0:   # divide and conquer did not converge: the slower, robust QR-iteration driver
         W, sigma, Vt, info = lapack().dgesvd(A)

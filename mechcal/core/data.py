@@ -72,8 +72,9 @@ class Measurements:
         """The source of each pose ``(n,)`` (str): a pose is identified by its file and its label, so
         that files combined by :func:`combine` may use the same labels."""
         parts = self.parts
-        if len(parts) == 1 and (parts[0].start, parts[0].stop) == (0, self.n):
-            return np.full(self.n, str(parts[0].source))       # (the loop's result, without its copies)
+        if len(parts) == 1 and (parts[0].start, parts[0].stop) == (0, self.n) and self.n:
+            # (the loop's result, without its copies)
+            return np.repeat(np.array([parts[0].source], dtype=object).astype(str), self.n)
         out = np.empty(self.n, dtype=object)
         for b in parts:
             out[b.start:b.stop] = b.source
@@ -248,7 +249,7 @@ def extent(mechanism, data, kind="length", data_units=True) -> float:
     return float("inf")
 
 
-def check_gross_errors(residual, data: Measurements, factor: float, unit: str) -> None:
+def check_gross_errors(residual, data: Measurements, factor: float, unit) -> None:
     """Raise naming the poses whose residual exceeds ``factor`` times the median pose residual.
 
     Run at the start values: a good row is off by the manufacturing errors,
@@ -258,7 +259,8 @@ def check_gross_errors(residual, data: Measurements, factor: float, unit: str) -
     before the fit and by the verdict after it.  Each block of poses (a file,
     with its own measured channels) has its own median: a self-measured pose's
     residual (an encoder's, in rad) says nothing of what a measured position's
-    (in mm) should be.
+    (in mm) should be.  ``unit``: the residuals' unit, or one per column (a value is
+    said in the unit of the column it comes from).
     """
     if residual.size == 0 or factor <= 0:
         return
@@ -269,13 +271,22 @@ def check_gross_errors(residual, data: Measurements, factor: float, unit: str) -
             typical[b.start:b.stop] = median(per_pose[b.start:b.stop])
     bad = np.flatnonzero((typical > 0) & (per_pose > factor * typical))
     if bad.size:
-        typical = float(typical[bad[0]])
+        units = [unit] * residual.shape[1] if isinstance(unit, str) else list(unit)
+
+        def unit_at(pose):          # the unit of the column a pose's largest residual is in
+            return units[int(np.argmax(np.abs(residual[pose])))]
+
+        b = next(b for b in data.parts if b.start <= bad[0] < b.stop)
+        middle = b.start + int(np.argsort(per_pose[b.start:b.stop])[(b.stop - b.start) // 2])
+        typical, typical_unit = float(typical[bad[0]]), unit_at(middle)
         worst = bad[np.argmax(per_pose[bad])]
+        worst_unit = unit_at(worst)
         raise GrossError(
             f"gross error: {bad.size} pose(s) have residuals more than {factor:g} times the median "
-            f"({typical:.4g} {unit}) at the start values, up to {per_pose[worst]:.4g} {unit} at "
-            f"pose {data.pose[worst]}: poses {describe_rows(data.pose[bad])} (a wrong row? a robust "
-            f"loss (solver.loss) fits around them; solver.outlier_factor: 0 accepts them)", data.source)
+            f"({typical:.4g} {typical_unit}) at the start values, up to {per_pose[worst]:.4g} "
+            f"{worst_unit} at pose {data.pose[worst]}: poses {describe_rows(data.pose[bad])} (a wrong "
+            f"row? a robust loss (solver.loss) fits around them; solver.outlier_factor: 0 accepts them)",
+            data.source)
 
 
 def marker_groups(mechanism, unmeasured=()) -> tuple:

@@ -178,7 +178,7 @@ class CalibrationProblem(PoseEstimates):
         if self._sigma_v is None:
             # Shapes were checked when the mechanism was built: call the implementation.
             f, Jd, outside = mech.evaluate_f_dd(d, S, V)
-            if (outside is not None and outside.any()) or not np.isfinite(f).all():
+            if (outside is not None and np.any(outside)) or not np.isfinite(f).all():
                 mech.raise_domain(mech.poses_outside(f, outside))
             state.keep_jacobian(d, sl, self.data.n, miss, Jd)      # the accuracy's, at the solution
             f, Jd = blank_lost(miss, f, Jd)

@@ -113,7 +113,7 @@ def check_data(mechanism, data_sets, start: Start, options: SolverOptions, resid
         if (i == 0 and residual is not None and residual.shape[0] == data.n
                 and not any(b.unmeasured for b in data.parts) and missing_outputs(mechanism, data) is None):
             every_pose_off(mechanism, data, residual, d)
-            check_gross_errors(residual, data, factor, mechanism.length_unit)
+            check_gross_errors(residual, data, factor, mechanism.units_of(mechanism.constraint_kinds))
             continue
         data = data.subset(np.concatenate([np.arange(b.start, b.stop) for b in data.parts
                                            if not b.unmeasured] or [np.zeros(0, int)]))
@@ -126,7 +126,7 @@ def check_data(mechanism, data_sets, start: Start, options: SolverOptions, resid
             # Most poses outside: a data problem more likely than a few unreachable poses.
             raise (explain_error(exc, mechanism, data, d) if len(exc.poses) > data.n // 2 else exc) from None
         every_pose_off(mechanism, data, residual, d)
-        check_gross_errors(residual, data, factor, mechanism.length_unit)
+        check_gross_errors(residual, data, factor, mechanism.units_of(mechanism.constraint_kinds))
 
 
 def check_domain(mech, d, data, initial: str = "design") -> np.ndarray:
