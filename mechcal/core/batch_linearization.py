@@ -59,12 +59,14 @@ def batch_evaluator(problem, V, d0, free, pf, population, loss_name, dV, dS):
         def whitened(f, Jd, D, c):
             fw, Jw = problem.whiten_batch(f, Jd, D)
             Jw = Jw if idx is None else Jw[..., idx]
+            own = Jw is not Jd           # a copy of ours (whitened, or the free columns), not the mechanism's
             Jw, fw = Jw.reshape(len(Jw), -1, pf), fw.reshape(len(fw), -1)
             if c is None:
                 return Jw, fw, None
             cost, w = pose_terms(loss_name, np.asarray(c, float)[:, None], fw.reshape(len(fw), -1, m))
             root = np.repeat(np.sqrt(w), m, axis=1)         # a pose's rows share its weight
-            return Jw * root[..., None], fw * root, cost.sum(axis=1)
+            # In place where Jw is our own copy: a fresh MB-sized array costs its page faults.
+            return np.multiply(Jw, root[..., None], out=Jw if own else None), fw * root, cost.sum(axis=1)
 
         def evaluate(rows, D, c=None):
             parts = []
