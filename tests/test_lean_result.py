@@ -114,8 +114,8 @@ def test_gross_error_refused_in_self_measured_poses():
                          unmeasured=["xV", "yV"])
     V = s.data.V.copy()
     V[17, 2] += 0.5                      # rad, on the redundant encoder of pose 17
-    # (said in rad: the residual is the encoder's)
-    with pytest.raises(mechcal.errors.UserError, match=r"gross error: 1 pose\(s\).* rad\) .*0\.49\d rad at pose 17"):
+    said_in_rad = r"gross error: 1 pose\(s\).* rad\) .*0\.49\d rad at pose 17"     # the encoder's residual
+    with pytest.raises(mechcal.errors.UserError, match=said_in_rad):
         mechcal.calibrate(te, replace(s.data, V=V))
 
 
