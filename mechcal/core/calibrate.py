@@ -98,8 +98,7 @@ def solve(mechanism, data: Measurements, *, free=None, fixed=None, sigma=None, d
         # every pose is off stays.
         check_gross_errors(problem.residuals(start.d, state) if raw0 is None else raw0, data,
                            0.0 if robust else options.outlier_factor,
-                           [data.angle_unit if k == "angle" else data.length_unit
-                            for k in mechanism.constraint_kinds])
+                           data.units_of(mechanism.constraint_kinds))
         svd0 = structure = None
         if identifiable:
             # The start's linearisation serves the analysis and the solve alike.
@@ -359,7 +358,7 @@ def _estimated_outputs(problem, state, d, result):
     V, se = problem.output_estimates(d, cov_free, s2, state)
     mech, data = problem.mechanism, problem.data
     fac = report_factors(mech.output_kinds, mech, data.length_unit, data.angle_unit)
-    units = tuple(data.length_unit if k == "length" else data.angle_unit for k in mech.output_kinds)
+    units = data.units_of(mech.output_kinds)
     return EstimatedOutputs(mech.output_names, units, V * fac, se * fac)
 
 

@@ -80,6 +80,10 @@ class Measurements:
             out[b.start:b.stop] = b.source
         return out.astype(str)
 
+    def units_of(self, kinds) -> tuple:
+        """The data's unit of each kind (``length`` or ``angle``) in ``kinds``."""
+        return tuple(self.length_unit if k == "length" else self.angle_unit for k in kinds)
+
     @property
     def self_calibration(self) -> bool:
         """Whether some poses have unmeasured outputs (estimated with the parameters)."""

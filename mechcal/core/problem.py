@@ -345,7 +345,7 @@ class CalibrationProblem(PoseEstimates):
     def sensitivity_normal(self, R) -> np.ndarray | None:
         """``Σ_j G_jᵀ G_j / n`` of the outputs' sensitivities to the free parameters from the triangular
         factor ``R`` of the whitened Jacobian, where it is that (explicit, every output a length of one
-        stated weight, every output measured, no prior, least squares); else None."""
+        weight, unit or stated, every output measured, no prior, least squares); else None."""
         mech = self.mechanism
         w = np.ones(1) if self._diag_weight is None else self._diag_weight      # (None: unit weights)
         if (not mech.explicit or self._sigma_v is not None or self.self_calibration

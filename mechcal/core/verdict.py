@@ -173,10 +173,8 @@ def judge(white, pose, *, weighted: bool, rank: int, n_free: int, cost, cost_nom
     s_raw = robust_scale(white)
     s = s_raw * math.sqrt(N / dof) if dof > 0 else float("inf")
     t = outlier_threshold(N)
-    if not white.size:
-        per_pose = np.zeros(0)
-    else:
-        per_pose = np.abs(white if N - int(priors) == white.size else np.nan_to_num(white)).max(axis=1)
+    per_pose = np.abs(white if finite.all() else np.nan_to_num(white)).max(axis=1) if white.size \
+        else np.zeros(0)
     outliers = per_pose > t * s if np.isfinite(s) and s > 0 else np.zeros(per_pose.shape, bool)
     reasons, code = [], "explains"
     scale_text = (f"residuals {s:.3g} times the stated sigma (robust scale)" if weighted
