@@ -8,6 +8,8 @@
 * A random mechanism written in YAML has Jacobians that match finite
   differences (the CSV reader's property, only UserErrors on random bytes,
   is in test_io_read.py).
+* The shared numerics' shortcuts (``core/common``: ``median``, ``rows_all``, ``rows_within``) give
+  numpy's values exactly.
 """
 
 from __future__ import annotations
@@ -18,8 +20,10 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
 
 import mechcal
+from mechcal.core.common import median, rows_all, rows_within
 from mechcal.core.data import from_arrays
 from mechcal.errors import FitWarning
 from mechcal.testing import column_errors, numeric_jacobians
@@ -204,3 +208,37 @@ def test_random_yaml_mechanism_jacobians_match_finite_differences(tmp_path_facto
         assert np.isfinite(analytic).all()
         # Richardson's error at h = 1e-3 on functions of unit scale is ~1e-10.
         assert column_errors(analytic, numeric, 1e-12).max() < 1e-6, (e1, e2)
+
+
+# ---------------------------------------------------------------------- shared numerics
+_SMALL = settings(max_examples=200, deadline=None, derandomize=True)
+
+
+@_SMALL
+@given(hnp.arrays(bool, hnp.array_shapes(min_dims=1, max_dims=4, min_side=0, max_side=10)))
+def test_rows_all_is_numpy_all_over_the_last_axis(a):
+    got = rows_all(a)
+    assert got.shape == a.shape[:-1] and np.array_equal(got, a.all(axis=-1))
+
+
+@_SMALL
+@given(hnp.arrays(np.float64, hnp.array_shapes(min_dims=1, max_dims=2, min_side=1, max_side=40),
+                  elements=st.floats(allow_nan=True, allow_infinity=True, width=64)))
+def test_median_is_numpy_median(a):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)       # numpy's inf - inf
+        ref = float(np.median(a))
+    got = median(a)
+    assert (np.isnan(got) and np.isnan(ref)) or got == ref
+
+
+@_SMALL
+@given(hnp.arrays(np.float64, hnp.array_shapes(min_dims=1, max_dims=3, min_side=0, max_side=9),
+                  elements=st.floats(-3, 3) | st.sampled_from([np.nan, np.inf, -np.inf])),
+       st.floats(-2, 0), st.floats(0, 2))
+def test_rows_within_is_the_broadcast_comparison(values, low, high):
+    k = values.shape[-1]
+    lows, highs = low - np.arange(k, dtype=float), high + np.arange(k, dtype=float)
+    highs[-1:] = np.inf                                    # an unbounded column (the domains have some)
+    ref = ((values >= lows) & (values <= highs)).all(axis=-1)
+    assert np.array_equal(rows_within(values, lows, highs), ref)

@@ -63,6 +63,39 @@ def median(a) -> float:
     return float((part[k - 1] + part[k]) / 2.0)
 
 
+def rows_all(a) -> np.ndarray:
+    """``a.all(axis=-1)`` of a boolean ``a (..., k)`` whose last axis is short, column by column.
+
+    numpy's reduction over an axis of a few elements costs about 13 ns per row (54 µs for the 4,000
+    poses of a 41-design population), ten times the ``k`` elementwise ANDs: the domain and finiteness
+    masks of every population evaluation (Monte Carlo, the subspace stage) pay it.
+    """
+    a = np.asarray(a, dtype=bool)
+    k = a.shape[-1]
+    if not 0 < k <= 8:
+        return a.all(axis=-1)
+    out = a[..., 0].copy()
+    for j in range(1, k):
+        out &= a[..., j]
+    return out
+
+
+def rows_within(values, low, high) -> np.ndarray:
+    """Whether every value of each row of ``values (..., k)`` lies in ``[low_j, high_j]`` (NaN: no), as
+    ``((values >= low) & (values <= high)).all(axis=-1)``, column by column for a short last axis
+    (a comparison broadcast over it costs per row as the reduction does: :func:`rows_all`)."""
+    values = np.asarray(values)
+    k = values.shape[-1]
+    if not 0 < k <= 8:
+        return ((values >= low) & (values <= high)).all(axis=-1)
+    low, high = np.broadcast_to(low, (k,)), np.broadcast_to(high, (k,))
+    ok = (values[..., 0] >= low[0]) & (values[..., 0] <= high[0])
+    for j in range(1, k):
+        ok &= values[..., j] >= low[j]
+        ok &= values[..., j] <= high[j]
+    return ok
+
+
 def svd_of(A):
     """``W, sigma, Vt`` of ``A`` by LAPACK: divide and conquer, the QR-iteration driver as fallback."""
     if not np.isfinite(A).all():        # (LAPACK's QR-iteration driver does not return on a NaN)

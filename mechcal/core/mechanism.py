@@ -62,6 +62,7 @@ import numpy as np
 
 from ..errors import DomainError, UserError, describe_rows
 from .capabilities import Capabilities, default_capability
+from .common import rows_all
 from .declared import ArgumentChecks, _Declared
 from .design import Design
 from .frames import Frames
@@ -264,7 +265,7 @@ class Mechanism(Capabilities, ArgumentChecks, ABC):
     def poses_outside(self, f, outside):
         """Pose mask ``(..., n)`` of the poses outside the model's domain: the mechanism's own mask
         ``outside`` (or None) or'ed with the poses whose constraint values are not finite."""
-        bad = ~np.isfinite(f).all(axis=-1)
+        bad = ~rows_all(np.isfinite(f))
         return bad if outside is None else (np.asarray(outside, bool) | bad)
 
     def _f_and_dv(self, d, S, V):

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ...core.common import rows_within
 from ...core.design import Design
 from ...core.mechanism import Mechanism
 from .cache import compiled_module
@@ -108,8 +109,7 @@ class SymbolicMechanism(Mechanism):
 
     def _mask(self, values):
         # NaN compares False (and silently): a NaN value counts as outside.
-        ok = (values >= self._code.DOMAIN_LOW) & (values <= self._code.DOMAIN_HIGH)
-        return ~ok.all(axis=-1)
+        return ~rows_within(values, self._code.DOMAIN_LOW, self._code.DOMAIN_HIGH)
 
     def evaluate(self, d, S, V):
         f, Jd, Jv, Js = self._code.jacobians(self._d(d), S, V)
