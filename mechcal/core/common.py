@@ -88,7 +88,9 @@ def rows_within(values, low, high) -> np.ndarray:
     k = values.shape[-1]
     if not 0 < k <= 8:
         return ((values >= low) & (values <= high)).all(axis=-1)
-    low, high = np.broadcast_to(low, (k,)), np.broadcast_to(high, (k,))
+    low, high = np.asarray(low, dtype=float), np.asarray(high, dtype=float)
+    if low.shape != (k,) or high.shape != (k,):
+        low, high = np.broadcast_to(low, (k,)), np.broadcast_to(high, (k,))
     ok = (values[..., 0] >= low[0]) & (values[..., 0] <= high[0])
     for j in range(1, k):
         ok &= values[..., j] >= low[j]
