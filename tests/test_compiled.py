@@ -83,6 +83,20 @@ def test_loops_as_plain_python_match_numpy(case):
         agree(loops[name](*arguments(name, d, S, V)), getattr(module, name)(*arguments(name, d, S, V)))
 
 
+def test_population_loops_as_plain_python_match_numpy(case):
+    """The population's loops give, design by design, what the vectorised code gives a population
+    ``(p, P, 1)``: outputs ``(P, n, ...)``."""
+    _, module, d, S, V = case
+    loops = loop_functions(module, lambda fn: fn)
+    D = np.stack([d, d * (1 + 1e-3), d * (1 - 2e-3)])
+    for name in calls(module):
+        got = loops[f"pop_{name}"](*arguments(name, D, S, V))
+        agree(got, getattr(module, name)(*arguments(name, D.T[:, :, None], S, V)))
+        assert (got if isinstance(got, tuple) else (got,))[0].shape[0] == len(D)
+    with pytest.raises(ValueError, match="D: expected"):
+        loops["pop_f"](D[:, :-1], S, V)
+
+
 @pytest.mark.parametrize("u", [0.0, 1e-9, 0.05, 0.0999, 0.1, 0.3, 2.0, 9.0])
 def test_scalar_rodrigues_twins(u):
     assert helpers._rod_da__scalar(u) == pytest.approx(float(helpers._rod_da(u)), rel=1e-14, abs=1e-16)
@@ -121,11 +135,16 @@ def test_compiled_matches_numpy(case):
 
 @needs_numba
 def test_compiled_population_and_layouts(case):
-    """A population keeps the numpy path; non-contiguous, integer-free inputs give the same numbers."""
+    """A population runs the population's compiled loop and agrees with numpy to 1e-12; non-contiguous,
+    integer-free inputs give the same numbers."""
     mech, module, d, S, V = case
     fast = evaluator(module, "compiled")
-    pop = np.stack([d, d * (1 + 1e-4)]).T[:, :, None]           # (p, P, 1)
-    agree(fast.f_dd(pop, S, V), module.f_dd(pop, S, V), rtol=0.0)
+    pop = np.stack([d, d * (1 + 1e-4), d * (1 - 1e-3)]).T[:, :, None]           # (p, P, 1)
+    for name in calls(module):
+        args = arguments(name, pop, S, V)
+        agree(getattr(fast, name)(*args), getattr(module, name)(*args))
+    one = np.ascontiguousarray(pop[:, 1, 0])
+    agree(fast.f_dd(pop, S, V)[1][1], fast.f_dd(one, S, V)[1], rtol=0.0)   # one design's loop, bit for bit
     Sf, Vf = np.asfortranarray(S), np.asfortranarray(V)
     agree(fast.jacobians(list(d), Sf, Vf), module.jacobians(d, S, V))
 

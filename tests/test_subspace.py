@@ -161,6 +161,23 @@ def test_shared_designs_linearised_once(weighted_problem, monkeypatch, freed):
     np.testing.assert_array_equal(D, alone)
 
 
+def test_blocks_of_the_population_change_no_bit(weighted_problem, monkeypatch):
+    """The population linearised in blocks (here one design each, and a block of 2 and 3) gives the
+    bits of one batch."""
+    from mechcal.stages.subspace import parametrisation
+
+    problem, r = weighted_problem
+    space = WeakSubspace(problem, r.d_nominal, SubspaceSpec(3, 2, "all"))
+    T = np.random.default_rng(6).uniform(space.lower, space.upper, (5, space.n_var)) * 0.5
+    D, bad = space.designs(T)
+    per_design = 8 * problem.data.S.shape[0] * len(problem.mechanism.constraint_names) * (space._n_free + 1)
+    for budget in (1, 3 * per_design):
+        monkeypatch.setattr(parametrisation, "BLOCK_BYTES", budget)
+        Db, badb = space.designs(T)
+        np.testing.assert_array_equal(Db, D)
+        np.testing.assert_array_equal(badb, bad)
+
+
 def _sequential_design(problem, space, t):
     """One individual, step by step with the solver itself (``gauss_newton(steps=...)``)."""
     k = space.spec.free_directions

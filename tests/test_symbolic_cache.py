@@ -90,3 +90,58 @@ def test_assembly_mode_has_its_own_cache_entry(tmp_path, monkeypatch, trijoint, 
     V_plus = plus.forward(plus.nominal, S)
     V_minus = minus.forward(minus.nominal, S)
     assert np.abs(V_plus - V_minus).max() > 10.0     # the other branch is elsewhere
+
+
+@pytest.mark.slow
+def test_intermediates_freed_after_last_use_change_no_bit(trijoint, plate, monkeypatch):
+    """The generated code drops each intermediate after its last use and writes an output entry as soon
+    as it can: bit for bit what the code in the given order computes, for one design and a population."""
+    import types
+
+    from mechcal.mechanisms.symbolic import codegen, generate_source
+
+    def as_given(assignments, outputs):
+        return ([f"{name} = {text}" for name, text in assignments]
+                + [f"{name} = numpy.zeros(shape + {tuple(shape)!r})" for name, shape, _ in outputs]
+                + [f"{name}[..., {', '.join(map(str, idx))}] = {text}"
+                   for name, _, items in outputs for idx, text in items])
+
+    monkeypatch.setattr(codegen, "_ordered_body", as_given)
+    plain = types.ModuleType("plain")
+    exec(compile(generate_source(trijoint), "<plain>", "exec"), plain.__dict__)
+    ordered = trijoint._code
+    assert "del _c" in Path(ordered.__file__).read_text()
+    S = trijoint.inverse(trijoint.nominal, plate)
+    D = trijoint.nominal * (1 + np.linspace(-1e-3, 1e-3, 4))[:, None]
+    for d in (trijoint.nominal, D.T[:, :, None]):
+        for name in ("f", "f_dd", "f_dv", "f_ds", "jacobians"):
+            got, ref = getattr(ordered, name)(d, S, plate), getattr(plain, name)(d, S, plate)
+            got, ref = (x if isinstance(x, tuple) else (x,) for x in (got, ref))
+            for a, b in zip(got, ref, strict=True):
+                np.testing.assert_array_equal(a, b)
+
+
+def test_ordered_body_deletes_each_intermediate_once_after_its_last_use():
+    """Run line by line: every intermediate alive after a line (and the deletions that follow it) is
+    read by a later line, each is deleted once, and the outputs are those of the plain order."""
+    import re
+
+    from mechcal.mechanisms.symbolic.codegen import _ordered_body
+
+    assignments = [("_c0", "a*2"), ("_c1", "_c0 + b"), ("_c2", "_c1*_c0"), ("_c3", "b*3"), ("_c4", "a - 1")]
+    outputs = [("f", (2,), [((0,), "_c1"), ((1,), "_c2 + _c3")]),
+               ("J", (1, 2), [((0, 0), "2"), ((0, 1), "_c3")])]
+    lines = _ordered_body(assignments, outputs)
+    names = {n for n, _ in assignments}
+    deleted = [x.strip() for line in lines if line.startswith("del ") for x in line[4:].split(",")]
+    assert sorted(deleted) == sorted(names)
+    a, b = np.arange(3.0), np.ones(3)
+    space = {"numpy": np, "a": a, "b": b, "shape": (3,)}
+    for k, line in enumerate(lines):
+        exec(line, space)
+        if k + 1 < len(lines) and lines[k + 1].startswith("del "):
+            continue
+        read_later = set(re.findall(r"_c\d+", " ".join(x for x in lines[k + 1:] if not x.startswith("del "))))
+        assert names & set(space) <= read_later, (line, names & set(space) - read_later)
+    np.testing.assert_array_equal(space["f"], np.stack([2 * a + b, (2 * a + b) * 2 * a + 3 * b], -1))
+    np.testing.assert_array_equal(space["J"], np.broadcast_to([[2.0, 3.0]], (3, 1, 2)))

@@ -77,17 +77,59 @@ def emit_function(fname, head, assignments, outputs, args="d, S, V") -> list[str
     # Out-of-domain poses give NaN, silently: the caller checks the domain and names them.
     body = [f"def {fname}({args}):", "  with numpy.errstate(all='ignore'):"]
     body += ["  " + line for line in head]
-    body += [f"      {name} = {text}" for name, text in assignments]
-    for name, shape, entries in outputs:
-        body.append(f"      {name} = numpy.zeros(shape + {tuple(shape)!r})")
-        for idx, text in entries:
-            sub = ", ".join(str(i) for i in idx)
-            body.append(f"      {name}[..., {sub}] = {text}")
+    body += ["      " + line for line in _ordered_body(assignments, outputs)]
     body.append(f"  return {', '.join(name for name, _, _ in outputs)}")
     body.append("")
     # The loop variant as text: compiled (by Python and numba) only when the compiled evaluator is chosen.
     loop = "\n".join(loop_function(fname, head, assignments, outputs, args)) + "\n"
     return body + [f"_LOOP_{fname} = {loop!r}", ""]
+
+
+def _ordered_body(assignments, outputs) -> list[str]:
+    """The intermediates and the outputs' entries, each intermediate deleted after its last use.
+
+    An entry is written as soon as the intermediates it reads exist, and an
+    intermediate is dropped once nothing reads it: a population's or a large
+    data set's intermediates (one array per pose each) are not all alive at
+    once.  Without that, the peak of a call is every intermediate together,
+    and the allocator hands the memory back to the system and faults it in
+    again on every call.  The same expressions compute the same values in any
+    order: only the memory changes.
+    """
+    names = [name for name, _ in assignments]
+    outs = {name for name, _, _ in outputs}
+    allocate = [f"{name} = numpy.zeros(shape + {tuple(shape)!r})" for name, shape, _ in outputs]
+    entries = [(f"{name}[..., {', '.join(str(i) for i in idx)}] = {text}", text)
+               for name, _, items in outputs for idx, text in items]
+    if len(set(names)) != len(names) or outs & set(names):    # not single assignment: as given
+        return ([f"{name} = {text}" for name, text in assignments] + allocate
+                + [line for line, _ in entries])
+    position = {name: k for k, name in enumerate(names)}
+
+    def reads(text):
+        return {x for x in _IDENT.findall(text) if x in position}
+
+    # Entries after the last intermediate they read (-1: none), in their order; then each line's reads.
+    after: dict[int, list[tuple[str, str]]] = {}
+    for line, text in entries:
+        after.setdefault(max((position[x] for x in reads(text)), default=-1), []).append((line, text))
+    lines = [(line, set()) for line in allocate] + [(line, reads(text)) for line, text in after.get(-1, [])]
+    last = {}               # each intermediate dies after the last line that reads it, or its own
+    for k, (name, text) in enumerate(assignments):
+        last[name] = len(lines)
+        lines.append((f"{name} = {text}", reads(text)))
+        lines += [(line, reads(text)) for line, text in after.get(k, [])]
+    for k, (_, used) in enumerate(lines):
+        last.update(dict.fromkeys(used, k))
+    dying: dict[int, list[str]] = {}
+    for name in names:
+        dying.setdefault(last[name], []).append(name)
+    out = []
+    for k, (line, _) in enumerate(lines):
+        out.append(line)
+        if k in dying:
+            out.append(f"del {', '.join(dying[k])}")
+    return out
 
 
 # --------------------------------------------------------------------------- the loop variant
@@ -97,49 +139,69 @@ _COLUMN = re.compile(r"^\s*(\w+) = ([SV])\[:, (\d+)\]$")
 
 
 def loop_function(fname, head, assignments, outputs, args="d, S, V") -> list[str]:
-    """The same function as one loop over poses on scalars: ``_loop_<fname>``, one design only.
+    """The same function as loops over poses on scalars: ``_loop_<fname>`` and ``_loop_pop_<fname>``.
 
     Plain Python, kept in the generated module as the text ``_LOOP_<fname>``:
     :mod:`.compiled` compiles it with numba when that is installed and chosen.
-    The intermediates that depend on the design only are computed once, before
-    the loop; the rest per pose, from ``S[i, j]`` and ``V[i, j]``; the outputs
-    are ``(n, ...)`` arrays.
+    ``_loop_<fname>(d, S, V)`` takes one design ``(p,)``: the intermediates that
+    depend on the design only are computed once, before the loop; the rest per
+    pose, from ``S[i, j]`` and ``V[i, j]``; the outputs are ``(n, ...)`` arrays.
+    ``_loop_pop_<fname>(D, S, V)`` takes a population ``D (P, p)``: the same
+    body once per design, the outputs ``(P, n, ...)`` (as the vectorised code
+    gives them for a population).
     """
-    before, per_pose, varying, columns = [], [], set(), {"S": 0, "V": 0}
+    d_names, per_pose, varying, columns = [], [], set(), {"S": 0, "V": 0}
     for line in head:
         unpack, column = _UNPACK_D.match(line), _COLUMN.match(line)
         if unpack:
-            names = unpack.group(1).split(",")
-            before += [f"    if d.shape[0] != {len(names)}:",
-                       f"        raise ValueError('d: expected {len(names)} values')"]
-            before += [f"    {name.strip()} = d[{k}]" for k, name in enumerate(names)]
+            d_names = [name.strip() for name in unpack.group(1).split(",")]
         elif column:
-            per_pose.append(f"        {column.group(1)} = {column.group(2)}[_i, {column.group(3)}]")
+            per_pose.append(f"{column.group(1)} = {column.group(2)}[_i, {column.group(3)}]")
             varying.add(column.group(1))
             columns[column.group(2)] = max(columns[column.group(2)], int(column.group(3)) + 1)
         elif not line.strip().startswith("shape = "):
             raise ValueError(f"loop_function: unexpected head line {line!r}")
     # Compiled code does not check its indices: the shapes are checked here, once (too few columns
     # fail as the numpy code's S[:, j] does; rows that numpy would broadcast never reach the loop).
-    checks = [f"    if S.shape[1] < {columns['S']}:",
-              f"        raise IndexError('S: expected {columns['S']} columns')"]
+    checks = [f"if S.shape[1] < {columns['S']}:",
+              f"    raise IndexError('S: expected {columns['S']} columns')"]
     if "V" in args:
-        checks += [f"    if V.shape[0] != _n or V.shape[1] < {columns['V']}:",
-                   f"        raise IndexError('V: expected {columns['V']} columns, a row per row of S')"]
-    before = checks + before
+        checks += [f"if V.shape[0] != _n or V.shape[1] < {columns['V']}:",
+                   f"    raise IndexError('V: expected {columns['V']} columns, a row per row of S')"]
+    design = []
     for name, text in assignments:
         if varying.intersection(_IDENT.findall(text)):
             varying.add(name)
-            per_pose.append(f"        {name} = {text}")
+            per_pose.append(f"{name} = {text}")
         else:
-            before.append(f"    {name} = {text}")
-    body = [f"def _loop_{fname}({args}):", "    _n = S.shape[0]", *before]
-    body += [f"    {name} = numpy.zeros((_n,) + {tuple(shape)!r})" for name, shape, _ in outputs]
-    body += ["    for _i in range(_n):", *per_pose]
-    for name, _, entries in outputs:
-        body += [f"        {name}[_i, {', '.join(str(i) for i in idx)}] = {text}" for idx, text in entries]
-    body += ["        pass", f"    return {', '.join(name for name, _, _ in outputs)}", ""]
-    return body
+            design.append(f"{name} = {text}")
+    returned = f"return {', '.join(name for name, _, _ in outputs)}"
+
+    def variant(name, signature, index, d_checks, outer, unpack, allocate):
+        pad = "        " if outer else "    "      # the body inside the loop over designs, if any
+        body = [f"def {name}({signature}):", "    _n = S.shape[0]", *("    " + x for x in checks + d_checks)]
+        body += ["    " + x for x in allocate + outer]
+        body += [pad + x for x in unpack + design] + [pad + "for _i in range(_n):"]
+        body += [pad + "    " + x for x in per_pose]
+        for out, _, entries in outputs:
+            body += [f"{pad}    {out}[{index}{', '.join(map(str, idx))}] = {text}" for idx, text in entries]
+        return body + [pad + "    pass", f"    {returned}", ""]
+
+    p = len(d_names)
+    one = variant(f"_loop_{fname}", args, "_i, ",
+                  [f"if d.shape[0] != {p}:", f"    raise ValueError('d: expected {p} values')"] if p else [],
+                  [], [f"{x} = d[{k}]" for k, x in enumerate(d_names)],
+                  [f"{out} = numpy.zeros((_n,) + {tuple(shape)!r})" for out, shape, _ in outputs])
+    if not p:
+        return one
+    population = variant(f"_loop_pop_{fname}", "D" + args[1:], "_k, _i, ",
+                         [f"if D.shape[1] != {p}:",
+                          f"    raise ValueError('D: expected {p} values per design')"],
+                         ["for _k in range(D.shape[0]):"],
+                         [f"{x} = D[_k, {k}]" for k, x in enumerate(d_names)],
+                         [f"{out} = numpy.zeros((D.shape[0], _n) + {tuple(shape)!r})"
+                          for out, shape, _ in outputs])
+    return one + population
 
 
 # --------------------------------------------------------------------------- the generic helper

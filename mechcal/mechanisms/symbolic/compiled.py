@@ -5,7 +5,9 @@ Every generated function ``f``, ``f_dd``, ... has a twin ``_loop_f``, ...
 numpy path does not pay for compiling it): the same assignments on one
 pose's scalars inside one loop over the poses.  With numba installed (``pip install
 mechcal[fast]``) and chosen, a call with one design ``(p,)`` runs the
-compiled loop; a population ``(p, P, 1)`` keeps the vectorised numpy code.
+compiled loop, and a population ``(p, P, 1)`` (the vectorised code's layout of
+``P`` designs) the population's twin ``_loop_pop_f``, ...: the same body once per
+design, without the vectorised code's one temporary array per intermediate.
 For 50-100 poses the loop does the work of hundreds of small numpy operations
 without their per-call overhead (benchmarks/bench_evaluator.py; the numbers in
 docs/architecture.md).
@@ -98,7 +100,9 @@ class Evaluator:
         cache = bool(path) and os.path.isfile(path)
         loops = loop_functions(module, lambda fn: numba.njit(fn, cache=cache, error_model="numpy"))
         for target, jit in loops.items():
-            setattr(self, target, self._dispatch(getattr(module, target), jit))
+            if not target.startswith("pop_"):
+                population = loops.get(f"pop_{target}")
+                setattr(self, target, self._dispatch(getattr(module, target), jit, population))
         if "_domain_values" in loops:
             low, high = module.DOMAIN_LOW, module.DOMAIN_HIGH
             self.domain = lambda d, S, V: (self._domain_values(d, S, V), low, high)
@@ -106,7 +110,7 @@ class Evaluator:
     def __getattr__(self, name):
         return getattr(self.numpy_module, name)
 
-    def _dispatch(self, vectorised, jit):
+    def _dispatch(self, vectorised, jit, population=None):
         from numba.core.errors import NumbaError
 
         compiled = [False]      # the fast path only once this function has compiled without error
@@ -116,14 +120,18 @@ class Evaluator:
                 return jit(d, *arrays)        # the solver's own arrays: straight to the machine code
             d = np.asarray(d, dtype=float)
             arrays = [np.asarray(a) for a in arrays]
-            # One design, a row of V per row of S; anything else (a population, broadcasting) on numpy.
-            if (d.ndim != 1 or self._failed or any(a.ndim != 2 for a in arrays)
+            # One design (p,), or a population as the vectorised code takes it (p, P, 1), with a row of
+            # V per row of S; anything else (broadcasting) on numpy.
+            one = d.ndim == 1
+            many = population is not None and d.ndim == 3 and d.shape[2] == 1
+            if (not (one or many) or self._failed or any(a.ndim != 2 for a in arrays)
                     or any(len(a) != len(arrays[0]) for a in arrays)):
                 return vectorised(d, *arrays)
             arrays = [np.ascontiguousarray(a, dtype=float) for a in arrays]
             try:
-                out = jit(np.ascontiguousarray(d), *arrays)
-                compiled[0] = True
+                out = (jit(np.ascontiguousarray(d), *arrays) if one
+                       else population(np.ascontiguousarray(d[:, :, 0].T), *arrays))
+                compiled[0] = compiled[0] or one
                 return out
             except NumbaError as exc:       # a function numba lacks: numpy from now on
                 self._failed = True
@@ -180,4 +188,6 @@ def loop_functions(module: types.ModuleType, wrap) -> dict:
             # (named by the module's file: numba keys its cache by the file and the function's name)
             exec(compile(text, space["__file__"] or "<generated loops>", "exec"), space)  # noqa: S102
             out[target] = bound(space[f"_loop_{target}"], f"_loop_{target}")
+            if f"_loop_pop_{target}" in space:        # the population's loop (compiled when first called)
+                out[f"pop_{target}"] = bound(space[f"_loop_pop_{target}"], f"_loop_pop_{target}")
     return out

@@ -24,6 +24,8 @@ from ...errors import UserError
 FREED = ("all", "last")
 #: Objective value given to a design that puts some pose outside the model's domain.
 INFEASIBLE = 1e30
+#: The largest whitened ``[J | f]`` of a block of the population linearised at once (bytes).
+BLOCK_BYTES = 2**19
 
 
 @dataclass(frozen=True)
@@ -175,7 +177,24 @@ class WeakSubspace:
         return self._w
 
     def _batched_svd(self, D, ref):
-        """Least-squares components of the step at every design of the population."""
+        """Least-squares components of the step at every design of the population.
+
+        In blocks of designs whose whitened ``[J | f]`` fit in :data:`BLOCK_BYTES`:
+        each design's numbers are its own whatever the block, and the work
+        arrays stay cache-sized however many poses and designs there are
+        (a population's arrays at once reach hundreds of MB on large data, and
+        megabytes freed on every call are handed back to the system and faulted
+        in again on the next).
+        """
+        data = self.problem.data
+        per_design = 8 * data.S.shape[0] * len(self.problem.mechanism.constraint_names) * (self._n_free + 1)
+        blocks = -(-len(D) * per_design // BLOCK_BYTES)        # as few as fit, of even sizes
+        if blocks <= 1:
+            return self._block_svd(D, ref)
+        parts = [self._block_svd(part, ref) for part in np.array_split(D, min(blocks, len(D)))]
+        return tuple(np.concatenate(a) for a in zip(*parts))
+
+    def _block_svd(self, D, ref):
         prob = self.problem
         mech, data = prob.mechanism, prob.data
         f, J, outside = mech.f_and_df_dd_batch(D, data.S, data.V)
@@ -188,7 +207,8 @@ class WeakSubspace:
         np.multiply(f, w, out=A4[..., pf])
         A = A4.reshape(P, n * m, pf + 1)
         bad = outside | ~np.isfinite(A).all(axis=(1, 2))
-        A[bad] = np.nan_to_num(A[bad], nan=0.0, posinf=0.0, neginf=0.0)
+        if bad.any():
+            A[bad] = np.nan_to_num(A[bad], nan=0.0, posinf=0.0, neginf=0.0)
         R = np.linalg.qr(A, mode="r")
         Rj, qtf = R[:, :pf, :pf], R[:, :pf, pf]
         scale = column_scale(Rj, self.scaling)
