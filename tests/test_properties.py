@@ -226,9 +226,9 @@ def test_rows_all_is_numpy_all_over_the_last_axis(a):
                   elements=st.floats(allow_nan=True, allow_infinity=True, width=64)))
 def test_median_is_numpy_median(a):
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)       # numpy's inf - inf
+        warnings.simplefilter("ignore", RuntimeWarning)       # inf - inf, and a sum past the largest float
         ref = float(np.median(a))
-    got = median(a)
+        got = median(a)
     assert (np.isnan(got) and np.isnan(ref)) or got == ref
 
 
