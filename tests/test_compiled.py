@@ -93,7 +93,7 @@ def test_population_loops_as_plain_python_match_numpy(case):
         got = loops[f"pop_{name}"](*arguments(name, D, S, V))
         agree(got, getattr(module, name)(*arguments(name, D.T[:, :, None], S, V)))
         assert (got if isinstance(got, tuple) else (got,))[0].shape[0] == len(D)
-    with pytest.raises(ValueError, match="D: expected"):
+    with pytest.raises(ValueError, match="d: expected"):
         loops["pop_f"](D[:, :-1], S, V)
 
 
@@ -202,6 +202,28 @@ def test_code_numba_cannot_compile_falls_back_to_numpy():
     np.testing.assert_array_equal(out, np.full((3, 1), 2.0))
     again = fast.f(np.array([1.0]), np.zeros((2, 0)), np.zeros((2, 0)))     # numpy now, no new warning
     np.testing.assert_array_equal(again, np.ones((2, 1)))
+
+
+@needs_numba
+def test_population_loop_numba_cannot_compile_leaves_the_one_design_loop():
+    """A population's loop that numba cannot compile: populations on numpy (one warning), one design
+    still compiled."""
+    module = types.ModuleType("mechcal_generated_untypable_population")
+    source = ("import numpy\n"
+              "def f(d, S, V):\n"
+              "    return numpy.zeros(numpy.broadcast_shapes(numpy.shape(d[0]), (S.shape[0],)) + (1,))"
+              " + d[0][..., None]\n"
+              "_LOOP_f = ('def _loop_f(d, S, V):\\n    return numpy.zeros((S.shape[0], 1)) + d[0]\\n'\n"
+              "           'def _loop_pop_f(d, S, V):\\n    return {1: object()}\\n')\n")
+    exec(compile(source, "<untypable population>", "exec"), module.__dict__)  # noqa: S102 - test's own text
+    fast = evaluator(module, "compiled")
+    pop = np.array([[2.0, 3.0]])                                   # (p, P, 1): two designs of one parameter
+    with pytest.warns(RuntimeWarning, match="cannot compile a population's loop.*numpy for populations"):
+        out = fast.f(pop[:, :, None], np.zeros((3, 0)), np.zeros((3, 0)))
+    np.testing.assert_array_equal(out, np.broadcast_to([[[2.0]], [[3.0]]], (2, 3, 1)))
+    assert not fast._failed
+    one = fast.f(np.array([4.0]), np.zeros((2, 0)), np.zeros((2, 0)))
+    np.testing.assert_array_equal(one, np.full((2, 1), 4.0))
 
 
 def test_choice(monkeypatch):

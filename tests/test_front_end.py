@@ -155,6 +155,15 @@ def test_reserved_name_refused_alike_by_every_route(tmp_path):
     assert messages[1] == messages[2]
 
 
+@pytest.mark.parametrize("name", ["_n", "_i", "_k"])
+def test_the_generated_loops_counters_are_reserved(name):
+    """The compiled loops' own counters cannot be overwritten by a mechanism's name."""
+    from mechcal.core.names import name_problem
+
+    assert "reserved by the symbolic helper's generated code" in name_problem(name, "parameter")
+    assert "reserved" in name_problem(name, "output", expressions=True)
+
+
 # --------------------------------------------------------------------------- API == pipeline
 API_VS_PIPELINE = [
     ({"max_iterations": 0}, "max_iterations: 20", "max_iterations: 0"),

@@ -49,8 +49,9 @@ def test_cached_code_equals_fresh_derivation(tmp_path, trijoint, plate):
     fresh = types.ModuleType("fresh")
     exec(compile(generate_source(trijoint), "<fresh>", "exec"), fresh.__dict__)
     S = trijoint.inverse(trijoint.nominal, plate)
-    for a, b in zip(fresh.jacobians(trijoint.nominal, S, plate),
-                    trijoint._code.jacobians(trijoint.nominal, S, plate)):
+    cached = getattr(trijoint._code, "numpy_module", trijoint._code)      # numpy's, whatever the evaluator
+    d = trijoint.nominal
+    for a, b in zip(fresh.jacobians(d, S, plate), cached.jacobians(d, S, plate)):
         np.testing.assert_array_equal(a, b)
 
 
@@ -109,7 +110,7 @@ def test_intermediates_freed_after_last_use_change_no_bit(trijoint, plate, monke
     monkeypatch.setattr(codegen, "_ordered_body", as_given)
     plain = types.ModuleType("plain")
     exec(compile(generate_source(trijoint), "<plain>", "exec"), plain.__dict__)
-    ordered = trijoint._code
+    ordered = getattr(trijoint._code, "numpy_module", trijoint._code)     # numpy's, whatever the evaluator
     assert "del _c" in Path(ordered.__file__).read_text()
     S = trijoint.inverse(trijoint.nominal, plate)
     D = trijoint.nominal * (1 + np.linspace(-1e-3, 1e-3, 4))[:, None]

@@ -21,10 +21,11 @@ EXPRESSION_FUNCTIONS = {
 EXPRESSION_CONSTANTS = ("pi", "e")
 
 #: Names no mechanism may declare, whichever way it is written: the generated
-#: code's own variables and the optional columns of measurement files (``pose``,
-#: ``line``); also ``_c<digits>`` (common subexpressions of the generated code).
+#: code's own variables (its loops' counters ``_n``, ``_i``, ``_k`` among them) and the
+#: optional columns of measurement files (``pose``, ``line``); also ``_c<digits>``
+#: (common subexpressions of the generated code).
 RESERVED = frozenset({"d", "S", "V", "numpy", "np", "shape", "f", "J", "Jd", "Jv", "Js", "dom",
-                      "values", "pose", "line"})
+                      "values", "pose", "line", "_n", "_i", "_k"})
 #: Names that the expression language of mechanism files takes for itself: in a
 #: mechanism file they are reserved too (``e`` is Euler's number there).
 RESERVED_IN_EXPRESSIONS = frozenset(EXPRESSION_FUNCTIONS) | frozenset(EXPRESSION_CONSTANTS)

@@ -146,9 +146,11 @@ def loop_function(fname, head, assignments, outputs, args="d, S, V") -> list[str
     ``_loop_<fname>(d, S, V)`` takes one design ``(p,)``: the intermediates that
     depend on the design only are computed once, before the loop; the rest per
     pose, from ``S[i, j]`` and ``V[i, j]``; the outputs are ``(n, ...)`` arrays.
-    ``_loop_pop_<fname>(D, S, V)`` takes a population ``D (P, p)``: the same
+    ``_loop_pop_<fname>(d, S, V)`` takes a population ``d (P, p)``: the same
     body once per design, the outputs ``(P, n, ...)`` (as the vectorised code
-    gives them for a population).
+    gives them for a population).  The loops' own names (``d``, ``_n``, ``_i``,
+    ``_k``) are reserved: no mechanism's name can overwrite them
+    (:data:`mechcal.core.names.RESERVED`).
     """
     d_names, per_pose, varying, columns = [], [], set(), {"S": 0, "V": 0}
     for line in head:
@@ -194,12 +196,12 @@ def loop_function(fname, head, assignments, outputs, args="d, S, V") -> list[str
                   [f"{out} = numpy.zeros((_n,) + {tuple(shape)!r})" for out, shape, _ in outputs])
     if not p:
         return one
-    population = variant(f"_loop_pop_{fname}", "D" + args[1:], "_k, _i, ",
-                         [f"if D.shape[1] != {p}:",
-                          f"    raise ValueError('D: expected {p} values per design')"],
-                         ["for _k in range(D.shape[0]):"],
-                         [f"{x} = D[_k, {k}]" for k, x in enumerate(d_names)],
-                         [f"{out} = numpy.zeros((D.shape[0], _n) + {tuple(shape)!r})"
+    population = variant(f"_loop_pop_{fname}", args, "_k, _i, ",
+                         [f"if d.ndim != 2 or d.shape[1] != {p}:",
+                          f"    raise ValueError('d: expected {p} values per design')"],
+                         ["for _k in range(d.shape[0]):"],
+                         [f"{x} = d[_k, {k}]" for k, x in enumerate(d_names)],
+                         [f"{out} = numpy.zeros((d.shape[0], _n) + {tuple(shape)!r})"
                           for out, shape, _ in outputs])
     return one + population
 

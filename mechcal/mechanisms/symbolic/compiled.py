@@ -84,7 +84,7 @@ def evaluator(module: types.ModuleType, kind: str | None = None):
 
 
 class Evaluator:
-    """A generated module whose functions run numba's compiled loops for one design.
+    """A generated module whose functions run numba's compiled loops for one design or a population.
 
     Attributes not compiled (``EXPLICIT``, ``DOMAIN_LOW``, ...) are the
     module's; ``numpy_module`` is the module itself.
@@ -114,6 +114,9 @@ class Evaluator:
         from numba.core.errors import NumbaError
 
         compiled = [False]      # the fast path only once this function has compiled without error
+        # The population's loop compiles on its first call: if numba cannot compile it, populations
+        # run on numpy from then on (the one-design loop, compiled or not, is unaffected).
+        many_failed = [population is None]
 
         def call(d, *arrays):
             if compiled[0] and not self._failed and _as_compiled_takes(d, arrays):
@@ -123,7 +126,7 @@ class Evaluator:
             # One design (p,), or a population as the vectorised code takes it (p, P, 1), with a row of
             # V per row of S; anything else (broadcasting) on numpy.
             one = d.ndim == 1
-            many = population is not None and d.ndim == 3 and d.shape[2] == 1
+            many = not many_failed[0] and d.ndim == 3 and d.shape[2] == 1
             if (not (one or many) or self._failed or any(a.ndim != 2 for a in arrays)
                     or any(len(a) != len(arrays[0]) for a in arrays)):
                 return vectorised(d, *arrays)
@@ -134,11 +137,15 @@ class Evaluator:
                 compiled[0] = compiled[0] or one
                 return out
             except NumbaError as exc:       # a function numba lacks: numpy from now on
-                self._failed = True
+                if many:
+                    many_failed[0] = True
+                else:
+                    self._failed = True
                 first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
                 where = getattr(self.numpy_module, "__file__", None) or self.numpy_module.__name__
-                warnings.warn(f"{where}: the compiled evaluator cannot compile "
-                              f"this mechanism's code ({first}); using numpy", RuntimeWarning,
+                what = "a population's loop" if many else "this mechanism's code"
+                warnings.warn(f"{where}: the compiled evaluator cannot compile {what} ({first}); "
+                              f"using numpy{' for populations' if many else ''}", RuntimeWarning,
                               stacklevel=3)
                 return vectorised(d, *arrays)
 

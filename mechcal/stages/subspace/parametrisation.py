@@ -179,7 +179,7 @@ class WeakSubspace:
     def _batched_svd(self, D, ref):
         """Least-squares components of the step at every design of the population.
 
-        In blocks of designs whose whitened ``[J | f]`` fit in :data:`BLOCK_BYTES`:
+        In blocks of designs whose whitened ``[J | f]`` fit in :data:`BLOCK_BYTES` (or of one design):
         each design's numbers are its own whatever the block, and the work
         arrays stay cache-sized however many poses and designs there are
         (a population's arrays at once reach hundreds of MB on large data, and
@@ -188,10 +188,11 @@ class WeakSubspace:
         """
         data = self.problem.data
         per_design = 8 * data.S.shape[0] * len(self.problem.mechanism.constraint_names) * (self._n_free + 1)
-        blocks = -(-len(D) * per_design // BLOCK_BYTES)        # as few as fit, of even sizes
+        fit = max(1, BLOCK_BYTES // per_design)
+        blocks = -(-len(D) // fit)              # as few as fit, of even sizes (none larger than fit)
         if blocks <= 1:
             return self._block_svd(D, ref)
-        parts = [self._block_svd(part, ref) for part in np.array_split(D, min(blocks, len(D)))]
+        parts = [self._block_svd(part, ref) for part in np.array_split(D, blocks)]
         return tuple(np.concatenate(a) for a in zip(*parts))
 
     def _block_svd(self, D, ref):
