@@ -146,3 +146,17 @@ def test_ordered_body_deletes_each_intermediate_once_after_its_last_use():
         assert names & set(space) <= read_later, (line, names & set(space) - read_later)
     np.testing.assert_array_equal(space["f"], np.stack([2 * a + b, (2 * a + b) * 2 * a + 3 * b], -1))
     np.testing.assert_array_equal(space["J"], np.broadcast_to([[2.0, 3.0]], (3, 1, 2)))
+
+
+def test_ordered_body_keeps_an_assignment_sequence_that_reuses_a_name_as_given():
+    """A name assigned twice (a hand-written sequence) cannot be reordered by its reads: as given."""
+    from mechcal.mechanisms.symbolic.codegen import _ordered_body
+
+    assignments = [("_t", "a + 1"), ("_u", "_t*2"), ("_t", "_u - a")]
+    outputs = [("f", (2,), [((0,), "_t"), ((1,), "_u")])]
+    lines = _ordered_body(assignments, outputs)
+    assert lines == ["_t = a + 1", "_u = _t*2", "_t = _u - a", "f = numpy.zeros(shape + (2,))",
+                     "f[..., 0] = _t", "f[..., 1] = _u"]
+    space = {"numpy": np, "a": np.arange(3.0), "shape": (3,)}
+    exec("\n".join(lines), space)
+    np.testing.assert_array_equal(space["f"], np.stack([np.arange(3.0) + 2, 2 * np.arange(3.0) + 2], -1))
