@@ -11,6 +11,7 @@ line sets it for its whole process.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 
@@ -38,9 +39,18 @@ def blas_threads() -> int:
         return 1
 
 
+@functools.cache
+def _blas():
+    return _controller().select(user_api="blas")
+
+
 def limited():
-    """A context in which BLAS uses :func:`blas_threads` threads."""
-    return _controller().limit(limits=blas_threads(), user_api="blas")
+    """A context in which BLAS uses :func:`blas_threads` threads (nothing to do where it does already:
+    asking every library costs less than a limit's set-and-restore, which each calibration pays)."""
+    n = blas_threads()
+    if all(lib.num_threads == n for lib in _blas().lib_controllers):
+        return contextlib.nullcontext()
+    return _controller().limit(limits=n, user_api="blas")
 
 
 def limit_process() -> None:

@@ -168,3 +168,24 @@ def test_blas_threads_from_the_environment(monkeypatch):
     monkeypatch.setenv(ENV, "three")
     with pytest.warns(UserWarning, match="MECHCAL_BLAS_THREADS='three' is not a whole number"):
         assert blas_threads() == 1
+
+
+def test_blas_limit_holds_inside_and_restores_the_callers_setting(monkeypatch):
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from mechcal._threads import ENV, limited
+
+    def threads():
+        return {lib["filepath"]: lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"}
+
+    if not threads():
+        pytest.skip("no BLAS library that threadpoolctl can control")
+    monkeypatch.setenv(ENV, "1")
+    with threadpool_limits(limits=2, user_api="blas"):
+        outside = threads()
+        with limited():                               # must set: 2 -> 1
+            assert set(threads().values()) == {1}
+            with limited():                           # already 1: nothing to set or restore
+                assert set(threads().values()) == {1}
+            assert set(threads().values()) == {1}
+        assert threads() == outside

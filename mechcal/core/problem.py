@@ -69,6 +69,7 @@ class CalibrationProblem(PoseEstimates):
         self._setup_blocks()
         self._report = report_factors(mechanism.constraint_kinds, mechanism,
                                       data.length_unit, data.angle_unit)
+        self._m = len(mechanism.constraint_names)
         self._setup_weights(sigma)
 
     def _setup_blocks(self):
@@ -250,7 +251,8 @@ class CalibrationProblem(PoseEstimates):
         state = self.new_state() if state is None else state
         for sl, unknown in self._chunks():
             f, fw, Jw = self._in_chunk(lambda d, sl, u=unknown: self._whitened(d, sl, u, state), d, sl)
-            if not (np.isfinite(fw).all() and np.isfinite(Jw).all()):
+            # (fw is f where _whitened checked f already: unweighted explicit constraints)
+            if not ((fw is f or np.isfinite(fw).all()) and np.isfinite(Jw).all()):
                 self._raise_nonfinite(fw, Jw, sl)
             yield sl, f, fw, Jw
 
@@ -291,25 +293,26 @@ class CalibrationProblem(PoseEstimates):
         order, no fresh multi-MB allocation per chunk).
         """
         dgeqrf = lapack().dgeqrf
-        pf = self._n_free
+        pf, m = self._n_free, self._m
         k = pf + 1
-        m = self.mechanism.shape["m"]
         if self._work is None:
             self._work = np.zeros((k + min(self.chunk_size, self.data.n) * m, k), order="F")
         work = self._work
         work[:k] = 0.0
         free_idx, sq, mx, cost = self._free_idx, 0.0, 0.0, 0.0
         raw_all = np.empty((self.data.n, m))
-        white_all = np.full((self.data.n, m), np.nan)   # a pose's m - u reduced residuals, then NaN
+        white_all = np.empty((self.data.n, m))     # a pose's m - u reduced residuals, then NaN
         weights = np.ones(self.data.n)
         state = self.new_state() if state is None else state
         for sl, f, fw, Jw in self.whitened_rows(d, state):
             white_all[sl, :fw.shape[1]] = fw
+            white_all[sl, fw.shape[1]:] = np.nan
             if self._missing is not None:          # a lost marker's rows: no residual (NaN, as unused rows)
                 white_all[sl][self._missing[sl]] = np.nan
-            pose_cost, w = self.loss.pose_terms(fw)
-            cost += float(pose_cost.sum())
             if not self.loss.linear:       # IRLS: each pose's rows scaled by the root of its weight
+                # (least squares' cost is the rss of R, below)
+                pose_cost, w = self.loss.pose_terms(fw)
+                cost += float(pose_cost.sum())
                 weights[sl] = w
                 root = np.sqrt(w)
                 fw, Jw = fw * root[:, None], Jw * root[:, None, None]
