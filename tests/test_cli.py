@@ -347,3 +347,26 @@ def test_simulate_encoder_noise_takes_the_inputs_unit(cli, tmp_path):
     assert bad.returncode == 2
     assert len(bad.stderr.splitlines()) == 1 and "--encoder-noise" in bad.stderr
     assert not (tmp_path / "x.csv").exists()
+
+
+def test_the_program_collects_rarely_and_skips_shutdowns_collections_but_main_leaves_the_collector():
+    """``mechcal`` (console()) makes full collections ten times rarer and freezes what is left at the
+    end; :func:`mechcal.cli.main` in a caller's own process changes nothing of its collector."""
+    import gc
+    import json
+    import subprocess
+    import sys
+
+    import mechcal.cli
+
+    code = ("import gc, json, mechcal.cli as c; before = gc.get_threshold(); "
+            "status = c.console(['plugins']); "
+            "print(json.dumps([status, before, gc.get_threshold(), gc.get_freeze_count()]))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    status, (young, middle, old), after, frozen = json.loads(out.stdout.strip().splitlines()[-1])
+    assert status == 0 and frozen > 1000
+    assert after == [young, middle, max(old, mechcal.cli.OLD_GENERATION_THRESHOLD)] != [young, middle, old]
+    before, frozen = gc.get_threshold(), gc.get_freeze_count()
+    assert mechcal.cli.main(["plugins"]) == 0
+    assert (gc.get_threshold(), gc.get_freeze_count()) == (before, frozen)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import errno
+import gc
 import importlib
 import sys
 import warnings
@@ -39,6 +40,31 @@ def _parser() -> argparse.ArgumentParser:
     for module in dict.fromkeys(COMMANDS.values()):
         importlib.import_module(f".{module}", __name__).add(sub)
     return p
+
+
+#: The command line's threshold of full collections (Python's default: 10 young-generation collections).
+OLD_GENERATION_THRESHOLD = 100
+
+
+def console(argv=None) -> int:
+    """The ``mechcal`` program (its console script and ``python -m mechcal.cli``): :func:`main` in a
+    process that ends with the command.
+
+    The garbage collector's full collections go through every object alive
+    (scipy, xarray, matplotlib, the generated code: 0.1-0.2 s each on a small
+    machine), and Python's default makes five to seven of them in one
+    example run, a tenth to a third of its time.  Here they are ten times
+    rarer (gen0 and gen1 as Python sets them: young garbage still goes at
+    once), and the collections of the interpreter's shutdown are skipped
+    (``gc.freeze``: the process frees what is left as it ends).  A caller of
+    :func:`main` in its own process keeps its own collector.
+    """
+    young, middle, old = gc.get_threshold()
+    gc.set_threshold(young, middle, max(old, OLD_GENERATION_THRESHOLD))
+    try:
+        return main(argv)
+    finally:
+        gc.freeze()
 
 
 def main(argv=None) -> int:
