@@ -160,3 +160,18 @@ def test_ordered_body_keeps_an_assignment_sequence_that_reuses_a_name_as_given()
     space = {"numpy": np, "a": np.arange(3.0), "shape": (3,)}
     exec("\n".join(lines), space)
     np.testing.assert_array_equal(space["f"], np.stack([np.arange(3.0) + 2, 2 * np.arange(3.0) + 2], -1))
+
+
+@pytest.mark.parametrize("name, read_as", [("_wä", "_wä"), ("_wＳ", "_wS")])
+def test_ordered_body_sees_the_reads_of_non_ascii_names(name, read_as):
+    """Tape names carry users' names (a URDF joint ``gelenk_ä``): a non-ASCII intermediate stays alive
+    until the entry that reads it, also where it is read in another spelling Python takes as the same
+    name (NFKC: fullwidth ``Ｓ`` is ``S``)."""
+    from mechcal.mechanisms.symbolic.codegen import _ordered_body
+
+    lines = _ordered_body([(name, "a + 1.0"), ("_c1", "a*3")],
+                          [("f", (2,), [((0,), f"2.0*{read_as}"), ((1,), "_c1")])])
+    a = np.arange(3.0)
+    space = {"numpy": np, "a": a, "shape": (3,)}
+    exec("\n".join(lines), space)          # the test's own generated text
+    np.testing.assert_array_equal(space["f"], np.stack([2 * (a + 1), 3 * a], -1))

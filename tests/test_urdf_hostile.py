@@ -13,8 +13,9 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
+import numpy as np
 import pytest
-from _urdf_util import ARM, joint, robot
+from _urdf_util import ARM, ARM_OPTIONS, joint, robot
 
 CHAIN = ["base_link", "l1", "l2", "tool0"]
 
@@ -192,3 +193,20 @@ def test_bad_pipeline_or_data(name, tmp_path, cli):
     (tmp_path / "pipeline.yaml").write_text(PIPELINE.replace("OPTIONS", options), encoding="utf-8")
     before = fingerprint(tmp_path)
     one_error(cli("validate", "pipeline.yaml", cwd=tmp_path, timeout=120), tmp_path, before, words)
+
+
+def test_a_non_ascii_joint_name_gives_the_ascii_named_arms_numbers(tmp_path):
+    """A joint named ``gelenk_ä`` (a Python identifier, so accepted), measured in pose: its generated
+    code runs and gives, bit for bit, what the same arm with an ASCII name gives."""
+    import mechcal
+
+    text = ARM.read_text()
+    mechs = []
+    for stem, name in (("ascii", "gelenk_a"), ("unicode", "gelenk_ä")):
+        (tmp_path / f"{stem}.urdf").write_text(text.replace('"joint_2"', f'"{name}"'))
+        mechs.append(mechcal.load_mechanism("urdf", tmp_path / f"{stem}.urdf", **ARM_OPTIONS, measure="pose"))
+    S = np.random.default_rng(0).uniform(-1, 1, (4, 6))
+    V = mechs[0].forward(mechs[0].nominal, S)
+    got, ref = (m.derivatives(m.nominal, S, V) for m in (mechs[1], mechs[0]))
+    for a, b in zip(got, ref, strict=True):
+        np.testing.assert_array_equal(a, b)

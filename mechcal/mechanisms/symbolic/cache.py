@@ -31,7 +31,7 @@ from ...io.userfiles import read_text
 _MAX_CODE_BYTES = 256 * 2**20
 
 #: Bump when the generated code changes shape, to invalidate old caches.
-GENERATOR_VERSION = "10"
+GENERATOR_VERSION = "11"
 _TAG = "# mechcal-sha256: "
 
 _loaded: dict[str, types.ModuleType] = {}

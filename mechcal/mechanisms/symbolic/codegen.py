@@ -21,6 +21,7 @@ the same :func:`emit_function`.
 from __future__ import annotations
 
 import re
+import unicodedata
 
 import numpy as np
 
@@ -96,8 +97,8 @@ def _ordered_body(assignments, outputs) -> list[str]:
     again on every call.  The same expressions compute the same values in any
     order: only the memory changes.
     """
-    names = [name for name, _ in assignments]
-    outs = {name for name, _, _ in outputs}
+    names = [_key(name) for name, _ in assignments]
+    outs = {_key(name) for name, _, _ in outputs}
     allocate = [f"{name} = numpy.zeros(shape + {tuple(shape)!r})" for name, shape, _ in outputs]
     entries = [(f"{name}[..., {', '.join(str(i) for i in idx)}] = {text}", text)
                for name, _, items in outputs for idx, text in items]
@@ -107,7 +108,7 @@ def _ordered_body(assignments, outputs) -> list[str]:
     position = {name: k for k, name in enumerate(names)}
 
     def reads(text):
-        return {x for x in _IDENT.findall(text) if x in position}
+        return {x for x in identifiers(text) if x in position}
 
     # Entries after the last intermediate they read (-1: none), in their order; then each line's reads.
     after: dict[int, list[tuple[str, str]]] = {}
@@ -116,7 +117,7 @@ def _ordered_body(assignments, outputs) -> list[str]:
     lines = [(line, set()) for line in allocate] + [(line, reads(text)) for line, text in after.get(-1, [])]
     last = {}               # each intermediate dies after the last line that reads it, or its own
     for k, (name, text) in enumerate(assignments):
-        last[name] = len(lines)
+        last[_key(name)] = len(lines)
         lines.append((f"{name} = {text}", reads(text)))
         lines += [(line, reads(text)) for line, text in after.get(k, [])]
     for k, (_, used) in enumerate(lines):
@@ -133,7 +134,17 @@ def _ordered_body(assignments, outputs) -> list[str]:
 
 
 # --------------------------------------------------------------------------- the loop variant
-_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+#: A Python identifier, as the parser reads it (tape names carry users' names: ``_wl_gelenk_ä_rx_0``).
+_IDENT = re.compile(r"[^\W\d]\w*")
+
+
+def identifiers(text: str) -> set:
+    """The names ``text`` reads, as Python takes them (NFKC: ``Ｓ`` is ``S``, ``ﬁ`` is ``fi``)."""
+    return {unicodedata.normalize("NFKC", x) for x in _IDENT.findall(text)}
+
+
+def _key(name: str) -> str:
+    return unicodedata.normalize("NFKC", name)
 _UNPACK_D = re.compile(r"^\s*(.+), = d$")
 _COLUMN = re.compile(r"^\s*(\w+) = ([SV])\[:, (\d+)\]$")
 
@@ -159,7 +170,7 @@ def loop_function(fname, head, assignments, outputs, args="d, S, V") -> list[str
             d_names = [name.strip() for name in unpack.group(1).split(",")]
         elif column:
             per_pose.append(f"{column.group(1)} = {column.group(2)}[_i, {column.group(3)}]")
-            varying.add(column.group(1))
+            varying.add(_key(column.group(1)))
             columns[column.group(2)] = max(columns[column.group(2)], int(column.group(3)) + 1)
         elif not line.strip().startswith("shape = "):
             raise ValueError(f"loop_function: unexpected head line {line!r}")
@@ -172,8 +183,8 @@ def loop_function(fname, head, assignments, outputs, args="d, S, V") -> list[str
                    f"    raise IndexError('V: expected {columns['V']} columns, a row per row of S')"]
     design = []
     for name, text in assignments:
-        if varying.intersection(_IDENT.findall(text)):
-            varying.add(name)
+        if varying.intersection(identifiers(text)):
+            varying.add(_key(name))
             per_pose.append(f"{name} = {text}")
         else:
             design.append(f"{name} = {text}")
