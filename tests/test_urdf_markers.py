@@ -192,3 +192,34 @@ def test_the_monte_carlo_refuses_lost_markers_by_their_name(arm3):
     sigma = {n: 1e-5 for n in arm3.output_names}
     with pytest.raises(UserError, match="lost marker readings .* not supported by the Monte Carlo"):
         mechcal.monte_carlo(arm3, from_arrays(arm3, S, V), draws=5, sigma=sigma)
+
+
+def test_the_weak_subspace_stage_refuses_lost_markers_by_file_and_pose(tmp_path, cli, arm3):
+    """Its designs' populations and error norms take every output of every pose: lost readings are
+    refused before anything runs (a pipeline: exit 2, nothing written), and by the API, naming the poses."""
+    import mechcal
+    from mechcal.core.data import from_arrays
+
+    _, S, V = simulated(arm3, n=40, seed=5)
+    blank = [(3, arm3.output_names[4]), (17, arm3.output_names[0])]
+    write(tmp_path / "cal.csv", arm3, S, V, blank)
+    (tmp_path / "arm6.urdf").write_bytes(ARM.read_bytes())
+    (tmp_path / "pipeline.yaml").write_text(
+        "mechanism:\n  name: urdf\n  design: arm6.urdf\n"
+        f"  options: {{base: base_link, tip: tool0, markers: 3, marker_points: {POINTS}}}\n"
+        "data: {calibration: cal.csv}\n"
+        "subspace: {optimizer: {name: weighted_sum_ga, population: 8, evaluations: 16}}\n"
+        "output: {directory: results}\n", encoding="utf-8")
+    res = cli("run", "pipeline.yaml", "--no-report", cwd=tmp_path)
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
+    assert "every output measured in every pose" in res.stderr and "cal.csv: poses 3, 17" in res.stderr
+    assert not (tmp_path / "results").exists()
+    W = V.copy()
+    W[3, 3:6] = np.nan
+    data = from_arrays(arm3, S, W)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        plain = mechcal.calibrate(arm3, data)
+    lost = r"every output measured in every pose: 3 empty marker cell\(s\) in 1 pose\(s\) of .*: poses 3$"
+    with pytest.raises(UserError, match=lost):
+        mechcal.modified_calibration(arm3, data, plain, population=8, evaluations=16)

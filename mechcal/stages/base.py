@@ -196,10 +196,29 @@ class Stage(ABC):
         return []
 
 
+def lost_cells(mechanism, data) -> str | None:
+    """``data``'s lost marker readings (empty cells of outputs it measures), in words; None: none."""
+    import numpy as np
+
+    from ..core.data import missing_outputs
+    from ..errors import describe_rows
+
+    miss = missing_outputs(mechanism, data)
+    if miss is None:
+        return None
+    rows = np.flatnonzero(miss.any(axis=1))
+    return (f"{int(miss.sum())} empty marker cell(s) in {rows.size} pose(s) of {data.source}: poses "
+            f"{describe_rows(data.pose[rows])}")
+
+
 def _measured_outputs(run) -> str | None:
     data = run.data["calibration"]
     if data.self_calibration:
         return "every output measured (these data have unmeasured outputs: self-calibration)"
+    for ds in run.data.values():
+        lost = None if ds is None else lost_cells(run.mechanism, ds)
+        if lost:
+            return f"every output measured in every pose ({lost})"
     return None
 
 

@@ -9,7 +9,7 @@ from ...core.parameters import resolve_free, sigma_in_mechanism_units
 from ...core.problem import CalibrationProblem
 from ...core.solver import SolverOptions
 from ...errors import UserError
-from ..base import DatasetPart, Stage
+from ..base import DatasetPart, Stage, lost_cells
 from ..calibration.dataset import residual_unit
 from ..calibration.report_errors import unit_of
 from .parametrisation import WeakSubspace
@@ -70,6 +70,12 @@ def run_modified(mechanism, data: Measurements, result, settings: SubspaceSettin
     pipeline's stage; ``rcond`` and ``scaling`` are the solver's.
     """
     sets = {"calibration": data, "selection": selection, "validation": validation}
+    for ds in sets.values():
+        # Its population of designs and its error norms take every output of every pose.
+        lost = None if ds is None else lost_cells(mechanism, ds)
+        if lost:
+            raise UserError(f"the weak-subspace stage needs every output measured in every pose: {lost}",
+                            ds.source)
     terms, optimizer = prepare(settings, registry, int(result.free.sum()), sets)
     weights = sigma_in_mechanism_units(mechanism, sigma, data)
     problem = CalibrationProblem(mechanism, data, result.free, weights)
