@@ -15,6 +15,8 @@ import contextlib
 import functools
 import os
 
+from .errors import warn
+
 #: Environment variable: BLAS threads during mechcal's calls (default 1).
 ENV = "MECHCAL_BLAS_THREADS"
 
@@ -32,10 +34,7 @@ def blas_threads() -> int:
     try:
         return max(1, int(text))
     except ValueError:
-        import warnings
-
-        warnings.warn(f"{ENV}={text!r} is not a whole number: BLAS runs with 1 thread", UserWarning,
-                      stacklevel=2)
+        warn(f"{ENV}={text!r} is not a whole number: BLAS runs with 1 thread", UserWarning)
         return 1
 
 

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import copy
 import os
+import sys
+import warnings
 
 __all__ = [
     "UserError",
@@ -21,6 +23,7 @@ __all__ = [
     "FitWarning",
     "CacheWarning",
     "describe_rows",
+    "warn",
 ]
 
 
@@ -139,6 +142,18 @@ class CacheWarning(UserWarning):
 
 class FitWarning(UserWarning):
     """The fit does not explain its data to the stated noise (model error or outliers)."""
+
+
+_PACKAGE = os.path.dirname(os.path.abspath(__file__)) + os.sep
+
+
+def warn(message: str, category: type[Warning] = UserWarning) -> None:
+    """:func:`warnings.warn` at the first caller outside mechcal: a warning names the line of the
+    script or notebook that called mechcal (``analysis.py:12: FitWarning: ...``), not ours."""
+    frame, level = sys._getframe(1), 2          # level 2: warn's caller
+    while frame is not None and frame.f_code.co_filename.startswith(_PACKAGE):
+        frame, level = frame.f_back, level + 1
+    warnings.warn(message, category, stacklevel=level - 1 if frame is None else level)
 
 
 def describe_rows(rows, limit: int = 8) -> str:

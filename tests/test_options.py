@@ -189,3 +189,22 @@ def test_blas_limit_holds_inside_and_restores_the_callers_setting(monkeypatch):
                 assert set(threads().values()) == {1}
             assert set(threads().values()) == {1}
         assert threads() == outside
+
+
+def test_warnings_name_the_callers_line_not_mechcals(monkeypatch):
+    """A warning points at the script's line that called mechcal (however deep in mechcal it arose)."""
+    import mechcal
+    from mechcal._threads import ENV, blas_threads
+    from mechcal.errors import FitWarning
+    from mechcal.simulation import pin_plate
+
+    monkeypatch.setenv(ENV, "three")
+    with pytest.warns(UserWarning, match="not a whole number") as caught:
+        blas_threads()
+    assert caught[0].filename == __file__
+    mech = mechcal.load_mechanism("trijoint_900h")
+    sim = mechcal.simulate(mech, pin_plate(mech), noise=0.02, machine_seed=1, seed=2)
+    monkeypatch.delenv(ENV)
+    with pytest.warns(FitWarning, match="times the stated sigma") as caught:
+        mechcal.calibrate(mech, sim.data, sigma={"xV": 0.002, "yV": 0.002})
+    assert [w.filename for w in caught if w.category is FitWarning] == [__file__]

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..errors import warn
+
 FORMATS = ("design", "table", "urdf")
 
 
@@ -113,11 +115,9 @@ def _table(loaded, args, source) -> bytes:
     if held:
         comments.append("held: " + ", ".join(f"{n} = {v * factor[n]!r}" for n, v in held.items()))
     if outside.any():
-        import warnings
-
-        warnings.warn(f"{int(outside.sum())} of {len(grid)} nodes outside the calibrated region (the "
-                      f"calibration poses' {loaded.region.method}): the model extrapolates there; flagged "
-                      f"{OUTSIDE_COLUMN}", UserWarning, stacklevel=2)
+        warn(f"{int(outside.sum())} of {len(grid)} nodes outside the calibrated region (the "
+             f"calibration poses' {loaded.region.method}): the model extrapolates there; flagged "
+             f"{OUTSIDE_COLUMN}", UserWarning)
     comments.append(f"{OUTSIDE_COLUMN}: 1 where the node lies outside the calibrated region (extrapolated)")
     return table_csv(axes, grid, {**corrections, OUTSIDE_COLUMN: outside.astype(float)}, comments)
 

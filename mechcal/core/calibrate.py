@@ -8,12 +8,11 @@ validated values to :func:`solve` here.
 from __future__ import annotations
 
 import functools
-import warnings
 from dataclasses import replace
 
 import numpy as np
 
-from ..errors import RankDeficiencyWarning, UserError
+from ..errors import RankDeficiencyWarning, UserError, warn
 from .accuracy import predicted_accuracy
 from .common import column_norms
 from .data import Measurements, check_gross_errors, extent, missing_outputs, report_factors
@@ -252,12 +251,12 @@ def make_result(mechanism, problem, state, history, status, nfev, start: Start, 
     gauge = _gauge(mechanism, history, structure) if last.svd.rank < int(mask.sum()) else None
     if last.svd.rank < int(mask.sum()):
         unc = analyse(last.svd, last.lin.rss, problem.n_equations, mask, names, structure, gauge)
-        warnings.warn(
+        warn(
             f"rank deficient: rank {last.svd.rank} of {int(mask.sum())} free parameters; "
             f"not determined by the data: {null_space_text(unc.null_space)}. "
             f"The minimum-norm change from the start values (in the solver's scaled "
             f"coordinates) is returned.",
-            RankDeficiencyWarning, stacklevel=3)
+            RankDeficiencyWarning)
     design = mechanism.nominal.copy()
     val = None if validation is None else validation_result(mechanism, last.d, design, validation,
                                                              problem.sigma)

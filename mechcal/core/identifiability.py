@@ -43,11 +43,9 @@ cut is.
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 
-from ..errors import RankDeficiencyWarning, UserError
+from ..errors import RankDeficiencyWarning, UserError, warn
 from .common import column_norms, lapack
 from .identifiability_report import FixedParameter, IdentifiabilityReport, RankInfo
 from .parameters import resolve_free, sigma_in_mechanism_units
@@ -174,7 +172,7 @@ def analyse_linearization(mechanism, lin, mask, d, rcond, priority=None,
             msg = (f"no {rank} of the candidates have full rank at rcond {rcond:g} (all of them do): "
                    f"{kept_sv.size} kept; a smaller rcond keeps more")
             notes.append(msg)
-            warnings.warn(msg, RankDeficiencyWarning, stacklevel=3)
+            warn(msg, RankDeficiencyWarning)
             rank = kept_sv.size
         if kept_sigma is not None:
             kept_sigma(keep_local)
@@ -195,13 +193,13 @@ def analyse_linearization(mechanism, lin, mask, d, rcond, priority=None,
                f"near, not exact, redundancies count as identifiable at rcond {rcond:g}; "
                f"linearise at the nominal design, where structural ones are exact, or raise rcond")
         notes.append(msg)
-        warnings.warn(msg, RankDeficiencyWarning, stacklevel=3)
+        warn(msg, RankDeficiencyWarning)
     if rank < pf and np.isfinite(cut) and cut < 1e3:
         msg = (f"the cut between identifiable and not is unclear (singular values {sv_rel[rank - 1]:.3g} "
                f"and {sv_rel[rank]:.3g} of the largest either side of the cut, rcond {rcond:g}); "
                f"linearise at the nominal design or adjust rcond")
         notes.append(msg)
-        warnings.warn(msg, RankDeficiencyWarning, stacklevel=3)
+        warn(msg, RankDeficiencyWarning)
     return IdentifiabilityReport(
         parameter_names=names, free=np.asarray(mask, bool).copy(), kept=kept, rank=rank,
         fixed=tuple(names[idx[j]] for j in fixed_local), explain=explain, scaled_R=Rs,

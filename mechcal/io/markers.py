@@ -10,10 +10,8 @@ nothing: an error naming its line.  The count is reported as a warning.
 
 from __future__ import annotations
 
-import warnings
-
 from ..core.data import drop_lost_markers, marker_groups
-from ..errors import UserError
+from ..errors import UserError, warn
 
 __all__ = ["marker_columns", "check_lost_markers"]
 
@@ -39,6 +37,6 @@ def check_lost_markers(mechanism, V, absent, where: str, locate):
         cols = [mechanism.output_names[j] for g in groups for j in g]
         raise UserError(f"every marker is empty ({', '.join(cols)}): the pose measures nothing", locate(i))
     poses = int(lost.any(axis=1).sum())
-    warnings.warn(f"{where}: {int(lost.sum())} marker reading(s) empty in {poses} of {len(V)} poses: "
-                  f"those markers' equations are left out of those poses", UserWarning, stacklevel=3)
+    warn(f"{where}: {int(lost.sum())} marker reading(s) empty in {poses} of {len(V)} poses: "
+         f"those markers' equations are left out of those poses", UserWarning)
     return V

@@ -14,7 +14,6 @@ from __future__ import annotations
 import functools
 import importlib
 import os
-import warnings
 from dataclasses import dataclass
 from importlib.metadata import entry_points
 
@@ -23,7 +22,7 @@ import pluggy
 from .. import hookspecs
 from .._version import __version__
 from ..core.mechanism import Mechanism
-from ..errors import PluginWarning, UserError
+from ..errors import PluginWarning, UserError, warn
 from ..stages.base import Stage
 from ..stages.subspace.objective import Objective
 from ..stages.subspace.optimizer import Optimizer
@@ -144,7 +143,7 @@ class Registry:
 
     def warn(self, message: str) -> None:
         self.failures.append(message)
-        warnings.warn(message, PluginWarning, stacklevel=3)
+        warn(message, PluginWarning)
 
     # ------------------------------------------------------------------ registration
     def add(self, plugin_name, dist, version):

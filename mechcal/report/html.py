@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import base64
 import io
-import warnings
 from html import escape
 
 from .._version import __version__
+from ..errors import warn
 from ..plugins import registry
 from ..stages.calibration import report as cal
 from . import figures
@@ -95,7 +95,7 @@ def _render(result, ev):
             pngs[name] = _png(fig)
         except Exception as exc:   # a figure is not worth the results: say so, keep the rest
             notes.append(f"figure {name} could not be drawn: {type(exc).__name__}: {exc}")
-            warnings.warn(notes[-1], UserWarning, stacklevel=2)
+            warn(notes[-1], UserWarning)
             continue
         shown.append((name, caption))
     return pngs, shown, notes

@@ -11,14 +11,13 @@ from __future__ import annotations
 
 import functools
 import math
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..core import units as _units
 from ..core.commanding import Region, commanded_columns, positional_columns, predicted_error
-from ..errors import DomainError, UserError, describe_rows
+from ..errors import DomainError, UserError, describe_rows, warn
 
 #: Targets per block when the Jacobians for the predicted error are evaluated (bounds the memory).
 CHUNK = 20_000
@@ -241,13 +240,13 @@ class Commander:
         region = self.region
         outside = np.zeros(len(V), bool) if region is None else ~region.inside(V)
         if region is None:
-            warnings.warn("these results do not record their calibration poses: the targets were not "
-                          "checked against the calibrated region", UserWarning, stacklevel=2)
+            warn("these results do not record their calibration poses: the targets were not "
+                 "checked against the calibrated region", UserWarning)
         elif outside.any():
             names = ", ".join(mech.output_names[j] for j in region.columns)
-            warnings.warn(f"{int(outside.sum())} of {len(V)} targets outside the calibrated region (the "
-                          f"{region.method} of the calibration poses' {names}): flagged outside_calibrated",
-                          UserWarning, stacklevel=2)
+            warn(f"{int(outside.sum())} of {len(V)} targets outside the calibrated region (the "
+                 f"{region.method} of the calibration poses' {names}): flagged outside_calibrated",
+                 UserWarning)
         remaining = self.remaining_error if method != "none" else float("nan")
         return Commands(S, error, remaining, outside, region, method, beyond, limits)
 
@@ -277,7 +276,7 @@ class Commander:
             S[:, cols] = np.clip(S[:, cols], lo, hi)
         done = ("commanded at the nearest travel limit (the target is not reached)" if travel == "clip"
                 else "commanded as computed")
-        warnings.warn(f"{what}: {done}; flagged outside_travel", UserWarning, stacklevel=3)
+        warn(f"{what}: {done}; flagged outside_travel", UserWarning)
         return S, beyond, limits
 
     def _predicted_error(self, S, V) -> np.ndarray:

@@ -17,13 +17,12 @@ import hashlib
 import json
 import math
 import os
-import warnings
 from pathlib import Path
 from typing import Union
 
 from pydantic import Field, StrictFloat, StrictInt, StrictStr, ValidationError
 
-from ..errors import UserError
+from ..errors import UserError, warn
 from ..io.models import Model
 from ..io.userfiles import read_text
 from .metrics import METRICS
@@ -120,8 +119,7 @@ def recorded(work: Path, key: str, metrics, version: str):
         return None                     # another version's: run again, as a new case
     why = "unreadable or not JSON" if rec is None else problem(rec, key, metrics)
     if why is not None:
-        warnings.warn(f"{path}: not this case's record ({why}): the case is run again", UserWarning,
-                      stacklevel=2)
+        warn(f"{path}: not this case's record ({why}): the case is run again", UserWarning)
         return None
     return _floats(rec)
 

@@ -20,10 +20,9 @@ from __future__ import annotations
 import hashlib
 import os
 import types
-import warnings
 from pathlib import Path
 
-from ...errors import CacheWarning, UserError
+from ...errors import CacheWarning, UserError, warn
 from ...io.atomic import atomic_write
 from ...io.userfiles import read_text
 
@@ -109,6 +108,5 @@ def _store(path: Path, source: str) -> None:
             exc.bare_message if isinstance(exc, UserError) else exc)
         if folder not in _warned:
             _warned.add(folder)
-            warnings.warn(f"the code cache {folder} cannot be written ({reason}); "
-                          f"generated code is kept in memory for this process only", CacheWarning,
-                          stacklevel=4)
+            warn(f"the code cache {folder} cannot be written ({reason}); "
+                 f"generated code is kept in memory for this process only", CacheWarning)

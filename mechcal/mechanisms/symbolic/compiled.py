@@ -30,11 +30,10 @@ from __future__ import annotations
 import os
 import sys
 import types
-import warnings
 
 import numpy as np
 
-from ...errors import UserError
+from ...errors import UserError, warn
 
 __all__ = ["ENV", "Evaluator", "choice", "evaluator", "loop_functions", "numba_available"]
 
@@ -144,9 +143,8 @@ class Evaluator:
                 first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
                 where = getattr(self.numpy_module, "__file__", None) or self.numpy_module.__name__
                 what = "a population's loop" if many else "this mechanism's code"
-                warnings.warn(f"{where}: the compiled evaluator cannot compile {what} ({first}); "
-                              f"using numpy{' for populations' if many else ''}", RuntimeWarning,
-                              stacklevel=3)
+                warn(f"{where}: the compiled evaluator cannot compile {what} ({first}); "
+                     f"using numpy{' for populations' if many else ''}", RuntimeWarning)
                 return vectorised(d, *arrays)
 
         call.__name__ = call.__qualname__ = getattr(vectorised, "__name__", "call")

@@ -10,7 +10,6 @@ stage reads the calibration's settings back from the raw pipeline.
 from __future__ import annotations
 
 import functools
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,7 +21,7 @@ from ...core.priors import prior_sigmas
 from ...core.problem import make_problem
 from ...core.solver import SolverOptions
 from ...core.start import Start, choose_start
-from ...errors import DomainError, FitWarning, describe_rows
+from ...errors import DomainError, FitWarning, describe_rows, warn
 from .diagnosis import every_pose_off, explain_error, with_causes
 
 
@@ -165,7 +164,7 @@ def calibration_step(mechanism, data: Measurements, settings: CalibrationSetting
                    seed=params.seed)
     result = with_causes(result, mechanism, data)
     if result.verdict.code != "explains":
-        warnings.warn(result.verdict.text(), FitWarning, stacklevel=3)
+        warn(result.verdict.text(), FitWarning)
     return CalibrationOutcome(result, settings, options, settings.sigma,
                               sigma_in_mechanism_units(mechanism, settings.sigma, data))
 
