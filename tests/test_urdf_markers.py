@@ -140,6 +140,16 @@ def test_netcdf_marker_variables_may_hold_nan(tmp_path, arm3):
         mechcal.read_measurements(tmp_path / "bad.nc", arm3)
 
 
+def pipeline_with_blanks(folder, mech, S, V, blank, blocks):
+    """``cal.csv`` with the cells ``blank`` empty, the arm's URDF, and ``pipeline.yaml`` with ``blocks``."""
+    write(folder / "cal.csv", mech, S, V, blank)
+    (folder / "arm6.urdf").write_bytes(ARM.read_bytes())
+    (folder / "pipeline.yaml").write_text(
+        "mechanism:\n  name: urdf\n  design: arm6.urdf\n"
+        f"  options: {{base: base_link, tip: tool0, markers: 3, marker_points: {POINTS}}}\n"
+        "data: {calibration: cal.csv}\n" + blocks + "output: {directory: results}\n", encoding="utf-8")
+
+
 def test_a_pipeline_calibrates_through_lost_markers(tmp_path, cli, arm3):
     """The fit with lost readings recovers the machine as well as the noise allows; results say how many."""
     import mechcal
@@ -149,14 +159,8 @@ def test_a_pipeline_calibrates_through_lost_markers(tmp_path, cli, arm3):
     names = list(arm3.output_names)
     blank = [(int(i), names[int(k) * 3 + int(c)]) for i, k, c in
              zip(rng.choice(50, 15, replace=False), rng.integers(0, 3, 15), rng.integers(0, 3, 15))]
-    write(tmp_path / "cal.csv", arm3, S, V, blank)
-    (tmp_path / "arm6.urdf").write_bytes(ARM.read_bytes())
-    (tmp_path / "pipeline.yaml").write_text(
-        "mechanism:\n  name: urdf\n  design: arm6.urdf\n"
-        f"  options: {{base: base_link, tip: tool0, markers: 3, marker_points: {POINTS}}}\n"
-        "data: {calibration: cal.csv}\nparameters: {free: identifiable}\n"
-        "weights: {sigma: {" + ", ".join(f"{n}: 1.0e-5" for n in names) + "}}\n"
-        "output: {directory: results}\n", encoding="utf-8")
+    pipeline_with_blanks(tmp_path, arm3, S, V, blank, "parameters: {free: identifiable}\n"
+                         "weights: {sigma: {" + ", ".join(f"{n}: 1.0e-5" for n in names) + "}}\n")
     res = cli("run", "pipeline.yaml", "--no-report", cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     assert "marker reading(s) empty in" in res.stderr
@@ -202,14 +206,8 @@ def test_the_weak_subspace_stage_refuses_lost_markers_by_file_and_pose(tmp_path,
 
     _, S, V = simulated(arm3, n=40, seed=5)
     blank = [(3, arm3.output_names[4]), (17, arm3.output_names[0])]
-    write(tmp_path / "cal.csv", arm3, S, V, blank)
-    (tmp_path / "arm6.urdf").write_bytes(ARM.read_bytes())
-    (tmp_path / "pipeline.yaml").write_text(
-        "mechanism:\n  name: urdf\n  design: arm6.urdf\n"
-        f"  options: {{base: base_link, tip: tool0, markers: 3, marker_points: {POINTS}}}\n"
-        "data: {calibration: cal.csv}\n"
-        "subspace: {optimizer: {name: weighted_sum_ga, population: 8, evaluations: 16}}\n"
-        "output: {directory: results}\n", encoding="utf-8")
+    pipeline_with_blanks(tmp_path, arm3, S, V, blank,
+                         "subspace: {optimizer: {name: weighted_sum_ga, population: 8, evaluations: 16}}\n")
     res = cli("run", "pipeline.yaml", "--no-report", cwd=tmp_path)
     assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
     assert "every output measured in every pose" in res.stderr and "cal.csv: poses 3, 17" in res.stderr
