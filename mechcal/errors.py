@@ -148,12 +148,15 @@ _PACKAGE = os.path.dirname(os.path.abspath(__file__)) + os.sep
 
 
 def warn(message: str, category: type[Warning] = UserWarning) -> None:
-    """:func:`warnings.warn` at the first caller outside mechcal: a warning names the line of the
-    script or notebook that called mechcal (``analysis.py:12: FitWarning: ...``), not ours."""
-    frame, level = sys._getframe(1), 2          # level 2: warn's caller
-    while frame is not None and frame.f_code.co_filename.startswith(_PACKAGE):
+    """:func:`warnings.warn` at the line that called mechcal: the caller of the outermost mechcal
+    frame, so that a warning names the script's or notebook's line (``analysis.py:12: FitWarning: ...``),
+    not ours, nor a library's that calls mechcal back (pymoo evaluating the subspace stage's designs)."""
+    frame, level, outermost = sys._getframe(1), 1, 1     # level 1: warn's caller
+    while frame is not None:
+        if frame.f_code.co_filename.startswith(_PACKAGE):
+            outermost = level
         frame, level = frame.f_back, level + 1
-    warnings.warn(message, category, stacklevel=level - 1 if frame is None else level)
+    warnings.warn(message, category, stacklevel=outermost + 2)
 
 
 def describe_rows(rows, limit: int = 8) -> str:

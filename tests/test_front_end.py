@@ -164,6 +164,18 @@ def test_the_generated_loops_counters_are_reserved(name):
     assert "reserved" in name_problem(name, "output", expressions=True)
 
 
+@pytest.mark.parametrize("name, read_as", [("ｌ3", "l3"), ("ｅ", "e"), ("ﬁx", "fix")])
+def test_a_name_python_reads_as_another_is_refused(name, read_as):
+    """Python reads identifiers in Unicode's normal form: ``ｌ3`` would be the parameter ``l3``, ``ｅ`` in a
+    mechanism file Euler's number.  Every declared name is refused unless written in that form."""
+    from mechcal.core.names import name_problem
+
+    for group in ("parameter", "input", "intermediate", "constraint"):
+        assert name_problem(name, group) == (f"{group} name {name!r} is not in Unicode's normal form: "
+                                             f"Python reads it as {read_as!r} (write that, or another name)")
+    assert name_problem("gelenk_ä", "parameter") is None and name_problem("जोड", "input") is None
+
+
 # --------------------------------------------------------------------------- API == pipeline
 API_VS_PIPELINE = [
     ({"max_iterations": 0}, "max_iterations: 20", "max_iterations: 0"),

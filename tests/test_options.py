@@ -208,3 +208,27 @@ def test_warnings_name_the_callers_line_not_mechcals(monkeypatch):
     with pytest.warns(FitWarning, match="times the stated sigma") as caught:
         mechcal.calibrate(mech, sim.data, sigma={"xV": 0.002, "yV": 0.002})
     assert [w.filename for w in caught if w.category is FitWarning] == [__file__]
+
+
+def test_a_warning_names_the_line_that_called_mechcal_also_through_a_library_calling_back():
+    """mechcal -> a library (pymoo) -> mechcal -> warn: the warning names this test's line, not the
+    library's (frames inside the package are made by compiling code under its folder)."""
+    import inspect
+    import os
+
+    import mechcal.errors
+
+    folder = os.path.dirname(os.path.abspath(mechcal.errors.__file__))
+    space = {"warn": mechcal.errors.warn}
+    exec(compile("def inner():\n    warn('deep', UserWarning)\n", os.path.join(folder, "_inner.py"), "exec"),
+         space)
+    exec(compile("def outer(library, inner):\n    return library(inner)\n", os.path.join(folder, "_outer.py"),
+                 "exec"), space)
+
+    def library(callback):
+        return callback()
+
+    with pytest.warns(UserWarning, match="deep") as caught:
+        line = inspect.currentframe().f_lineno + 1
+        space["outer"](library, space["inner"])
+    assert (caught[0].filename, caught[0].lineno) == (__file__, line)

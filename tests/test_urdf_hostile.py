@@ -195,14 +195,16 @@ def test_bad_pipeline_or_data(name, tmp_path, cli):
     one_error(cli("validate", "pipeline.yaml", cwd=tmp_path, timeout=120), tmp_path, before, words)
 
 
-def test_a_non_ascii_joint_name_gives_the_ascii_named_arms_numbers(tmp_path):
-    """A joint named ``gelenk_ä`` (a Python identifier, so accepted), measured in pose: its generated
-    code runs and gives, bit for bit, what the same arm with an ASCII name gives."""
+@pytest.mark.parametrize("joint_name", ["gelenk_ä", "जोड"])
+def test_a_non_ascii_joint_name_gives_the_ascii_named_arms_numbers(tmp_path, joint_name):
+    """A joint named ``gelenk_ä`` or ``जोड`` (Python identifiers in normal form, so accepted; the second
+    has combining vowel signs), measured in pose: its generated code runs and gives, bit for bit, what
+    the same arm with an ASCII name gives."""
     import mechcal
 
     text = ARM.read_text()
     mechs = []
-    for stem, name in (("ascii", "gelenk_a"), ("unicode", "gelenk_ä")):
+    for stem, name in (("ascii", "gelenk_a"), ("unicode", joint_name)):
         (tmp_path / f"{stem}.urdf").write_text(text.replace('"joint_2"', f'"{name}"'))
         mechs.append(mechcal.load_mechanism("urdf", tmp_path / f"{stem}.urdf", **ARM_OPTIONS, measure="pose"))
     S = np.random.default_rng(0).uniform(-1, 1, (4, 6))
@@ -210,3 +212,17 @@ def test_a_non_ascii_joint_name_gives_the_ascii_named_arms_numbers(tmp_path):
     got, ref = (m.derivatives(m.nominal, S, V) for m in (mechs[1], mechs[0]))
     for a, b in zip(got, ref, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("joint_name, read_as", [("ｊoint_1", "joint_1"), ("gelenk_a\u0308", "gelenk_ä"),
+                                                ("Ｓ", "S")])
+def test_a_joint_name_python_reads_as_another_is_refused(tmp_path, joint_name, read_as):
+    """Python reads identifiers in Unicode's normal form (NFKC): ``ｊoint_1`` beside ``joint_1`` would be
+    one variable of the generated code (wrong numbers), ``Ｓ`` the data.  Refused, saying what to write."""
+    import mechcal
+    from mechcal.errors import UserError
+
+    path = tmp_path / "arm.urdf"
+    path.write_text(ARM.read_text().replace('"joint_2"', f'"{joint_name}"'), encoding="utf-8")
+    with pytest.raises(UserError, match=f"normal form: Python reads it as '{read_as}' .*rename the joint"):
+        mechcal.load_mechanism("urdf", path, **ARM_OPTIONS)

@@ -210,7 +210,8 @@ def test_the_weak_subspace_stage_refuses_lost_markers_by_file_and_pose(tmp_path,
                          "subspace: {optimizer: {name: weighted_sum_ga, population: 8, evaluations: 16}}\n")
     res = cli("run", "pipeline.yaml", "--no-report", cwd=tmp_path)
     assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
-    assert "every output measured in every pose" in res.stderr and "cal.csv: poses 3, 17" in res.stderr
+    assert "every output measured in every pose (2 lost marker reading(s) (empty cells) in 2 pose(s) of " \
+           "cal.csv: poses 3, 17)" in res.stderr
     assert not (tmp_path / "results").exists()
     W = V.copy()
     W[3, 3:6] = np.nan
@@ -218,6 +219,22 @@ def test_the_weak_subspace_stage_refuses_lost_markers_by_file_and_pose(tmp_path,
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         plain = mechcal.calibrate(arm3, data)
-    lost = r"every output measured in every pose: 3 empty marker cell\(s\) in 1 pose\(s\) of .*: poses 3$"
+    lost = r"in every pose: 1 lost marker reading\(s\) \(empty cells\) in 1 pose\(s\) of .*: poses 3$"
     with pytest.raises(UserError, match=lost):
         mechcal.modified_calibration(arm3, data, plain, population=8, evaluations=16)
+
+
+def test_lost_readings_are_counted_per_marker_and_named_by_their_file(arm3):
+    """Two files with the same pose labels: the one with the lost readings is named, and a lost reading
+    is a marker at a pose (its three cells), however many of its cells were empty."""
+    from mechcal.core.data import combine, from_arrays
+    from mechcal.stages.base import lost_cells
+
+    _, S, V = simulated(arm3, n=6, seed=7)
+    W = V.copy()
+    W[4, 3:6] = np.nan                    # one marker lost at pose 4
+    W[5, [0, 1, 2, 6, 7, 8]] = np.nan     # two at pose 5
+    data = combine([from_arrays(arm3, S, V, source="a.csv"), from_arrays(arm3, S, W, source="b.csv")])
+    assert lost_cells(arm3, data) == ("3 lost marker reading(s) (empty cells) in 2 pose(s) of b.csv: "
+                                      "poses 4, 5")
+    assert lost_cells(arm3, from_arrays(arm3, S, V)) is None

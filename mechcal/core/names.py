@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import keyword
 import re
+import unicodedata
 
 #: The kinds of quantity a parameter, channel or constraint may have.
 QUANTITY_KINDS = ("length", "angle")
@@ -35,6 +36,20 @@ _GENERATED = re.compile(r"^_c\d+$")
 GROUPS = ("parameter", "input", "output", "constraint")
 
 
+def normal_form_problem(name: str) -> str | None:
+    """Where the identifier ``name`` is not written in Unicode's normal form NFKC, what to write.
+
+    Python reads ``ｌ3`` (fullwidth) as ``l3`` and ``ﬁ`` as ``fi``: two names that
+    differ only there would be one variable of the generated code, and ``Ｓ``
+    would be its data.
+    """
+    normal = unicodedata.normalize("NFKC", name)
+    if normal != name:
+        return (f"{name!r} is not in Unicode's normal form: Python reads it as {normal!r} (write that, or "
+                f"another name)")
+    return None
+
+
 def name_problem(name, group: str, expressions: bool = False) -> str | None:
     """What is wrong with ``name`` as a ``group`` name (``parameter``, ``input`` ...), or None.
 
@@ -45,6 +60,8 @@ def name_problem(name, group: str, expressions: bool = False) -> str | None:
     """
     if not isinstance(name, str) or not name.isidentifier() or keyword.iskeyword(name):
         return f"{group} name {name!r} is not a valid identifier"
+    if normal_form_problem(name):
+        return f"{group} name {normal_form_problem(name)}"
     if group == "constraint":
         return None
     taken = RESERVED | (RESERVED_IN_EXPRESSIONS if expressions else frozenset())

@@ -197,18 +197,25 @@ class Stage(ABC):
 
 
 def lost_cells(mechanism, data) -> str | None:
-    """``data``'s lost marker readings (empty cells of outputs it measures), in words; None: none."""
+    """``data``'s lost marker readings (empty cells of outputs it measures), in words, naming the
+    first file that has them and its poses; None: none."""
     import numpy as np
 
-    from ..core.data import missing_outputs
+    from ..core.data import marker_groups, missing_outputs
     from ..errors import describe_rows
 
     miss = missing_outputs(mechanism, data)
     if miss is None:
         return None
-    rows = np.flatnonzero(miss.any(axis=1))
-    return (f"{int(miss.sum())} empty marker cell(s) in {rows.size} pose(s) of {data.source}: poses "
-            f"{describe_rows(data.pose[rows])}")
+    for b in data.parts:
+        lost = miss[b.start:b.stop]
+        rows = np.flatnonzero(lost.any(axis=1))
+        if rows.size:
+            # A reading is a marker at a pose: an empty cell drops its whole marker there.
+            readings = sum(int(lost[:, list(g)].any(axis=1).sum()) for g in marker_groups(mechanism))
+            return (f"{readings} lost marker reading(s) (empty cells) in {rows.size} pose(s) of {b.source}: "
+                    f"poses {describe_rows(data.pose[rows + b.start])}")
+    return None
 
 
 def _measured_outputs(run) -> str | None:

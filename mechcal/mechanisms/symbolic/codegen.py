@@ -134,8 +134,11 @@ def _ordered_body(assignments, outputs) -> list[str]:
 
 
 # --------------------------------------------------------------------------- the loop variant
-#: A Python identifier, as the parser reads it (tape names carry users' names: ``_wl_gelenk_ä_rx_0``).
-_IDENT = re.compile(r"[^\W\d]\w*")
+#: A Python identifier in generated code (tape names carry users' names: ``_wl_gelenk_ä_rx_0``,
+#: ``जोड``): every non-ASCII character counts, combining marks too (``\w`` alone misses them);
+#: generated code has no other non-ASCII text.
+_NAME = r"(?:[A-Za-z_]|[^\x00-\x7f])(?:\w|[^\x00-\x7f])*"
+_IDENT = re.compile(_NAME)
 
 
 def identifiers(text: str) -> set:
@@ -146,7 +149,7 @@ def identifiers(text: str) -> set:
 def _key(name: str) -> str:
     return unicodedata.normalize("NFKC", name)
 _UNPACK_D = re.compile(r"^\s*(.+), = d$")
-_COLUMN = re.compile(r"^\s*(\w+) = ([SV])\[:, (\d+)\]$")
+_COLUMN = re.compile(rf"^\s*({_NAME}) = ([SV])\[:, (\d+)\]$")
 
 
 def loop_function(fname, head, assignments, outputs, args="d, S, V") -> list[str]:
