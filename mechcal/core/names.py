@@ -60,8 +60,9 @@ def name_problem(name, group: str, expressions: bool = False) -> str | None:
     """
     if not isinstance(name, str) or not name.isidentifier() or keyword.iskeyword(name):
         return f"{group} name {name!r} is not a valid identifier"
-    if normal_form_problem(name):
-        return f"{group} name {normal_form_problem(name)}"
+    unnormal = normal_form_problem(name)
+    if unnormal:
+        return f"{group} name {unnormal}"
     if group == "constraint":
         return None
     taken = RESERVED | (RESERVED_IN_EXPRESSIONS if expressions else frozenset())

@@ -162,8 +162,9 @@ def check_names(chain: Chain, owners: dict, where: str) -> None:
         if not name.isidentifier() or keyword.iskeyword(name) or _PRIVATE.match(name):
             raise UserError(f"joint {name!r}: its name is not an identifier (letters, digits and '_', not "
                             f"starting with a digit or '_'): rename the joint in the URDF", where)
-        if normal_form_problem(name):
-            raise UserError(f"joint {normal_form_problem(name)}: rename the joint in the URDF", where)
+        unnormal = normal_form_problem(name)
+        if unnormal:
+            raise UserError(f"joint {unnormal}: rename the joint in the URDF", where)
         own = [name] + [f"{name}_{k}" for k in _SUFFIXES]
         for n in own:
             if n in taken:
